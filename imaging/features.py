@@ -1,0 +1,150 @@
+"""A bank of voxel features for pixel classification, in the spirit of ilastik.
+
+Per scale sigma (in voxels): Gaussian smoothing, Laplacian of Gaussian, Gaussian gradient
+magnitude, difference of Gaussians (sigma vs 1.6 sigma), the three Hessian eigenvalues and the
+three structure-tensor eigenvalues (inner scale sigma, outer scale 2 sigma), all float32.
+Features are computed blockwise with a halo wide enough for the largest filter, so a large volume
+never needs all its features in memory at once, and blockwise results equal whole-volume results.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.ndimage as ndi
+from skimage.feature import (hessian_matrix, hessian_matrix_eigvals, structure_tensor,
+                             structure_tensor_eigenvalues)
+
+from .errors import SegmentationError
+
+FEATURE_KINDS = ("gaussian", "log", "gradient", "dog", "hessian", "structure")
+_PER_KIND = {"gaussian": 1, "log": 1, "gradient": 1, "dog": 1, "hessian": 3, "structure": 3}
+#: Ratio of the two scales of a difference of Gaussians.
+DOG_RATIO = 1.6
+#: Filters are truncated at this many sigmas (scipy's default).
+TRUNCATE = 4.0
+
+
+@dataclass(frozen=True)
+class FeatureConfig:
+    """Which features at which scales.
+
+    Attributes
+    ----------
+    scales : tuple of float
+        Gaussian sigmas in voxels.
+    kinds : tuple of str
+        Subset of :data:`FEATURE_KINDS`.
+    """
+
+    scales: tuple = (0.7, 1.0, 1.6, 3.5, 5.0)
+    kinds: tuple = FEATURE_KINDS
+
+    def __post_init__(self):
+        scales = tuple(float(s) for s in self.scales)
+        if not scales or min(scales) <= 0:
+            raise SegmentationError(f"feature scales must be positive; got {self.scales!r}")
+        unknown = set(self.kinds) - set(FEATURE_KINDS)
+        if unknown:
+            raise SegmentationError(f"unknown feature kinds {sorted(unknown)}; known: {FEATURE_KINDS}")
+        object.__setattr__(self, "scales", scales)
+        object.__setattr__(self, "kinds", tuple(self.kinds))
+
+    @property
+    def names(self) -> list[str]:
+        """One name per feature channel, e.g. ``hessian_2@1.6``."""
+        out = []
+        for s in self.scales:
+            for k in self.kinds:
+                n = _PER_KIND[k]
+                out += [f"{k}@{s:g}"] if n == 1 else [f"{k}_{i}@{s:g}" for i in range(n)]
+        return out
+
+    @property
+    def n_features(self) -> int:
+        return len(self.names)
+
+    @property
+    def halo(self) -> int:
+        """Voxels of context a block needs on each side for exact results."""
+        widest = max(self.scales) * (DOG_RATIO if "dog" in self.kinds else 1.0)
+        if "structure" in self.kinds:
+            widest = max(widest, max(self.scales) * (1 + 2.0))  # inner + outer smoothing
+        return int(math.ceil(TRUNCATE * widest)) + 2
+
+    def to_dict(self) -> dict:
+        return {"scales": list(self.scales), "kinds": list(self.kinds)}
+
+
+def _features_of(block: np.ndarray, config: FeatureConfig) -> np.ndarray:
+    out = np.empty((config.n_features,) + block.shape, dtype=np.float32)
+    c = 0
+    for s in config.scales:
+        smooth = ndi.gaussian_filter(block, s, truncate=TRUNCATE)
+        for k in config.kinds:
+            if k == "gaussian":
+                out[c] = smooth
+            elif k == "log":
+                out[c] = ndi.gaussian_laplace(block, s, truncate=TRUNCATE)
+            elif k == "gradient":
+                out[c] = ndi.gaussian_gradient_magnitude(block, s, truncate=TRUNCATE)
+            elif k == "dog":
+                out[c] = smooth - ndi.gaussian_filter(block, DOG_RATIO * s, truncate=TRUNCATE)
+            elif k == "hessian":
+                h = hessian_matrix(block, sigma=s, order="rc", use_gaussian_derivatives=True)
+                out[c:c + 3] = hessian_matrix_eigvals(h)
+            elif k == "structure":
+                st = structure_tensor(ndi.gaussian_filter(block, s, truncate=TRUNCATE), sigma=2.0 * s, order="rc")
+                out[c:c + 3] = structure_tensor_eigenvalues(st)
+            c += _PER_KIND[k]
+    return out
+
+
+def iter_blocks(shape, block: int, halo: int):
+    """Yield (inner slices, haloed slices, inner slices relative to the haloed block)."""
+    for z in range(0, shape[0], block):
+        for y in range(0, shape[1], block):
+            for x in range(0, shape[2], block):
+                starts = (z, y, x)
+                inner = tuple(slice(a, min(a + block, n)) for a, n in zip(starts, shape))
+                outer = tuple(slice(max(s.start - halo, 0), min(s.stop + halo, n)) for s, n in zip(inner, shape))
+                local = tuple(slice(i.start - o.start, i.stop - o.start) for i, o in zip(inner, outer))
+                yield inner, outer, local
+
+
+def _check(data: np.ndarray, config: FeatureConfig) -> np.ndarray:
+    data = np.asarray(data)
+    if data.ndim != 3:
+        raise SegmentationError(f"features need a 3-D volume (z, y, x); got shape {data.shape}")
+    if min(data.shape) < 3:
+        raise SegmentationError(f"volume of shape {data.shape} is smaller than the filter support")
+    if data.dtype.kind == "f" and not np.all(np.isfinite(data)):
+        raise SegmentationError("volume contains NaN or inf; fill or mask them before computing features")
+    return data
+
+
+def feature_blocks(data: np.ndarray, config: FeatureConfig = FeatureConfig(), block: int = 64):
+    """Features block by block: yields ``(inner_slices, features[F, bz, by, bx])``.
+
+    The volume is padded by reflection at its border (scipy's default), exactly as whole-volume
+    filtering would do, so results do not depend on the block size.
+    """
+    data = _check(data, config)
+    halo = config.halo
+    for inner, outer, local in iter_blocks(data.shape, int(block), halo):
+        # reflect-pad blocks at the volume border so that they see what whole-volume filtering sees
+        pad = [(halo - (i.start - o.start), halo - (o.stop - i.stop)) for i, o in zip(inner, outer)]
+        piece = np.pad(np.asarray(data[outer], dtype=np.float32), pad, mode="symmetric")
+        local = tuple(slice(halo, halo + (i.stop - i.start)) for i in inner)
+        yield inner, _features_of(piece, config)[(slice(None),) + local]
+
+
+def compute_features(data: np.ndarray, config: FeatureConfig = FeatureConfig(), block: int = 64) -> np.ndarray:
+    """All features of a volume, shape (F, z, y, x), float32 (for small volumes and training)."""
+    data = _check(data, config)
+    out = np.empty((config.n_features,) + data.shape, dtype=np.float32)
+    for inner, feats in feature_blocks(data, config, block):
+        out[(slice(None),) + inner] = feats
+    return out
