@@ -2,7 +2,7 @@
 
 Per scale sigma (in voxels): Gaussian smoothing, Laplacian of Gaussian, Gaussian gradient
 magnitude, difference of Gaussians (sigma vs 1.6 sigma), the three Hessian eigenvalues and the
-three structure-tensor eigenvalues (inner scale sigma, outer scale 2 sigma), all float32.
+three structure-tensor eigenvalues (inner and outer scale sigma), all float32.
 Features are computed blockwise with a halo wide enough for the largest filter, so a large volume
 never needs all its features in memory at once, and blockwise results equal whole-volume results.
 """
@@ -24,7 +24,7 @@ _PER_KIND = {"gaussian": 1, "log": 1, "gradient": 1, "dog": 1, "hessian": 3, "st
 #: Ratio of the two scales of a difference of Gaussians.
 DOG_RATIO = 1.6
 #: Filters are truncated at this many sigmas (scipy's default).
-TRUNCATE = 4.0
+TRUNCATE = 3.0
 
 
 @dataclass(frozen=True)
@@ -71,7 +71,7 @@ class FeatureConfig:
         """Voxels of context a block needs on each side for exact results."""
         widest = max(self.scales) * (DOG_RATIO if "dog" in self.kinds else 1.0)
         if "structure" in self.kinds:
-            widest = max(widest, max(self.scales) * (1 + 2.0))  # inner + outer smoothing
+            widest = max(widest, 2.0 * max(self.scales))  # inner + outer smoothing
         return int(math.ceil(TRUNCATE * widest)) + 2
 
     def to_dict(self) -> dict:
@@ -96,7 +96,7 @@ def _features_of(block: np.ndarray, config: FeatureConfig) -> np.ndarray:
                 h = hessian_matrix(block, sigma=s, order="rc", use_gaussian_derivatives=True)
                 out[c:c + 3] = hessian_matrix_eigvals(h)
             elif k == "structure":
-                st = structure_tensor(ndi.gaussian_filter(block, s, truncate=TRUNCATE), sigma=2.0 * s, order="rc")
+                st = structure_tensor(ndi.gaussian_filter(block, s, truncate=TRUNCATE), sigma=s, order="rc")
                 out[c:c + 3] = structure_tensor_eigenvalues(st)
             c += _PER_KIND[k]
     return out
@@ -125,7 +125,7 @@ def _check(data: np.ndarray, config: FeatureConfig) -> np.ndarray:
     return data
 
 
-def feature_blocks(data: np.ndarray, config: FeatureConfig = FeatureConfig(), block: int = 64):
+def feature_blocks(data: np.ndarray, config: FeatureConfig = FeatureConfig(), block: int = 128):
     """Features block by block: yields ``(inner_slices, features[F, bz, by, bx])``.
 
     The volume is padded by reflection at its border (scipy's default), exactly as whole-volume
@@ -141,7 +141,7 @@ def feature_blocks(data: np.ndarray, config: FeatureConfig = FeatureConfig(), bl
         yield inner, _features_of(piece, config)[(slice(None),) + local]
 
 
-def compute_features(data: np.ndarray, config: FeatureConfig = FeatureConfig(), block: int = 64) -> np.ndarray:
+def compute_features(data: np.ndarray, config: FeatureConfig = FeatureConfig(), block: int = 128) -> np.ndarray:
     """All features of a volume, shape (F, z, y, x), float32 (for small volumes and training)."""
     data = _check(data, config)
     out = np.empty((config.n_features,) + data.shape, dtype=np.float32)

@@ -8,10 +8,12 @@ is the vectorised kernel behind :meth:`lsdem.LevelSet.evaluate`.
 Outside the grid box the value is ``sqrt(phi_c**2 + d**2)``, with ``p_c`` the nearest point of
 the box, ``phi_c = phi(p_c)`` and ``d = |p - p_c|``. Because the body lies inside the box and
 ``p_c`` is the projection of ``p`` onto a convex set, the true distance from ``p`` to the body is at
-least this value: outside the grid phi is a proven lower bound of the distance, so a rejection
-test "phi > r" remains a proof and a contact is never missed for lack of grid. The gradient
-returned there is the exact gradient of that expression (unit length where ``phi_c`` varies
-slowly, always pointing away from the box).
+least ``sqrt(D_c**2 + d**2)`` with ``D_c`` the true distance at ``p_c``: outside the grid phi is a
+lower bound of the distance up to the interpolation error of ``phi_c`` on the box face (below
+0.03 h for the default padding of 3 nodes, and vanishing relative to ``d`` far away), so a
+rejection test "phi > r + margin" remains a proof and a contact is never missed for lack of grid.
+The gradient returned there is the exact gradient of that expression (length at most 1, unit
+where ``phi_c`` varies slowly, always pointing away from the box).
 """
 
 from __future__ import annotations
@@ -25,9 +27,11 @@ import numpy as np
 @nb.njit(cache=True, nogil=True)
 def _inside(phi, off, nx, ny, nz, u, v, w):
     """Trilinear value and index-space gradient at grid coordinates (u, v, w) within the box."""
-    i = min(max(int(math.floor(u)), 0), nx - 2)
-    j = min(max(int(math.floor(v)), 0), ny - 2)
-    k = min(max(int(math.floor(w)), 0), nz - 2)
+    # u, v, w >= 0 here, so truncation is the floor, and 1.5x cheaper than math.floor; the clamps
+    # keep the cell index in the grid whatever the input (a NaN position included)
+    i = min(max(int(u), 0), nx - 2)
+    j = min(max(int(v), 0), ny - 2)
+    k = min(max(int(w), 0), nz - 2)
     tx = u - i
     ty = v - j
     tz = w - k

@@ -48,7 +48,8 @@ class LevelSet:
     Notes
     -----
     Instances are immutable: the arrays are stored read-only. Outside the grid box,
-    :meth:`evaluate` returns a proven lower bound of the distance (see :mod:`lsdem._trilinear`).
+    :meth:`evaluate` returns a lower bound of the distance, up to the interpolation error on the
+    grid faces (see :mod:`lsdem._trilinear`).
     """
 
     phi: np.ndarray
@@ -127,10 +128,31 @@ class LevelSet:
                                              self.spacing, pts, parallel=parallel)
         return (phi[0], grad[0]) if single else (phi, grad)
 
-    def to_mesh(self, level: float = 0.0) -> trimesh.Trimesh:
-        """Marching-cubes surface of ``phi = level``, outward-oriented, in the grid's frame."""
-        verts, faces, _, _ = marching_cubes(np.array(self.phi), level=level, spacing=(self.spacing,) * 3,
-                                            allow_degenerate=False)
+    def to_mesh(self, level: float = 0.0, oversample: int = 1) -> trimesh.Trimesh:
+        """Marching-cubes surface of ``phi = level``, outward-oriented, in the grid's frame.
+
+        Parameters
+        ----------
+        level : float
+            Iso-value (length units).
+        oversample : int
+            1 meshes the grid itself: fast, but the facets are chords inside a convex surface, so
+            the mesh holds about 0.6 % x (10 h / R)^2 less volume than a sphere of radius R. ``k > 1``
+            meshes a cubic B-spline interpolation of the grid at spacing ``h / k``: the vertices
+            then lie on the smooth surface through the grid values and the volume error drops by
+            about ``k**2`` (for export and display).
+        """
+        phi, step = np.array(self.phi, dtype=np.float64), self.spacing
+        oversample = int(oversample)
+        if oversample < 1:
+            raise ShapeError(f"oversample must be a positive integer; got {oversample}")
+        if oversample > 1:
+            fine = [np.arange((n - 1) * oversample + 1) / oversample for n in phi.shape]
+            coords = np.stack(np.meshgrid(*fine, indexing="ij"), axis=0)
+            coefficients = ndi.spline_filter(phi, order=3, mode="nearest")
+            phi = ndi.map_coordinates(coefficients, coords, order=3, mode="nearest", prefilter=False)
+            step = self.spacing / oversample
+        verts, faces, _, _ = marching_cubes(phi, level=level, spacing=(step,) * 3, allow_degenerate=False)
         mesh = trimesh.Trimesh(verts + self.origin, faces, process=True)
         if mesh.volume < 0:
             mesh.invert()
@@ -289,7 +311,10 @@ class LevelSet:
         -----
         The mask is smoothed, its 0.5 iso-surface is extracted by marching cubes with the true
         (possibly anisotropic) voxel size, and the grid holds the exact distance to it. A plain
-        distance transform of a binary mask is off by about 0.4 voxel; this is well under 0.15.
+        distance transform of a binary mask is off by about half a voxel (RMS within 2 voxels of
+        the surface). Measured on spheres and ellipsoids 10-24 voxels across: 0.05-0.06 voxel RMS
+        from partial-volume masks (0.1 with z voxels 1.5 times longer), 0.1-0.15 voxel from
+        binary masks (0.22 with the longer z voxels).
         """
         mask = np.asarray(mask_zyx)
         if mask.ndim != 3:

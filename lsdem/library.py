@@ -85,7 +85,13 @@ class ParticleLibrary:
 
     def subset(self, indices) -> "ParticleLibrary":
         """A library of the shapes at ``indices`` (ints or a boolean mask), in that order."""
-        idx = np.arange(len(self.shapes))[np.asarray(indices)]
+        selection = np.asarray(indices)
+        if selection.size == 0:  # an empty list is float to numpy, not an index
+            raise ShapeError("subset selects no shape")
+        try:
+            idx = np.arange(len(self.shapes))[selection]
+        except IndexError as exc:
+            raise ShapeError(f"subset of a library of {len(self.shapes)} shapes: {exc}") from exc
         if idx.size == 0:
             raise ShapeError("subset selects no shape")
         provenance = dict(self.provenance)

@@ -3,22 +3,22 @@
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import h5py
 import numpy as np
 
 from . import __version__
-from .errors import LibraryFormatError
+from ._atomic import atomic_path
+from .errors import LibraryFormatError, LsdemError
 from .levelset import LevelSet
 from .pose import Pose
 
 FORMAT_NAME = "lsdem.particle_library"
 SCHEMA_VERSION = 1
 
-#: Migrations from older schema versions: version -> function(h5py.File) -> dict of arrays.
+#: Readers of older schema versions: version -> function(h5py.File) -> dict of arrays with the
+#: keys that :func:`_read_v1` returns (what the current schema holds).
 MIGRATIONS: dict = {}
 
 
@@ -28,37 +28,29 @@ def save_library(library, path) -> Path:
     path = Path(path)
     if path.suffix.lower() not in (".h5", ".hdf5"):
         raise LibraryFormatError(f"{path}: a library file must end in .h5 or .hdf5")
-    path.parent.mkdir(parents=True, exist_ok=True)
     packed = library.packed
     shapes = library.shapes
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
-        with h5py.File(tmp, "w") as f:
-            f.attrs["format"] = FORMAT_NAME
-            f.attrs["schema_version"] = SCHEMA_VERSION
-            f.attrs["lsdem_version"] = __version__
-            f.attrs["n_shapes"] = len(shapes)
-            f.attrs["provenance"] = json.dumps(library.provenance, default=str)
-            g = f.create_group("grids")
-            g.create_dataset("phi", data=packed.phi, compression="gzip", shuffle=True)
-            g["offset"], g["dims"], g["origin"], g["spacing"] = (
-                packed.grid_offset, packed.grid_dims, packed.grid_origin, packed.grid_spacing)
-            n = f.create_group("nodes")
-            n["start"], n["points"], n["areas"] = packed.node_start, packed.nodes, packed.node_areas
-            n["normals"] = np.concatenate([s.node_normals for s in shapes])
-            s = f.create_group("shapes")
-            s["volume"], s["inertia"], s["bounding_radius"] = packed.volume, packed.inertia, packed.bounding_radius
-            s["pose_rotation"] = np.array([sh.pose.rotation for sh in shapes])
-            s["pose_translation"] = np.array([sh.pose.translation for sh in shapes])
-            s.create_dataset("name", data=[sh.name for sh in shapes], dtype=h5py.string_dtype())
-            _write_table(f.create_group("descriptors"), {k: [sh.descriptors[k] for sh in shapes]
-                                                         for k in shapes[0].descriptors})
-            _write_table(f.create_group("columns"), library.columns)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
+        f.attrs["format"] = FORMAT_NAME
+        f.attrs["schema_version"] = SCHEMA_VERSION
+        f.attrs["lsdem_version"] = __version__
+        f.attrs["n_shapes"] = len(shapes)
+        f.attrs["provenance"] = json.dumps(library.provenance, default=str)
+        g = f.create_group("grids")
+        g.create_dataset("phi", data=packed.phi, compression="gzip", shuffle=True)
+        g["offset"], g["dims"], g["origin"], g["spacing"] = (
+            packed.grid_offset, packed.grid_dims, packed.grid_origin, packed.grid_spacing)
+        n = f.create_group("nodes")
+        n["start"], n["points"], n["areas"] = packed.node_start, packed.nodes, packed.node_areas
+        n["normals"] = np.concatenate([s.node_normals for s in shapes])
+        s = f.create_group("shapes")
+        s["volume"], s["inertia"], s["bounding_radius"] = packed.volume, packed.inertia, packed.bounding_radius
+        s["pose_rotation"] = np.array([sh.pose.rotation for sh in shapes])
+        s["pose_translation"] = np.array([sh.pose.translation for sh in shapes])
+        s.create_dataset("name", data=[sh.name for sh in shapes], dtype=h5py.string_dtype())
+        _write_table(f.create_group("descriptors"), {k: [sh.descriptors[k] for sh in shapes]
+                                                     for k in shapes[0].descriptors})
+        _write_table(f.create_group("columns"), library.columns)
     return path
 
 
@@ -81,8 +73,29 @@ def _read_table(group) -> dict:
     return out
 
 
+def _read_v1(f) -> dict:
+    """Every array of a schema-v1 file, by name (the form every migration also returns)."""
+    g, n, s = f["grids"], f["nodes"], f["shapes"]
+    return {
+        "phi": g["phi"][()], "offset": g["offset"][()], "dims": g["dims"][()],
+        "origin": g["origin"][()], "spacing": g["spacing"][()],
+        "start": n["start"][()], "points": n["points"][()], "areas": n["areas"][()],
+        "normals": n["normals"][()],
+        "volume": s["volume"][()], "inertia": s["inertia"][()], "radius": s["bounding_radius"][()],
+        "rotation": s["pose_rotation"][()], "translation": s["pose_translation"][()],
+        "names": [v.decode() if isinstance(v, bytes) else str(v) for v in s["name"][()]],
+        "descriptors": _read_table(f["descriptors"]),
+        "columns": _read_table(f["columns"]),
+        "provenance": json.loads(f.attrs["provenance"]),
+    }
+
+
 def load_library(path):
-    """Read a library file; raise LibraryFormatError naming the file and what is wrong."""
+    """Read a library file; raise LibraryFormatError naming the file and what is wrong.
+
+    Files of the current schema are read directly; files of an older schema version ``v`` are
+    read by ``MIGRATIONS[v]``, which returns the same arrays as the current reader.
+    """
     from .library import ParticleLibrary
     from .shape import Shape
 
@@ -97,30 +110,28 @@ def load_library(path):
         fmt = f.attrs.get("format")
         if fmt != FORMAT_NAME:
             raise LibraryFormatError(f"{path}: not a particle library (format attribute {fmt!r})")
-        version = int(f.attrs.get("schema_version", -1))
+        try:
+            version = int(f.attrs.get("schema_version", -1))
+        except (TypeError, ValueError) as exc:
+            raise LibraryFormatError(
+                f"{path}: schema_version attribute {f.attrs.get('schema_version')!r} is not an integer") from exc
         if version > SCHEMA_VERSION:
             raise LibraryFormatError(
                 f"{path}: written with library schema v{version} by lsdem {f.attrs.get('lsdem_version')}; "
                 f"this lsdem {__version__} reads up to v{SCHEMA_VERSION}: upgrade lsdem")
         if version != SCHEMA_VERSION and version not in MIGRATIONS:
             raise LibraryFormatError(f"{path}: library schema v{version} is not supported")
+        reader = _read_v1 if version == SCHEMA_VERSION else MIGRATIONS[version]
         try:
-            g, n, s = f["grids"], f["nodes"], f["shapes"]
-            phi, offset, dims = g["phi"][()], g["offset"][()], g["dims"][()]
-            origin, spacing = g["origin"][()], g["spacing"][()]
-            start, points, areas, normals = n["start"][()], n["points"][()], n["areas"][()], n["normals"][()]
-            volume, inertia, radius = s["volume"][()], s["inertia"][()], s["bounding_radius"][()]
-            rotation, translation = s["pose_rotation"][()], s["pose_translation"][()]
-            names = [v.decode() if isinstance(v, bytes) else str(v) for v in s["name"][()]]
-            descriptors = _read_table(f["descriptors"])
-            columns = _read_table(f["columns"])
-            provenance = json.loads(f.attrs["provenance"])
+            data = reader(f)
         except KeyError as exc:
             raise LibraryFormatError(f"{path}: missing dataset or attribute ({exc.args[0]})") from exc
         except OSError as exc:
             raise LibraryFormatError(f"{path}: data cannot be read (truncated file?): {exc}") from exc
+    phi, offset, dims, start = data["phi"], data["offset"], data["dims"], data["start"]
     count = int(len(offset))
-    for name, arr in (("grids/dims", dims), ("nodes/start", start[:-1]), ("shapes/volume", volume)):
+    for name, arr in (("grids/dims", dims), ("nodes/start", start[:-1]), ("shapes/volume", data["volume"]),
+                      ("shapes/name", data["names"])):
         if len(arr) != count:
             raise LibraryFormatError(f"{path}: {name} has {len(arr)} rows for {count} shapes")
     shapes = []
@@ -128,13 +139,18 @@ def load_library(path):
         size = int(np.prod(dims[i]))
         if offset[i] + size > len(phi):
             raise LibraryFormatError(f"{path}: grid of shape {i} runs past the end of grids/phi")
-        ls = LevelSet(phi[offset[i]:offset[i] + size].reshape(dims[i]), origin[i], spacing[i])
         sl = slice(start[i], start[i + 1])
-        shapes.append(Shape(level_set=ls, nodes=points[sl], node_areas=areas[sl], node_normals=normals[sl],
-                            volume=float(volume[i]), inertia=inertia[i], bounding_radius=float(radius[i]),
-                            descriptors={k: _scalar(v[i]) for k, v in descriptors.items()},
-                            pose=Pose(rotation[i], translation[i]), name=names[i]))
-    return ParticleLibrary(tuple(shapes), provenance, columns)
+        try:
+            ls = LevelSet(phi[offset[i]:offset[i] + size].reshape(dims[i]), data["origin"][i], data["spacing"][i])
+            pose = Pose(data["rotation"][i], data["translation"][i])
+        except LsdemError as exc:
+            raise LibraryFormatError(f"{path}: shape {i} is invalid: {exc}") from exc
+        shapes.append(Shape(level_set=ls, nodes=data["points"][sl], node_areas=data["areas"][sl],
+                            node_normals=data["normals"][sl], volume=float(data["volume"][i]),
+                            inertia=data["inertia"][i], bounding_radius=float(data["radius"][i]),
+                            descriptors={k: _scalar(v[i]) for k, v in data["descriptors"].items()},
+                            pose=pose, name=data["names"][i]))
+    return ParticleLibrary(tuple(shapes), data["provenance"], data["columns"])
 
 
 def _scalar(value):

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import open3d as o3d
+import scipy.ndimage as ndi
 import trimesh
 from scipy.spatial import cKDTree
 
@@ -34,7 +35,7 @@ class SurfaceNodes:
     areas : ndarray, shape (n,)
         Area weights (length^2); they sum to the surface area.
     normals : ndarray, shape (n, 3)
-        Unit outward normals (normalised grad phi).
+        Unit outward normals (:func:`surface_normals`).
     """
 
     points: np.ndarray
@@ -76,30 +77,59 @@ def surface_nodes(level_set, mesh: trimesh.Trimesh, n_nodes: int, area: float, s
     # Voronoi areas on a surface subdivided well below the node spacing
     spacing = np.sqrt(area / (HEX_AREA * n_nodes))
     fine = mesh
-    while fine.edges_unique_length.max() > spacing / 3 and len(fine.faces) < 400_000:
+    while _longest_edge(fine) > spacing / 3 and len(fine.faces) < 400_000:
         fine = fine.subdivide()
-    centres = fine.triangles_center
-    tri_normals = fine.face_normals
-    k = min(8, n_nodes)
-    _, idx = cKDTree(points).query(centres, k=k)
-    facing = np.einsum("tkd,td->tk", normals[idx], tri_normals) > 0.0
-    first = np.where(facing.any(axis=1), facing.argmax(axis=1), 0)
-    owner = idx[np.arange(len(idx)), first]
-    areas = np.bincount(owner, weights=fine.area_faces, minlength=n_nodes)
+    triangles = fine.vertices[fine.faces]
+    centres = triangles.mean(axis=1)
+    cross = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+    double_area = np.linalg.norm(cross, axis=1)
+    tri_normals = cross / np.maximum(double_area, 1e-300)[:, None]
+    # each triangle belongs to its nearest node facing the same way; the nearest node almost
+    # always does, so the 8 nearest are searched only for the few triangles where it does not
+    tree = cKDTree(points)
+    _, owner = tree.query(centres)
+    away = np.flatnonzero(np.einsum("td,td->t", normals[owner], tri_normals) <= 0.0)
+    if away.size:
+        _, idx = tree.query(centres[away], k=min(8, n_nodes))
+        facing = np.einsum("tkd,td->tk", normals[idx], tri_normals[away]) > 0.0
+        first = np.where(facing.any(axis=1), facing.argmax(axis=1), 0)
+        owner[away] = idx[np.arange(len(away)), first]
+    areas = np.bincount(owner, weights=0.5 * double_area, minlength=n_nodes)
     areas *= area / areas.sum()
     return SurfaceNodes(points, areas, normals)
 
 
+def _longest_edge(mesh: trimesh.Trimesh) -> float:
+    """Length of the longest edge (over the triangles' edges: cheaper than unique edges)."""
+    t = mesh.vertices[mesh.faces]
+    edges = np.concatenate([t[:, 1] - t[:, 0], t[:, 2] - t[:, 1], t[:, 0] - t[:, 2]])
+    return float(np.sqrt(np.einsum("ij,ij->i", edges, edges).max()))
+
+
 def project_to_surface(level_set, points: np.ndarray, iterations: int = 4):
-    """Move points onto phi = 0 by Newton steps along the gradient; return points and normals."""
+    """Move points onto phi = 0 by Newton steps along the gradient; return points and normals
+    (see :func:`surface_normals`)."""
     p = np.array(points, dtype=np.float64)
     for _ in range(iterations):
         phi, grad = level_set.evaluate(p)
         g2 = np.maximum(np.einsum("ij,ij->i", grad, grad), 1e-12)
         p -= (phi / g2)[:, None] * grad
-    _, grad = level_set.evaluate(p)
-    normals = grad / np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-12)
-    return p, normals
+    return p, surface_normals(level_set, p)
+
+
+def surface_normals(level_set, points: np.ndarray) -> np.ndarray:
+    """Unit normals at ``points`` (n, 3): the central-difference gradient of the grid, interpolated
+    trilinearly.
+
+    The gradient of the trilinear interpolant itself is discontinuous across cells, and its
+    direction is off by up to about ``h * kappa / 2`` rad (3 degrees on a sphere of radius 10 h);
+    the interpolated central differences are continuous and second-order accurate (0.1 degree).
+    """
+    h = level_set.spacing
+    coords = ((np.asarray(points, dtype=np.float64) - level_set.origin) / h).T
+    grad = np.stack([ndi.map_coordinates(g, coords, order=1, mode="nearest")
+                     for g in np.gradient(level_set.phi.astype(np.float64), h)], axis=1)
+    return grad / np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-12)
 
 
 def nearest_neighbour_spread(points: np.ndarray) -> tuple[float, float]:

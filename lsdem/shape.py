@@ -6,10 +6,11 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.ndimage as ndi
 
 from .descriptors import compute_descriptors
 from .errors import ShapeError
-from .levelset import DEFAULT_PADDING, LevelSet
+from .levelset import DEFAULT_PADDING, LevelSet, _centred_grid, _points
 from .mass import level_set_mass_properties, level_set_surface_area, mesh_mass_properties
 from .nodes import node_count_for_spacing, surface_nodes
 from .pose import Pose
@@ -113,8 +114,8 @@ class Shape:
         -----
         The principal frame comes from the level set's mass properties. When it differs from the
         input frame by a permutation and sign flip of axes (as for the analytic constructors), the
-        grid is re-indexed exactly; otherwise the zero level set is meshed, moved into the body
-        frame, and the distance to it is evaluated on a new grid of the same spacing.
+        grid is re-indexed exactly; otherwise the field is resampled on a new body-aligned grid of
+        the same spacing by cubic B-spline interpolation of the source grid.
         """
         h = level_set.spacing
         source = level_set_mass_properties(level_set)
@@ -147,13 +148,18 @@ class Shape:
                    bounding_radius=descriptors["bounding_radius"], descriptors=descriptors,
                    pose=pose, name=name)
 
-    def surface_mesh(self, frame: str = "body"):
-        """Marching-cubes surface (trimesh) in the ``"body"`` frame or the ``"source"`` frame."""
-        mesh = self.level_set.to_mesh()
+    def surface_mesh(self, frame: str = "body", oversample: int = 2):
+        """Surface (trimesh) in the ``"body"`` frame or the ``"source"`` frame.
+
+        Marching cubes of the level set refined ``oversample`` times by cubic interpolation (see
+        :meth:`LevelSet.to_mesh`): with the default 2, the mesh volume is within about 0.6 % of
+        :attr:`volume` for a grain 10 h across and 0.15 % for one 20 h across.
+        """
+        if frame not in ("body", "source"):
+            raise ShapeError(f"frame must be 'body' or 'source'; got {frame!r}")
+        mesh = self.level_set.to_mesh(oversample=oversample)
         if frame == "source":
             mesh.apply_transform(_homogeneous(self.pose))
-        elif frame != "body":
-            raise ShapeError(f"frame must be 'body' or 'source'; got {frame!r}")
         return mesh
 
 
@@ -178,6 +184,19 @@ def _to_body_frame(level_set: LevelSet, axes: np.ndarray, centroid: np.ndarray, 
             else:
                 origin[b] = level_set.origin[a] - centroid[a]
         return LevelSet(np.ascontiguousarray(phi), origin, level_set.spacing)
-    mesh = level_set.to_mesh()
-    verts = (mesh.vertices - centroid) @ axes
-    return LevelSet.from_surface(verts, mesh.faces, level_set.spacing, padding)
+    # General rotation: resample the field on a body-aligned grid. Cubic B-spline interpolation
+    # of the distance samples keeps the surface within about 0.005 h of the source; re-meshing
+    # (marching-cubes chords lie inside a convex surface) or trilinear resampling would shrink
+    # the body by about 0.03 h each time (1 % of the volume of a grain 20 h across).
+    h = level_set.spacing
+    verts = (level_set.to_mesh().vertices - centroid) @ axes
+    lower, upper = verts.min(axis=0), verts.max(axis=0)
+    origin, dims, _ = _centred_grid(0.5 * (upper - lower), h, padding, 0.5 * (lower + upper))
+    source_points = _points(origin, dims, h).reshape(-1, 3) @ axes.T + centroid
+    # outside the source grid (only padding corners of the new grid): the lower bound of evaluate()
+    phi, _ = level_set.evaluate(source_points)
+    index = (source_points - level_set.origin) / h
+    inside = np.all((index >= 0) & (index <= np.array(level_set.dims) - 1), axis=1)
+    coefficients = ndi.spline_filter(level_set.phi.astype(np.float64), order=3, mode="nearest")
+    phi[inside] = ndi.map_coordinates(coefficients, index[inside].T, order=3, mode="nearest", prefilter=False)
+    return LevelSet(phi.reshape(dims), origin, h)

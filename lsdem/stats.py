@@ -55,7 +55,8 @@ def size_distribution(sizes: np.ndarray, masses: np.ndarray) -> dict:
 def describe(values: np.ndarray) -> dict:
     """Mean, std, coefficient of variation and quantiles of one descriptor."""
     v = np.asarray(values, dtype=np.float64)
-    mean, std = float(v.mean()), float(v.std())
+    # the spread of v - v[0] is the same, but exactly 0 for equal values and less cancellation
+    mean, std = float(v.mean()), float((v - v[0]).std())
     out = {"mean": mean, "std": std, "cv": std / abs(mean) if mean != 0 else float("nan")}
     out.update({f"q{int(100 * q):02d}": float(q_) for q, q_ in zip(QUANTILES, np.quantile(v, QUANTILES))})
     return out

@@ -19,9 +19,9 @@ def test_blockwise_features_equal_whole_volume_scipy_filters(noise):
     assert feats.shape == (cfg.n_features,) + noise.shape
     c = 0
     for s in cfg.scales:
-        refs = [ndi.gaussian_filter(noise, s), ndi.gaussian_laplace(noise, s),
-                ndi.gaussian_gradient_magnitude(noise, s),
-                ndi.gaussian_filter(noise, s) - ndi.gaussian_filter(noise, 1.6 * s)]
+        refs = [ndi.gaussian_filter(noise, s, truncate=3.0), ndi.gaussian_laplace(noise, s, truncate=3.0),
+                ndi.gaussian_gradient_magnitude(noise, s, truncate=3.0),
+                ndi.gaussian_filter(noise, s, truncate=3.0) - ndi.gaussian_filter(noise, 1.6 * s, truncate=3.0)]
         for ref in refs:
             np.testing.assert_allclose(feats[c], ref, atol=2e-5)
             c += 1
@@ -48,7 +48,7 @@ def test_hessian_eigenvalues_of_a_quadratic():
 def test_feature_names_count_and_halo():
     cfg = FeatureConfig(scales=(0.7, 5.0))
     assert cfg.n_features == 2 * (4 + 3 + 3) == len(set(cfg.names))
-    assert cfg.halo >= 4 * 5.0 * 3  # structure tensor: inner + outer smoothing
+    assert cfg.halo >= 3 * 5.0 * 2  # structure tensor: inner + outer smoothing, truncated at 3 sigma
 
 
 def test_blocks_cover_every_voxel_once(noise):
