@@ -1,0 +1,96 @@
+"""Plain-numpy reference implementations used as oracles for the engine's kernels."""
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+
+def rotation(q):
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def naive_pairs(pos, radius, skin):
+    """All pairs (i < j) with bounding spheres closer than ``skin``, by brute force."""
+    n = len(pos)
+    out = []
+    for i in range(n):
+        for j in range(i + 1, n):
+            if np.linalg.norm(pos[i] - pos[j]) < radius[i] + radius[j] + skin:
+                out.append((i, j))
+    return out
+
+
+def _inside(packed, s_src, s_dst, R_src, x_src, R_dst, x_dst):
+    """World positions, depths, unit partner normals of the nodes of src inside dst (no culling)."""
+    p = packed.nodes_of(s_src) @ R_src.T + x_src
+    local = (p - x_dst) @ R_dst
+    phi, grad = packed.evaluate(s_dst, local)
+    sel = phi < 0
+    lo = packed.node_start[s_src]
+    g = grad[sel] @ R_dst.T
+    gn = np.linalg.norm(g, axis=1)
+    return p[sel], -phi[sel], g / gn[:, None], gn, packed.node_areas[lo:lo + len(phi)][sel]
+
+
+def _central(packed, s, R, x, point):
+    local = (point - x) @ R
+    e = 0.5 * packed.grid_spacing[s]
+    g = np.array([packed.evaluate(s, (local + e * d)[None])[0][0] - packed.evaluate(s, (local - e * d)[None])[0][0]
+                  for d in np.eye(3)])
+    return R @ (g / np.linalg.norm(g))
+
+
+def naive_forces(packed, pos, quat, shape_id, kn, law, link=2.5):
+    """Frictionless, undamped contact forces and torques (N, 3) of every particle pair."""
+    n = len(pos)
+    rot = [rotation(q) for q in quat]
+    force = np.zeros((n, 3))
+    torque = np.zeros((n, 3))
+    ell = [np.sqrt(packed.node_areas[packed.node_start[s]:packed.node_start[s + 1]].mean())
+           for s in range(packed.n_shapes)]
+    for i in range(n):
+        for j in range(i + 1, n):
+            si, sj = shape_id[i], shape_id[j]
+            a = _inside(packed, si, sj, rot[i], pos[i], rot[j], pos[j])
+            b = _inside(packed, sj, si, rot[j], pos[j], rot[i], pos[i])
+            x = np.concatenate([a[0], b[0]])
+            if not len(x):
+                continue
+            d = np.concatenate([a[1], b[1]])
+            nrm = np.concatenate([a[2], -b[2]])  # direction of the force on i
+            gn = np.concatenate([a[3], b[3]])
+            area = np.concatenate([a[4], b[4]])
+            side = np.r_[np.zeros(len(a[0])), np.ones(len(b[0]))]
+            dist = np.linalg.norm(x[:, None] - x[None], axis=-1)
+            adj = coo_matrix(dist < link * max(ell[si], ell[sj]))
+            _, label = connected_components(adj, directed=False)
+            for lab in np.unique(label):
+                m = label == lab
+                if law == "volumetric":
+                    f = (0.5 * kn * area[m] * d[m] * gn[m])[:, None] * nrm[m]
+                    force[i] += f.sum(0)
+                    force[j] -= f.sum(0)
+                    torque[i] += np.cross(x[m] - pos[i], f).sum(0)
+                    torque[j] -= np.cross(x[m] - pos[j], f).sum(0)
+                    continue
+                normal, point = np.zeros(3), []
+                for s in (0, 1):
+                    ms = m & (side == s)
+                    if not ms.any():
+                        continue
+                    k = np.flatnonzero(ms)[np.argmax(d[ms])]
+                    g = (_central(packed, sj, rot[j], pos[j], x[k]) if s == 0
+                         else -_central(packed, si, rot[i], pos[i], x[k]))
+                    normal += g
+                    point.append(x[k] + (0.5 if s == 0 else -0.5) * d[k] * g)
+                normal /= np.linalg.norm(normal)
+                p = np.mean(point, axis=0)
+                f = kn * d[m].max() * normal
+                force[i] += f
+                force[j] -= f
+                torque[i] += np.cross(p - pos[i], f)
+                torque[j] -= np.cross(p - pos[j], f)
+    return force, torque

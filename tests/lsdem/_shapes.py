@@ -1,0 +1,102 @@
+"""Test shapes with nodes placed for exact quadrature (the engine only needs the packed arrays).
+
+``ring_sphere`` puts one node at the south pole and rings of nodes in equal-area zones around
+it, so that a sphere pressed on a plane integrates the overlap exactly up to the zone crossing
+the contact edge; its level set is the exact sphere distance.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from lsdem import LevelSet, Shape, pack
+
+GOLDEN = np.pi * (3.0 - np.sqrt(5.0))
+
+
+@dataclass(frozen=True, eq=False)
+class TestShape:
+    level_set: LevelSet
+    nodes: np.ndarray
+    node_areas: np.ndarray
+    volume: float
+    inertia: np.ndarray
+    bounding_radius: float
+
+
+def ring_sphere(radius=0.01, spacing=None, du=2e-4, n_rings=100, per_ring=8, n_coarse=600):
+    """Sphere with a pole node at (0, 0, -R) and ``n_rings`` rings of width ``du`` in cos(theta)."""
+    R = float(radius)
+    h = R / 10 if spacing is None else spacing
+    ls = LevelSet.sphere(R, h)
+    pts, areas = [[0.0, 0.0, -R]], [2 * np.pi * R * R * du / 2]
+    for k in range(1, n_rings + 1):
+        u = -1.0 + k * du
+        s = np.sqrt(1 - u * u)
+        phi = 2 * np.pi * (np.arange(per_ring) + 0.5 * (k % 2)) / per_ring
+        pts += list(np.column_stack([R * s * np.cos(phi), R * s * np.sin(phi), np.full(per_ring, R * u)]))
+        areas += [2 * np.pi * R * R * du / per_ring] * per_ring
+    u0 = -1.0 + (n_rings + 0.5) * du
+    width = (1.0 - u0) / n_coarse
+    u = u0 + width * (np.arange(n_coarse) + 0.5)
+    s = np.sqrt(1 - u * u)
+    phi = GOLDEN * np.arange(n_coarse)
+    pts += list(np.column_stack([R * s * np.cos(phi), R * s * np.sin(phi), R * u]))
+    areas += [2 * np.pi * R * R * width] * n_coarse
+    return TestShape(ls, np.array(pts), np.array(areas), 4 / 3 * np.pi * R**3,
+                     np.full(3, 8 / 15 * np.pi * R**5), R * 1.0000001)
+
+
+def fibonacci_sphere(radius=0.01, n=1000, spacing=None):
+    """Sphere with ``n`` Fibonacci nodes of equal area (the first one at the south pole)."""
+    R = float(radius)
+    h = R / 10 if spacing is None else spacing
+    k = np.arange(n)
+    u = -1 + 2 * k / (n - 1)
+    s = np.sqrt(np.clip(1 - u * u, 0, None))
+    pts = np.column_stack([R * s * np.cos(GOLDEN * k), R * s * np.sin(GOLDEN * k), R * u])
+    return TestShape(LevelSet.sphere(R, h), pts, np.full(n, 4 * np.pi * R * R / n), 4 / 3 * np.pi * R**3,
+                     np.full(3, 8 / 15 * np.pi * R**5), R * 1.0000001)
+
+
+def box_shape(half=(0.01, 0.01, 0.004), spacing=0.001, nodes_per_face_side=12):
+    """Axis-aligned box with nodes on a regular grid on every face (exact face-area weights).
+
+    The level set is the exact box distance (inside: minus the distance to the nearest face).
+    """
+    a = np.asarray(half, dtype=float)
+    pad = 3
+    n = np.ceil(a / spacing).astype(int) + pad
+    axes = [spacing * np.arange(-n[i], n[i] + 1) for i in range(3)]
+    P = np.stack(np.meshgrid(*axes, indexing="ij"), -1)
+    q = np.abs(P) - a
+    outside = np.linalg.norm(np.maximum(q, 0), axis=-1)
+    inside = np.minimum(q.max(axis=-1), 0)
+    ls = LevelSet(outside + inside, -n * spacing, spacing)
+    pts, areas = [], []
+    m = nodes_per_face_side
+    for ax in range(3):
+        b, c = [i for i in range(3) if i != ax]
+        gb = (np.arange(m) + 0.5) / m * 2 * a[b] - a[b]
+        gc = (np.arange(m) + 0.5) / m * 2 * a[c] - a[c]
+        B, Cc = np.meshgrid(gb, gc, indexing="ij")
+        for sgn in (-1, 1):
+            p = np.zeros((m * m, 3))
+            p[:, ax] = sgn * a[ax]
+            p[:, b] = B.ravel()
+            p[:, c] = Cc.ravel()
+            pts.append(p)
+            areas.append(np.full(m * m, 4 * a[b] * a[c] / (m * m)))
+    V = 8 * a.prod()
+    inertia = V / 3 * np.array([a[1] ** 2 + a[2] ** 2, a[0] ** 2 + a[2] ** 2, a[0] ** 2 + a[1] ** 2])
+    return TestShape(ls, np.concatenate(pts), np.concatenate(areas), V, inertia, float(np.linalg.norm(a)) * 1.0000001)
+
+
+def ellipsoid_shape(semi=(0.02, 0.012, 0.008), spacing=None, n_nodes=400, seed=0):
+    """Ellipsoid built by the library's own Shape (principal frame)."""
+    h = min(semi) / 8 if spacing is None else spacing
+    return Shape.from_level_set(LevelSet.ellipsoid(semi, h), n_nodes, seed=seed)
+
+
+def packed_of(*shapes):
+    return pack(shapes)
