@@ -1,0 +1,635 @@
+"""Segmentation of a grey-value scan into individual grains.
+
+Two paths, one result type (:class:`Segmentation`):
+
+*Classical* (no classifier): binarise (ISO-50 between the pore and grain grey-value peaks, Otsu,
+three-phase multi-Otsu or a given threshold), remove specks and fill small holes, Euclidean
+distance transform, markers at the h-maxima of the distance transform, marker-controlled
+watershed of the inverted distance, then two repairs on the region adjacency graph:
+
+- *merge* fragments of one grain: two neighbours whose shared interface is large compared with
+  the smaller one's size and whose junction has no groove (their joint convex hull is no larger
+  than their two hulls) are one grain split by spurious markers (elongated and flat grains
+  have ridges of near-equal distance);
+- *split* under-segmented grains: a region much less convex (voxel count over convex hull
+  volume) than a grain is re-flooded from finer markers, and the split kept when the pieces
+  meet in a groove.
+
+*Classifier*: an object with ``predict_proba(volume) -> (3, z, y, x)`` probabilities of
+background, grain interior and grain boundary. Markers are the connected components of
+confident interior, the grain mask is where background is not the most likely class, and the
+watershed floods the boundary probability.
+
+Grains cut by the volume border are flagged (and removed on request).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import ConvexHull, QhullError
+from skimage.filters import threshold_multiotsu, threshold_otsu
+from skimage.morphology import h_maxima
+from skimage.segmentation import relabel_sequential, watershed
+
+from .errors import SegmentationError
+from .volume import Volume
+
+__all__ = ["Segmentation", "segment", "binarize", "solidity", "groove", "merge_fragments", "split_nonconvex"]
+
+
+@dataclass(frozen=True, eq=False)
+class Segmentation:
+    """Result of :func:`segment`.
+
+    Attributes
+    ----------
+    labels : ndarray of uint32, shape (nz, ny, nx)
+        0 = pore / background, 1..n = grains (consecutive ids).
+    path_used : str
+        ``"classical"`` or ``"classifier"``.
+    reason : str
+        Why that path was taken.
+    border_flags : ndarray of bool, shape (n + 1,)
+        ``border_flags[i]`` is True when grain i touches a face of the volume (cut by the field
+        of view); index 0 (background) is False.
+    info : dict
+        What was done: threshold, number of markers, merges, splits, removed grains, options.
+    """
+
+    labels: np.ndarray
+    path_used: str
+    reason: str
+    border_flags: np.ndarray
+    info: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_grains(self) -> int:
+        """Number of grains (highest label)."""
+        return int(self.border_flags.size - 1)
+
+    @property
+    def cut_ids(self) -> np.ndarray:
+        """Ids (uint32) of the grains cut by the volume border."""
+        return np.flatnonzero(self.border_flags).astype(np.uint32)
+
+
+# ---------------------------------------------------------------------------------------------
+# Input checks
+
+
+def _grey(volume) -> tuple[np.ndarray, np.ndarray]:
+    """Grey values as float32 and the voxel spacing relative to its smallest entry."""
+    if isinstance(volume, Volume):
+        data, spacing = volume.data, np.asarray(volume.spacing)
+        source = volume.meta.get("source")
+    else:
+        data = np.asarray(volume)
+        spacing, source = np.ones(3), None
+        if data.ndim != 3:
+            raise SegmentationError(f"volume must be 3-D (z, y, x); got shape {data.shape}")
+    where = f" ({source})" if source else ""
+    if data.size == 0:
+        raise SegmentationError(f"volume{where} is empty (shape {data.shape})")
+    if data.dtype.kind not in "uif":
+        raise SegmentationError(f"volume{where} must hold numbers; got dtype {data.dtype}")
+    grey = np.asarray(data, dtype=np.float32)
+    if data.dtype.kind == "f" and not np.all(np.isfinite(grey)):
+        n_bad = int(np.count_nonzero(~np.isfinite(grey)))
+        raise SegmentationError(f"volume{where} holds {n_bad} NaN or infinite voxels")
+    lo, hi = float(grey.min()), float(grey.max())
+    if lo == hi:
+        raise SegmentationError(f"volume{where} is constant (every voxel {lo}); nothing to segment")
+    return grey, spacing / spacing.min()
+
+
+# ---------------------------------------------------------------------------------------------
+# Binarisation
+
+
+def _class_peak(values: np.ndarray) -> float:
+    """Grey value of the highest histogram peak of `values` (smoothed 256-bin histogram)."""
+    hist, edges = np.histogram(values, bins=256)
+    hist = ndimage.gaussian_filter1d(hist.astype(np.float64), 2.0)
+    i = int(np.argmax(hist))
+    return float(0.5 * (edges[i] + edges[i + 1]))
+
+
+def binarize(grey: np.ndarray, threshold="iso50") -> tuple[np.ndarray, float]:
+    """Grain mask of a grey-value volume.
+
+    Parameters
+    ----------
+    grey : ndarray, shape (nz, ny, nx)
+        Grey values; grains brighter than pores.
+    threshold : {"iso50", "otsu", "multiotsu"} or float
+        ``"iso50"`` (default): halfway between the grey-value peaks of pore and grain, found on
+        either side of Otsu's threshold; the usual choice in CT metrology because the surface of a
+        blurred edge lies at half its height, whatever the phase fractions. ``"otsu"``: Otsu's
+        threshold. ``"multiotsu"``: three classes (pore, an intermediate phase, grain); grains
+        are the brightest. A number is used as is.
+
+    Returns
+    -------
+    mask : ndarray of bool
+        True for grain voxels (grey > threshold).
+    threshold : float
+    """
+    sample = grey.ravel()
+    if sample.size > 2_000_000:
+        # Every k-th voxel: histograms of a few million values are as good as all of them.
+        sample = sample[:: sample.size // 2_000_000]
+    if isinstance(threshold, str):
+        method = threshold.lower()
+        if method == "otsu":
+            t = float(threshold_otsu(sample))
+        elif method == "iso50":
+            t0 = float(threshold_otsu(sample))
+            t = 0.5 * (_class_peak(sample[sample <= t0]) + _class_peak(sample[sample > t0]))
+        elif method == "multiotsu":
+            t = float(threshold_multiotsu(sample, classes=3)[-1])
+        else:
+            raise SegmentationError(f"unknown threshold method {threshold!r}; use iso50, otsu, multiotsu or a number")
+    else:
+        t = float(threshold)
+        if not np.isfinite(t):
+            raise SegmentationError(f"threshold must be finite; got {threshold!r}")
+    mask = grey > t
+    n = int(mask.sum())
+    if n == 0:
+        raise SegmentationError(f"no grain found: no voxel above the threshold {t:g} (max {grey.max():g})")
+    if n == mask.size:
+        raise SegmentationError(
+            f"every voxel is grain: all above the threshold {t:g} (min {grey.min():g}); no pore space")
+    return mask, t
+
+
+def _clean(mask: np.ndarray, min_size: int, hole_size: int) -> np.ndarray:
+    """Drop grain specks of at most `min_size` voxels and fill holes of at most `hole_size`."""
+    out = mask.copy()
+    lab, _ = ndimage.label(out)
+    sizes = np.bincount(lab.ravel())
+    small = sizes <= min_size
+    small[0] = False
+    out[small[lab]] = False
+    holes, _ = ndimage.label(~out)
+    sizes = np.bincount(holes.ravel())
+    fill = sizes <= hole_size
+    fill[0] = False
+    out[fill[holes]] = True
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Region geometry
+
+
+def _shifted(axis: int):
+    """Index pairs (lower, upper) that align each voxel with its neighbour along `axis`."""
+    lo = [slice(None)] * 3
+    hi = [slice(None)] * 3
+    lo[axis] = slice(None, -1)
+    hi[axis] = slice(1, None)
+    return tuple(lo), tuple(hi)
+
+
+def _surface_points(mask: np.ndarray) -> np.ndarray:
+    """Voxel-index coordinates (n, 3) of the surface voxels of a region (the only hull candidates)."""
+    m = np.pad(mask, 1)
+    return np.argwhere(m & ~ndimage.binary_erosion(m)).astype(np.float64) - 1.0
+
+
+def _convex_hull(points: np.ndarray, spacing):
+    """scipy ConvexHull of voxel-index points scaled by the spacing; None when degenerate."""
+    if len(points) < 5:
+        return None
+    try:
+        return ConvexHull(points * np.asarray(spacing, dtype=np.float64))
+    except QhullError:
+        return None
+
+
+def _hull_volume(mask: np.ndarray, spacing) -> float:
+    """Convex hull volume of a voxel region: hull of the voxel centres inflated by a quarter
+    voxel (volume + area / 4), calibrated so that digitised convex grains of 10 to 40 voxels
+    have hull volume = voxel volume within +-4 %, independent of size. 0 for degenerate regions."""
+    hull = _convex_hull(_surface_points(mask), spacing)
+    if hull is None:
+        return 0.0
+    return float(hull.volume + 0.25 * float(np.min(spacing)) * hull.area)
+
+
+def solidity(mask: np.ndarray, spacing=(1.0, 1.0, 1.0)) -> float:
+    """Convexity of a voxel region: its volume over the volume of its convex hull.
+
+    Parameters
+    ----------
+    mask : ndarray of bool, shape (nz, ny, nx)
+    spacing : sequence of 3 floats
+        Voxel size (z, y, x), any unit.
+
+    Returns
+    -------
+    float
+        In (0, 1], clipped at 1 (digitised convex grains score 1.00 +- 0.04, see
+        ``_hull_volume``); 1 for regions too small or flat to have a hull.
+    """
+    hull = _hull_volume(mask, spacing)
+    if hull <= 0:
+        return 1.0
+    volume = float(np.count_nonzero(mask)) * float(np.prod(spacing))
+    return float(min(volume / hull, 1.0))
+
+
+def _interface_points(mask_a: np.ndarray, mask_b: np.ndarray) -> np.ndarray:
+    """Centres (n, 3) of the voxel faces shared by two disjoint regions, voxel-index coordinates."""
+    points = []
+    for axis in range(3):
+        lo, hi = _shifted(axis)
+        shared = (mask_a[lo] & mask_b[hi]) | (mask_b[lo] & mask_a[hi])
+        p = np.argwhere(shared).astype(np.float64)
+        p[:, axis] += 0.5
+        points.append(p)
+    return np.concatenate(points)
+
+
+def _hull(points: np.ndarray, spacing) -> float:
+    hull = _convex_hull(points, spacing)
+    return 0.0 if hull is None else float(hull.volume)
+
+
+def groove(mask_a: np.ndarray, mask_b: np.ndarray, spacing=(1.0, 1.0, 1.0)) -> float:
+    """Concavity of the junction of two touching regions, relative to the smaller one.
+
+    ``(H(A | B) - H(A+) - H(B+)) / min(H(A+), H(B+))``, with ``H`` the volume of the convex hull
+    of voxel centres and ``A+``, ``B+`` each region extended by the centres of the voxel faces it
+    shares with the other (so that the two part hulls meet at the interface). Two pieces of one
+    convex grain fill their joint hull (about 0; -0.2 to 0.02 on phantom grains cut by random
+    planes); two grains in contact leave a groove around the contact (0.3 or more on phantom
+    contacts).
+
+    Parameters
+    ----------
+    mask_a, mask_b : ndarray of bool, same shape
+        The two regions (disjoint).
+    spacing : sequence of 3 floats
+        Voxel size (z, y, x).
+    """
+    faces = _interface_points(mask_a, mask_b)
+    ha = _hull(np.concatenate([_surface_points(mask_a), faces]), spacing)
+    hb = _hull(np.concatenate([_surface_points(mask_b), faces]), spacing)
+    if min(ha, hb) <= 0:
+        return 0.0
+    return float((_hull(_surface_points(mask_a | mask_b), spacing) - ha - hb) / min(ha, hb))
+
+
+def _adjacency(labels: np.ndarray):
+    """Face-adjacent pairs (a < b) of grains and the number of voxel faces they share."""
+    n = int(labels.max())
+    codes = []
+    for axis in range(3):
+        lo, hi = _shifted(axis)
+        x, y = labels[lo], labels[hi]
+        m = (x != y) & (x > 0) & (y > 0)
+        a, b = x[m].astype(np.int64), y[m].astype(np.int64)
+        codes.append(np.minimum(a, b) * (n + 1) + np.maximum(a, b))
+    codes = np.concatenate(codes)
+    pairs, area = np.unique(codes, return_counts=True)
+    return pairs // (n + 1), pairs % (n + 1), area
+
+
+def _union_box(objects, ids):
+    """Bounding box (slices) of several regions, from ``ndimage.find_objects`` boxes."""
+    boxes = [objects[i - 1] for i in ids]
+    return tuple(slice(min(b[k].start for b in boxes), max(b[k].stop for b in boxes)) for k in range(3))
+
+
+def _interface_ratio(area, size_a, size_b):
+    """Interface area over the cross-section of the smaller region's equivalent sphere."""
+    small = np.minimum(size_a, size_b).astype(np.float64)
+    return area / (np.pi * (3.0 * small / (4.0 * np.pi)) ** (2.0 / 3.0))
+
+
+def merge_fragments(labels, spacing=(1.0, 1.0, 1.0), *, interface_ratio: float = 0.5, max_groove: float = 0.15,
+                    max_rounds: int = 4):
+    """Merge neighbouring regions that are pieces of one grain.
+
+    Two face-adjacent regions merge when their interface is large (at least `interface_ratio`
+    times the cross-section of the smaller region's volume-equivalent sphere; a true contact
+    between grains is usually smaller) and their junction has no groove (:func:`groove` below
+    `max_groove`). Pairs are merged in order of decreasing interface ratio, each region at most
+    once per round, for up to `max_rounds` rounds.
+
+    Parameters
+    ----------
+    labels : ndarray of int, shape (nz, ny, nx)
+        Label volume, 0 = background. Not modified.
+    spacing : sequence of 3 floats
+        Voxel size (z, y, x).
+
+    Returns
+    -------
+    labels : ndarray
+        New label volume (same dtype; ids of merged regions disappear, leaving gaps).
+    n_merged : int
+    """
+    labels = np.array(labels, copy=True)
+    merged = 0
+    for _ in range(max_rounds):
+        a, b, area = _adjacency(labels)
+        if a.size == 0:
+            break
+        sizes = np.bincount(labels.ravel())
+        ratio = _interface_ratio(area, sizes[a], sizes[b])
+        order = np.argsort(-ratio)
+        objects = ndimage.find_objects(labels)
+        touched: set[int] = set()
+        count = 0
+        for k in order:
+            if ratio[k] < interface_ratio:
+                break
+            i, j = int(a[k]), int(b[k])
+            if i in touched or j in touched:
+                continue
+            box = _union_box(objects, (i, j))
+            sub = labels[box]
+            if groove(sub == i, sub == j, spacing) >= max_groove:
+                continue
+            sub[sub == j] = i
+            touched.update((i, j))
+            count += 1
+        merged += count
+        if count == 0:
+            break
+    return labels, merged
+
+
+def split_nonconvex(labels, distance, spacing=(1.0, 1.0, 1.0), *, max_solidity: float = 0.9, h: float = 1.0,
+                    min_size: int = 30, min_groove: float = 0.15):
+    """Split regions that are several grains, judged by convexity.
+
+    A region with :func:`solidity` below `max_solidity` is re-flooded (watershed of the
+    inverted `distance`) from the h-maxima of `distance` with h / 2, then h / 4; the split is
+    kept when every piece has more than `min_size` voxels and every pair of touching pieces
+    meets in a groove (:func:`groove` at least `min_groove`), i.e. the pieces are separate grains
+    by the same test that :func:`merge_fragments` uses.
+
+    Parameters
+    ----------
+    labels : ndarray of int, shape (nz, ny, nx)
+        Not modified.
+    distance : ndarray of float, shape (nz, ny, nx)
+        Distance transform of the grain mask (voxel units).
+    spacing : sequence of 3 floats
+
+    Returns
+    -------
+    labels : ndarray
+        New label volume; new pieces get ids above the old maximum.
+    n_split : int
+        Regions split.
+    flagged : list of int
+        Ids of the regions found non-convex (split or not).
+    """
+    labels = np.array(labels, copy=True)
+    objects = ndimage.find_objects(labels)
+    next_id = int(labels.max()) + 1
+    n_split = 0
+    flagged = []
+    for i, box in enumerate(objects, start=1):
+        if box is None:
+            continue
+        region = labels[box] == i
+        if region.sum() <= 2 * min_size or solidity(region, spacing) >= max_solidity:
+            continue
+        flagged.append(i)
+        d = np.where(region, distance[box], 0.0)
+        for h_try in (h / 2.0, h / 4.0):
+            markers, n = ndimage.label(h_maxima(d, h_try) & region, structure=np.ones((3, 3, 3)))
+            if n < 2:
+                continue
+            pieces = watershed(-d, markers, mask=region)
+            if np.any(np.bincount(pieces.ravel())[1:] <= min_size):
+                continue
+            pa, pb, _ = _adjacency(pieces)
+            if all(groove(pieces == x, pieces == y, spacing) >= min_groove for x, y in zip(pa, pb)):
+                out = labels[box]
+                for k in range(2, n + 1):
+                    out[pieces == k] = next_id
+                    next_id += 1
+                n_split += 1
+                break
+    return labels, n_split, flagged
+
+
+def _absorb_small(labels, min_size):
+    """Give regions of at most `min_size` voxels to the neighbour they share most faces with,
+    or to the background when they touch none."""
+    labels = labels.copy()
+    sizes = np.bincount(labels.ravel())
+    small = np.flatnonzero(sizes <= min_size)
+    small = small[small > 0]
+    if small.size == 0:
+        return labels, 0
+    a, b, area = _adjacency(labels)
+    target = np.zeros(sizes.size, dtype=np.int64)
+    best = np.zeros(sizes.size)
+    for x, y, n in zip(a, b, area):
+        for s, o in ((x, y), (y, x)):
+            if sizes[s] <= min_size and sizes[o] > min_size and n > best[s]:
+                best[s], target[s] = n, o
+    remap = np.arange(sizes.size)
+    remap[small] = target[small]
+    return remap[labels].astype(labels.dtype), int(small.size)
+
+
+def _border_flags(labels: np.ndarray) -> np.ndarray:
+    n = int(labels.max())
+    flags = np.zeros(n + 1, dtype=bool)
+    for axis in range(3):
+        for end in (0, -1):
+            face = np.take(labels, end, axis=axis)
+            flags[np.unique(face)] = True
+    flags[0] = False
+    return flags
+
+
+def _finish(labels, remove_border):
+    """Consecutive ids, border flags, optional removal of cut grains."""
+    labels, _, _ = relabel_sequential(labels)
+    flags = _border_flags(labels)
+    removed = 0
+    if remove_border and flags.any():
+        labels = np.where(flags[labels], 0, labels)
+        removed = int(flags.sum())
+        labels, _, _ = relabel_sequential(labels)
+        flags = np.zeros(int(labels.max()) + 1, dtype=bool)
+    return labels.astype(np.uint32), flags, removed
+
+
+# ---------------------------------------------------------------------------------------------
+# The two paths
+
+
+def _classical(grey, spacing, threshold, smooth, h, min_size, hole_size, merge, interface_ratio,
+               max_groove, split, split_solidity, mask):
+    info: dict[str, Any] = {}
+    if smooth > 0:
+        grey = ndimage.gaussian_filter(grey, sigma=smooth / spacing)
+    binary, t = binarize(grey, threshold)
+    info["threshold"] = t
+    if mask is not None:
+        binary &= mask
+    binary = _clean(binary, min_size, hole_size)
+    if not binary.any():
+        raise SegmentationError(f"no grain found: every region above the threshold {t:g} has at most {min_size} voxels")
+    distance = ndimage.distance_transform_edt(binary, sampling=spacing)
+    # A little smoothing removes the voxel-scale ripples of the distance along flat faces and
+    # ridges, which would otherwise each become a marker.
+    ridge = ndimage.gaussian_filter(distance, sigma=1.0 / spacing) * binary
+    markers, n_markers = ndimage.label(h_maxima(ridge, h) & binary, structure=np.ones((3, 3, 3)))
+    info["n_markers"] = int(n_markers)
+    labels = watershed(-ridge, markers, mask=binary)
+    labels, info["n_absorbed"] = _absorb_small(labels, min_size)
+    info["n_merged"] = 0
+    if merge:
+        labels, info["n_merged"] = merge_fragments(labels, spacing, interface_ratio=interface_ratio,
+                                                   max_groove=max_groove)
+    info["n_split"], info["nonconvex_ids"] = 0, []
+    if split:
+        labels, info["n_split"], info["nonconvex_ids"] = split_nonconvex(
+            labels, ridge, spacing, max_solidity=split_solidity, h=h, min_size=min_size, min_groove=max_groove)
+    return labels, info
+
+
+def _check_probabilities(proba, shape) -> np.ndarray:
+    p = np.asarray(proba, dtype=np.float32)
+    if p.shape != (3,) + tuple(shape):
+        raise SegmentationError(
+            f"classifier.predict_proba must return shape (3, z, y, x) = {(3,) + tuple(shape)}; got {p.shape}")
+    if not np.all(np.isfinite(p)):
+        raise SegmentationError("classifier probabilities hold NaN or infinite values")
+    if p.min() < -1e-3 or p.max() > 1 + 1e-3:
+        raise SegmentationError(f"classifier probabilities must lie in [0, 1]; got [{p.min():g}, {p.max():g}]")
+    return p
+
+
+def _with_classifier(volume, classifier, shape, min_size, interior_threshold, mask):
+    if not hasattr(classifier, "predict_proba"):
+        raise SegmentationError(f"classifier {type(classifier).__name__} has no predict_proba(volume) method")
+    p = _check_probabilities(classifier.predict_proba(volume), shape)
+    background, interior, boundary = p
+    grain = ~((background >= interior) & (background >= boundary))
+    if mask is not None:
+        grain &= mask
+    if not grain.any():
+        raise SegmentationError("no grain found: the classifier gives background as most likely everywhere")
+    if grain.all():
+        raise SegmentationError("every voxel is grain according to the classifier; no pore space")
+    seeds = (interior > interior_threshold) & grain
+    markers, n_markers = ndimage.label(seeds)
+    if n_markers == 0:
+        raise SegmentationError(f"no grain found: no voxel with interior probability above {interior_threshold}")
+    labels = watershed(boundary, markers, mask=grain)
+    labels, n_absorbed = _absorb_small(labels, min_size)
+    return labels, {"n_markers": int(n_markers), "n_absorbed": n_absorbed}
+
+
+def segment(
+    volume,
+    classifier=None,
+    *,
+    threshold="iso50",
+    smooth: float = 0.0,
+    h: float = 1.0,
+    min_size: int = 30,
+    hole_size: int = 30,
+    merge: bool = True,
+    interface_ratio: float = 0.5,
+    max_groove: float = 0.15,
+    split: bool = True,
+    split_solidity: float = 0.9,
+    interior_threshold: float = 0.5,
+    remove_border: bool = False,
+    mask=None,
+) -> Segmentation:
+    """Segment a scan into grains.
+
+    Parameters
+    ----------
+    volume : Volume or ndarray, shape (nz, ny, nx)
+        Grey values, grains brighter than pores (preprocess first if needed). Not modified.
+    classifier : object, optional
+        Anything with ``predict_proba(volume) -> (3, nz, ny, nx)`` probabilities of background,
+        grain interior, grain boundary. When given, the classifier path is used.
+    threshold : {"iso50", "otsu", "multiotsu"} or float
+        Binarisation of the classical path, see :func:`binarize`.
+    smooth : float
+        Gaussian smoothing (voxels) of the grey values before binarisation; 0 (default) for
+        none. Phantoms with noise of 10 % of the contrast segment as well without it, and
+        smoothing shrinks convex grains a little (it moves their half-height surface inwards).
+    h : float
+        Marker depth, voxels: a maximum of the (lightly smoothed) distance transform becomes a
+        marker when it rises at least `h` above the saddle joining it to a higher one. Larger
+        values merge more (repaired by `split`), smaller ones split more (repaired by `merge`).
+    min_size : int
+        Grains of at most this many voxels are given to their main neighbour or dropped.
+    hole_size : int
+        Pore pockets of at most this many voxels enclosed in grains are filled (noise holes).
+    merge : bool
+        Merge fragments of one grain (see the module notes).
+    interface_ratio, max_groove : float
+        Merge criteria, see :func:`merge_fragments`; `max_groove` is also the smallest groove
+        between the pieces of an accepted split (:func:`split_nonconvex`).
+    split : bool
+        Try to split regions of solidity below `split_solidity`.
+    split_solidity : float
+        Solidity below which a region is taken as possibly several grains.
+    interior_threshold : float
+        Classifier path: interior probability above which voxels seed markers.
+    remove_border : bool
+        Remove the grains that touch a face of the volume.
+    mask : ndarray of bool, optional
+        Region of interest (e.g. a cylindrical sample mask); voxels outside are background.
+
+    Returns
+    -------
+    Segmentation
+
+    Raises
+    ------
+    SegmentationError
+        On an empty, constant or non-finite volume, when no grain or no pore is found, or when
+        the classifier output is unusable.
+    """
+    grey, rel_spacing = _grey(volume)
+    shape = grey.shape
+    if mask is not None:
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != shape:
+            raise SegmentationError(f"mask shape {mask.shape} differs from the volume's {shape}")
+    if min_size < 0 or hole_size < 0 or h <= 0:
+        raise SegmentationError(f"min_size and hole_size must be >= 0 and h > 0; got {min_size}, {hole_size}, {h}")
+    options = {
+        "threshold": threshold, "smooth": smooth, "h": h, "min_size": min_size, "hole_size": hole_size,
+        "merge": merge, "interface_ratio": interface_ratio, "max_groove": max_groove,
+        "split": split, "split_solidity": split_solidity, "remove_border": remove_border,
+    }
+    if classifier is not None:
+        vol = volume if isinstance(volume, Volume) else Volume(np.asarray(volume))
+        labels, info = _with_classifier(vol, classifier, shape, min_size, interior_threshold, mask)
+        path, reason = "classifier", f"classifier {type(classifier).__name__} given"
+        options = {"min_size": min_size, "interior_threshold": interior_threshold, "remove_border": remove_border}
+    else:
+        labels, info = _classical(grey, rel_spacing, threshold, smooth, h, min_size, hole_size, merge,
+                                  interface_ratio, max_groove, split, split_solidity, mask)
+        path, reason = "classical", "no classifier given: threshold, distance transform, marker watershed"
+    labels, flags, removed = _finish(labels, remove_border)
+    if labels.max() == 0:
+        raise SegmentationError("no grain left after removing the grains cut by the border")
+    info.update({"n_grains": int(labels.max()), "n_border": int(flags.sum()), "n_border_removed": removed,
+                 "options": options})
+    return Segmentation(labels=labels, path_used=path, reason=reason, border_flags=flags, info=info)

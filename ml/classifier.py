@@ -1,0 +1,283 @@
+"""Voxel classifier: background / grain interior / grain boundary, from the feature bank.
+
+A small per-voxel MLP (torch) on the features of :mod:`imaging.features`. The grey values are
+first mapped linearly so that their 1st and 99th percentiles become 0 and 1, which makes a model
+usable on scans of other intensity ranges. Inference runs block by block, so memory is bounded by
+the block size whatever the volume size.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import scipy.ndimage as ndi
+import torch
+from torch import nn
+
+import lsdem
+from imaging.features import FeatureConfig, feature_blocks
+from lsdem._atomic import atomic_path
+from lsdem.errors import LsdemError
+
+CLASSES = ("background", "interior", "boundary")
+#: Annotation ids: 0 unlabelled, then 1 + class index.
+UNLABELLED = 0
+FORMAT_NAME = "lsdem.voxel_classifier"
+FORMAT_VERSION = 1
+
+
+class ModelError(LsdemError, ValueError):
+    """A model file is corrupt, of another version, or does not match its input."""
+
+
+def normalise_intensity(data: np.ndarray) -> tuple[np.ndarray, tuple[float, float]]:
+    """Map grey values linearly so that the 1st and 99th percentiles become 0 and 1."""
+    lo, hi = np.percentile(np.asarray(data, dtype=np.float32), [1.0, 99.0])
+    if not hi > lo:
+        raise ModelError("volume is constant: nothing to classify")
+    return (np.asarray(data, dtype=np.float32) - lo) / (hi - lo), (float(lo), float(hi))
+
+
+def boundary_annotations(labels: np.ndarray, width: int = 1) -> np.ndarray:
+    """Dense annotations from a label volume: 1 background, 2 interior, 3 boundary.
+
+    The boundary is the layer of grain voxels within ``width`` voxels of another grain or of the
+    pore space: where touching grains must be separated and where grains meet the pores.
+    """
+    labels = np.asarray(labels)
+    grain = labels > 0
+    hi = ndi.maximum_filter(labels, size=2 * width + 1)
+    lo = ndi.minimum_filter(labels, size=2 * width + 1)
+    boundary = grain & (hi != lo)
+    out = np.full(labels.shape, 1, dtype=np.uint8)
+    out[grain] = 2
+    out[boundary] = 3
+    return out
+
+
+def _mlp(n_in: int, hidden: int, n_out: int) -> nn.Module:
+    return nn.Sequential(nn.Linear(n_in, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
+                         nn.Linear(hidden, n_out))
+
+
+@dataclass(eq=False)
+class VoxelClassifier:
+    """A trained voxel classifier.
+
+    Attributes
+    ----------
+    config : FeatureConfig
+        The features it was trained on.
+    model : torch.nn.Module
+        MLP from standardised features to class logits.
+    feature_mean, feature_std : ndarray, shape (F,)
+        Standardisation of the features.
+    meta : dict
+        ``classes``, ``voxel_size`` (zyx, of the training data), ``hidden``, ``provenance``,
+        ``validation`` metrics, ``lsdem_version``.
+    """
+
+    config: FeatureConfig
+    model: nn.Module
+    feature_mean: np.ndarray
+    feature_std: np.ndarray
+    meta: dict = field(default_factory=dict)
+
+    def predict_proba(self, volume, block: int = 128) -> np.ndarray:
+        """Class probabilities of every voxel, shape (3, z, y, x), float32.
+
+        Parameters
+        ----------
+        volume : imaging.Volume or ndarray (z, y, x)
+        block : int
+            Block edge in voxels; memory is about ``F * (block + 2 * halo)^3 * 4`` bytes.
+        """
+        data = getattr(volume, "data", volume)
+        self._check_voxel_size(getattr(volume, "spacing", None))
+        data, _ = normalise_intensity(data)
+        out = np.empty((len(CLASSES),) + data.shape, dtype=np.float32)
+        mean = torch.from_numpy(self.feature_mean.astype(np.float32))
+        std = torch.from_numpy(self.feature_std.astype(np.float32))
+        self.model.eval()
+        with torch.no_grad():
+            for inner, feats in feature_blocks(data, self.config, block):
+                x = torch.from_numpy(feats.reshape(feats.shape[0], -1).T.copy())
+                p = torch.softmax(self.model((x - mean) / std), dim=1).numpy()
+                out[(slice(None),) + inner] = p.T.reshape((len(CLASSES),) + feats.shape[1:])
+        return out
+
+    def _check_voxel_size(self, spacing):
+        trained = self.meta.get("voxel_size")
+        if spacing is None or trained is None:
+            return
+        ratio = np.asarray(spacing, float) / np.asarray(trained, float)
+        if np.any(np.abs(np.log(ratio)) > np.log(1.5)):
+            warnings.warn(f"scan voxel size {list(np.asarray(spacing))} differs from the model's training "
+                          f"voxel size {trained} by more than 1.5x; features are scale dependent, consider "
+                          "resampling the scan or retraining", stacklevel=3)
+
+    # ------------------------------------------------------------------ files
+    def save(self, path) -> Path:
+        """Write the model and its metadata (atomically)."""
+        path = Path(path)
+        payload = {"format": FORMAT_NAME, "format_version": FORMAT_VERSION,
+                   "config": self.config.to_dict(), "state_dict": self.model.state_dict(),
+                   "feature_mean": self.feature_mean.tolist(), "feature_std": self.feature_std.tolist(),
+                   "meta": self.meta}
+        with atomic_path(path) as tmp:
+            torch.save(payload, tmp)
+        return path
+
+    @classmethod
+    def load(cls, path) -> "VoxelClassifier":
+        """Read a model written by :meth:`save`; ModelError names the file and the problem."""
+        path = Path(path)
+        if not path.is_file():
+            raise ModelError(f"{path}: no such model file")
+        try:
+            payload = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception as exc:  # torch raises several types for corrupt files
+            raise ModelError(f"{path}: not a readable model file (corrupt or foreign): {exc}") from exc
+        if not isinstance(payload, dict) or payload.get("format") != FORMAT_NAME:
+            raise ModelError(f"{path}: not a voxel classifier file")
+        if payload.get("format_version") != FORMAT_VERSION:
+            raise ModelError(f"{path}: model format v{payload.get('format_version')} is not supported "
+                             f"(this lsdem reads v{FORMAT_VERSION}); retrain or convert it")
+        config = FeatureConfig(**payload["config"])
+        mean = np.asarray(payload["feature_mean"], dtype=np.float32)
+        if mean.shape != (config.n_features,):
+            raise ModelError(f"{path}: {mean.shape[0]} feature statistics for {config.n_features} channels")
+        meta = payload["meta"]
+        model = _mlp(config.n_features, int(meta.get("hidden", 64)), len(CLASSES))
+        try:
+            model.load_state_dict(payload["state_dict"])
+        except RuntimeError as exc:
+            raise ModelError(f"{path}: weights do not match the model layout: {exc}") from exc
+        return cls(config, model, mean, np.asarray(payload["feature_std"], dtype=np.float32), meta)
+
+
+def _check_annotations(annotations: np.ndarray, shape) -> np.ndarray:
+    a = np.asarray(annotations)
+    if a.shape != tuple(shape):
+        raise ModelError(f"annotations of shape {a.shape} do not match the volume {tuple(shape)}")
+    if not np.issubdtype(a.dtype, np.integer):
+        raise ModelError(f"annotations must be integer class ids; got dtype {a.dtype}")
+    unknown = set(np.unique(a).tolist()) - set(range(len(CLASSES) + 1))
+    if unknown:
+        raise ModelError(f"annotations hold unknown class ids {sorted(unknown)}; use 0 (unlabelled), "
+                         + ", ".join(f"{i + 1} ({c})" for i, c in enumerate(CLASSES)))
+    if not np.any(a > 0):
+        raise ModelError("annotations are empty: no voxel is labelled")
+    return a
+
+
+def _sample(annotations: np.ndarray, per_class: int, rng) -> np.ndarray:
+    """Flat indices of up to ``per_class`` labelled voxels of each class."""
+    chosen = []
+    flat = annotations.ravel()
+    for cls in range(1, len(CLASSES) + 1):
+        idx = np.flatnonzero(flat == cls)
+        if idx.size:
+            chosen.append(rng.choice(idx, size=min(per_class, idx.size), replace=False))
+    return np.sort(np.concatenate(chosen))
+
+
+def gather_features(data: np.ndarray, flat_index: np.ndarray, config: FeatureConfig, block: int = 128):
+    """Features at the given flat voxel indices, shape (n, F), computed block by block."""
+    out = np.empty((flat_index.size, config.n_features), dtype=np.float32)
+    coords = np.unravel_index(flat_index, data.shape)
+    for inner, feats in feature_blocks(data, config, block):
+        sel = np.ones(flat_index.size, bool)
+        for c, s in zip(coords, inner):
+            sel &= (c >= s.start) & (c < s.stop)
+        if sel.any():
+            local = tuple(c[sel] - s.start for c, s in zip(coords, inner))
+            out[sel] = feats[(slice(None),) + local].T
+    return out
+
+
+def train_classifier(volumes, annotations, config: FeatureConfig = FeatureConfig(), *, hidden: int = 64,
+                     epochs: int = 40, per_class: int = 20000, seed: int = 0, progress: bool = False,
+                     provenance: dict | None = None) -> VoxelClassifier:
+    """Train a voxel classifier from (sparse) annotations.
+
+    Parameters
+    ----------
+    volumes : Volume or ndarray, or a list of them
+        Training scans (z, y, x).
+    annotations : ndarray or list of ndarrays
+        Per voxel 0 = unlabelled, 1 background, 2 interior, 3 boundary (e.g. a few painted
+        slices, or :func:`boundary_annotations` of phantom labels).
+    config : FeatureConfig
+    hidden : int
+        Width of the two hidden layers.
+    epochs : int
+        Passes over the sampled voxels.
+    per_class : int
+        Voxels sampled per class and volume (classes are balanced).
+    seed : int
+        Seeds the sampling, the initial weights and the batch order: training is reproducible.
+    progress : bool
+        Show a progress bar.
+    provenance : dict, optional
+        Stored in the model's metadata (training data, generator parameters, ...).
+    """
+    from rich.progress import Progress
+
+    if not isinstance(volumes, (list, tuple)):
+        volumes, annotations = [volumes], [annotations]
+    rng = np.random.default_rng(seed)
+    xs, ys = [], []
+    for vol, ann in zip(volumes, annotations):
+        data = getattr(vol, "data", vol)
+        ann = _check_annotations(ann, np.shape(data))
+        data, _ = normalise_intensity(data)
+        idx = _sample(ann, per_class, rng)
+        xs.append(gather_features(data, idx, config))
+        ys.append(ann.ravel()[idx].astype(np.int64) - 1)
+    x = np.concatenate(xs)
+    y = np.concatenate(ys)
+    mean, std = x.mean(axis=0), x.std(axis=0) + 1e-6
+    torch.manual_seed(seed)
+    model = _mlp(config.n_features, hidden, len(CLASSES))
+    counts = np.bincount(y, minlength=len(CLASSES)).astype(np.float64)
+    weight = torch.tensor(np.where(counts > 0, counts.sum() / np.maximum(counts, 1) / len(CLASSES), 0.0),
+                          dtype=torch.float32)
+    loss_fn = nn.CrossEntropyLoss(weight=weight)
+    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+    xt = torch.from_numpy((x - mean) / std)
+    yt = torch.from_numpy(y)
+    gen = torch.Generator().manual_seed(seed)
+    batch = 2048
+    with Progress(disable=not progress, transient=True) as bar:
+        task = bar.add_task("training voxel classifier", total=epochs)
+        for _ in range(epochs):
+            model.train()
+            for b in torch.randperm(len(yt), generator=gen).split(batch):
+                opt.zero_grad()
+                loss = loss_fn(model(xt[b]), yt[b])
+                loss.backward()
+                opt.step()
+            bar.advance(task)
+    spacing = getattr(volumes[0], "spacing", None)
+    meta = {"classes": list(CLASSES), "hidden": hidden, "epochs": epochs, "seed": seed,
+            "n_training_voxels": int(len(y)), "class_counts": counts.tolist(),
+            "voxel_size": None if spacing is None else [float(s) for s in spacing],
+            "final_loss": float(loss.item()), "provenance": provenance or {},
+            "lsdem_version": lsdem.__version__}
+    return VoxelClassifier(config, model, mean.astype(np.float32), std.astype(np.float32), meta)
+
+
+def mean_entropy(proba: np.ndarray) -> float:
+    """Mean Shannon entropy of the class probabilities, normalised to [0, 1] by log(3)."""
+    p = np.clip(proba, 1e-7, 1.0)
+    return float((-(p * np.log(p)).sum(axis=0)).mean() / np.log(len(CLASSES)))
+
+
+def class_iou(predicted: np.ndarray, truth: np.ndarray) -> dict:
+    """Intersection over union of each class between two class maps (values 1..3)."""
+    return {c: float(np.sum((predicted == i + 1) & (truth == i + 1)) / max(np.sum((predicted == i + 1) | (truth == i + 1)), 1))
+            for i, c in enumerate(CLASSES)}
