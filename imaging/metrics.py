@@ -26,6 +26,13 @@ Size distribution
     cumulative mass fraction. ``size_area_metric`` is the area between the two mass-weighted CDFs
     of d, i.e. the 1-Wasserstein distance (:func:`scipy.stats.wasserstein_distance`), in length
     units.
+Shape of a grain (per matched grain)
+    From its voxels: ``elongation = sqrt(l2 / l1)`` and ``flatness = sqrt(l3 / l2)`` with
+    ``l1 >= l2 >= l3`` the eigenvalues of the covariance of its voxel positions (the axes of its
+    equivalent ellipsoid), and Wadell's ``sphericity = pi^(1/3) (6 V)^(2/3) / A`` with ``A`` the
+    area of the 0.5 iso-surface of the mask smoothed by a Gaussian of 0.7 voxel. The same
+    estimator runs on both label volumes, so its own bias largely cancels in the errors
+    ``*_error = predicted - true``.
 Adapted Rand error and variation of information
     From :func:`skimage.metrics.adapted_rand_error` and
     :func:`skimage.metrics.variation_of_information`, ignoring the background of the truth.
@@ -38,13 +45,14 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage, sparse
 from scipy.stats import wasserstein_distance
+from skimage.measure import marching_cubes, mesh_surface_area
 from skimage.metrics import adapted_rand_error, variation_of_information
 from skimage.segmentation import relabel_sequential
 
 from lsdem.axes import check_spacing
 from lsdem.errors import ShapeError
 
-__all__ = ["compare_labels", "match_labels", "equivalent_diameter", "mass_percentiles"]
+__all__ = ["compare_labels", "match_labels", "equivalent_diameter", "mass_percentiles", "grain_shape_measures"]
 
 IOU_THRESHOLDS = (0.5, 0.75, 0.9)
 
@@ -201,10 +209,9 @@ def compare_labels(pred, truth, *, spacing=1.0, significant: float = 0.1, thresh
         ``matched``: per-grain arrays for the pairs with IoU > 0.5: ``truth_id``, ``pred_id``,
         ``iou``, ``volume_truth``, ``volume_pred``, ``volume_rel_error``, ``centroid_error``.
 
-    Notes
-    -----
-    Shape-descriptor errors (sphericity, elongation, flatness) of matched grains are not part of
-    this comparison yet.
+    ``elongation_error``, ``flatness_error``, ``sphericity_error`` per matched grain (predicted
+    minus true, see the module notes) and the medians of their absolute values
+    ``*_error_median``.
     """
     pred = _as_labels(pred, "pred")
     truth = _as_labels(truth, "truth")
@@ -266,9 +273,15 @@ def compare_labels(pred, truth, *, spacing=1.0, significant: float = 0.1, thresh
         out["volume_rel_error_median"] = float(np.median(np.abs(m["volume_rel_error"])))
         out["volume_rel_error_mean"] = float(np.mean(m["volume_rel_error"]))
         out["centroid_error_median"] = float(np.median(m["centroid_error"]))
+        for k in ("elongation", "flatness", "sphericity"):
+            err = np.abs(m[f"{k}_error"])
+            err = err[np.isfinite(err)]  # grains too small to measure are left out
+            out[f"{k}_error_median"] = float(np.median(err)) if err.size else float("nan")
     else:
         out["volume_rel_error_median"] = out["volume_rel_error_mean"] = float("nan")
         out["centroid_error_median"] = float("nan")
+        for k in ("elongation", "flatness", "sphericity"):
+            out[f"{k}_error_median"] = float("nan")
     return out
 
 
@@ -293,4 +306,42 @@ def _matched_grains(pairs, p, t, p_orig, t_orig, spacing, voxel):
         "volume_pred": v_p.astype(np.float64),
         "volume_rel_error": (v_p / v_t - 1.0) if rows.size else np.zeros(0),
         "centroid_error": centroid_error,
+        **_shape_errors(p, t, rows, cols, spacing),
     }
+
+
+def grain_shape_measures(labels, ids, spacing=1.0) -> dict:
+    """Elongation, flatness and sphericity of the grains ``ids`` of a label volume (module notes).
+
+    Returns
+    -------
+    dict of str -> ndarray, shape (len(ids),)
+    """
+    labels = np.asarray(labels)
+    spacing = check_spacing(spacing)
+    boxes = ndimage.find_objects(labels)
+    out = {k: np.full(len(ids), np.nan) for k in ("elongation", "flatness", "sphericity")}
+    for n, i in enumerate(ids):
+        box = boxes[int(i) - 1] if int(i) - 1 < len(boxes) else None
+        if box is None:
+            continue
+        mask = np.pad(labels[box] == i, 2)
+        idx = np.argwhere(mask) * spacing
+        if len(idx) < 4:
+            continue
+        cov = np.cov(idx.T, bias=True) + np.diag(spacing**2 / 12.0)
+        l1, l2, l3 = np.sort(np.linalg.eigvalsh(cov))[::-1]
+        out["elongation"][n] = np.sqrt(l2 / l1)
+        out["flatness"][n] = np.sqrt(l3 / l2)
+        smooth = ndimage.gaussian_filter(mask.astype(np.float64), 0.7)
+        if smooth.max() <= 0.5:  # a grain of a few voxels has no resolvable surface
+            continue
+        verts, faces, _, _ = marching_cubes(smooth, 0.5, spacing=tuple(spacing))
+        volume = mask.sum() * float(np.prod(spacing))
+        out["sphericity"][n] = np.pi ** (1 / 3) * (6 * volume) ** (2 / 3) / mesh_surface_area(verts, faces)
+    return out
+
+
+def _shape_errors(p, t, rows, cols, spacing) -> dict:
+    sp, st = grain_shape_measures(p, rows, spacing), grain_shape_measures(t, cols, spacing)
+    return {f"{k}_error": sp[k] - st[k] for k in sp}

@@ -138,3 +138,29 @@ def test_bad_label_arrays_raise(pred, truth):
 def test_thresholds_below_one_half_are_refused():
     with pytest.raises(ShapeError, match="0.5"):
         compare_labels(np.ones((2, 2, 2), int), np.ones((2, 2, 2), int), thresholds=(0.3,))
+
+
+def _ellipsoid_labels(semi, n=48):
+    z, y, x = np.meshgrid(*[np.arange(n) - n / 2 + 0.3] * 3, indexing="ij")
+    return ((x / semi[0]) ** 2 + (y / semi[1]) ** 2 + (z / semi[2]) ** 2 < 1).astype(np.uint32)
+
+
+def test_grain_shape_measures_of_voxelised_ellipsoids():
+    from imaging.metrics import grain_shape_measures
+
+    m = grain_shape_measures(_ellipsoid_labels((16.0, 8.0, 5.0)), [1])
+    assert m["elongation"][0] == pytest.approx(0.5, rel=0.03)
+    assert m["flatness"][0] == pytest.approx(5 / 8, rel=0.03)
+    sphere = grain_shape_measures(_ellipsoid_labels((12.0, 12.0, 12.0)), [1])
+    assert sphere["sphericity"][0] == pytest.approx(1.0, abs=0.05)
+    assert sphere["elongation"][0] == pytest.approx(1.0, abs=0.02)
+
+
+def test_shape_errors_of_matched_grains():
+    truth = _ellipsoid_labels((16.0, 8.0, 5.0))
+    same = compare_labels(truth, truth)
+    assert same["elongation_error_median"] == 0.0 and same["sphericity_error_median"] == 0.0
+    shorter = _ellipsoid_labels((14.0, 8.0, 5.0))  # still IoU > 0.5 with the truth
+    scores = compare_labels(shorter, truth)
+    expected = np.sqrt(1 - 0) * (8 / 14 - 8 / 16)  # elongation rises from 0.5 to 0.571
+    assert scores["matched"]["elongation_error"][0] == pytest.approx(expected, abs=0.02)
