@@ -517,10 +517,20 @@ def _check_probabilities(proba, shape) -> np.ndarray:
     return p
 
 
-def _with_classifier(volume, classifier, shape, min_size, interior_threshold, mask):
+def classifier_entropy(proba: np.ndarray) -> float:
+    """Mean Shannon entropy of per-voxel class probabilities (3, z, y, x), normalised by log(3):
+    0 when the classifier is certain everywhere, 1 when it cannot tell the classes apart."""
+    p = np.clip(proba, 1e-7, 1.0)
+    return float((-(p * np.log(p)).sum(axis=0)).mean() / np.log(p.shape[0]))
+
+
+def _classifier_probabilities(volume, classifier, shape):
     if not hasattr(classifier, "predict_proba"):
         raise SegmentationError(f"classifier {type(classifier).__name__} has no predict_proba(volume) method")
-    p = _check_probabilities(classifier.predict_proba(volume), shape)
+    return _check_probabilities(classifier.predict_proba(volume), shape)
+
+
+def _with_classifier(p, min_size, interior_threshold, mask):
     background, interior, boundary = p
     grain = ~((background >= interior) & (background >= boundary))
     if mask is not None:
@@ -553,6 +563,7 @@ def segment(
     split: bool = True,
     split_solidity: float = 0.9,
     interior_threshold: float = 0.5,
+    max_entropy: float = 0.25,
     remove_border: bool = False,
     mask=None,
 ) -> Segmentation:
@@ -590,6 +601,12 @@ def segment(
         Solidity below which a region is taken as possibly several grains.
     interior_threshold : float
         Classifier path: interior probability above which voxels seed markers.
+    max_entropy : float
+        Confidence criterion of the classifier path: when the mean per-voxel entropy of its
+        probabilities, normalised to [0, 1] (:func:`classifier_entropy`), exceeds this value the
+        classifier is taken as not confident on this scan and the classical path runs instead;
+        ``Segmentation.reason`` says so. The default model scores about 0.07 on scans like its
+        training phantoms; 0.25 leaves room for real scans while catching scans it does not know.
     remove_border : bool
         Remove the grains that touch a face of the volume.
     mask : ndarray of bool, optional
@@ -618,15 +635,30 @@ def segment(
         "merge": merge, "interface_ratio": interface_ratio, "max_groove": max_groove,
         "split": split, "split_solidity": split_solidity, "remove_border": remove_border,
     }
+    entropy = None
     if classifier is not None:
         vol = volume if isinstance(volume, Volume) else Volume(np.asarray(volume))
-        labels, info = _with_classifier(vol, classifier, shape, min_size, interior_threshold, mask)
-        path, reason = "classifier", f"classifier {type(classifier).__name__} given"
-        options = {"min_size": min_size, "interior_threshold": interior_threshold, "remove_border": remove_border}
+        proba = _classifier_probabilities(vol, classifier, shape)
+        entropy = classifier_entropy(proba)
+    if entropy is not None and entropy <= max_entropy:
+        labels, info = _with_classifier(proba, min_size, interior_threshold, mask)
+        path = "classifier"
+        reason = (f"classifier {type(classifier).__name__} is confident on this scan (mean normalised entropy "
+                  f"{entropy:.3f} <= {max_entropy}): markers from interior, watershed on boundary probability")
+        options = {"min_size": min_size, "interior_threshold": interior_threshold, "remove_border": remove_border,
+                   "max_entropy": max_entropy}
     else:
         labels, info = _classical(grey, rel_spacing, threshold, smooth, h, min_size, hole_size, merge,
                                   interface_ratio, max_groove, split, split_solidity, mask)
-        path, reason = "classical", "no classifier given: threshold, distance transform, marker watershed"
+        path = "classical"
+        if entropy is None:
+            reason = "no classifier given: threshold, distance transform, marker watershed"
+        else:
+            reason = (f"classifier {type(classifier).__name__} is not confident on this scan (mean normalised "
+                      f"entropy {entropy:.3f} > {max_entropy}): fell back to threshold, distance transform, "
+                      "marker watershed")
+    if entropy is not None:
+        info["classifier_entropy"] = entropy
     labels, flags, removed = _finish(labels, remove_border)
     if labels.max() == 0:
         raise SegmentationError("no grain left after removing the grains cut by the border")

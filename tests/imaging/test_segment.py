@@ -74,8 +74,9 @@ def test_remove_border_drops_exactly_the_cut_grains():
 class TruthClassifier:
     """Test stub: probabilities of background / interior / boundary from ground-truth labels."""
 
-    def __init__(self, labels):
+    def __init__(self, labels, certainty=0.97):
         self.labels = labels
+        self.certainty = certainty
 
     def predict_proba(self, volume):
         lab = self.labels
@@ -86,7 +87,7 @@ class TruthClassifier:
         interior = (lab > 0) & same
         boundary = (lab > 0) & ~same
         proba = np.stack([lab == 0, interior, boundary]).astype(np.float32)
-        return 0.9 * proba + 0.1 / 3  # not one-hot: still sums to 1
+        return self.certainty * proba + (1 - self.certainty) / 3  # not one-hot: still sums to 1
 
 
 def test_classifier_path_uses_interior_markers_and_boundary_watershed():
@@ -97,6 +98,23 @@ def test_classifier_path_uses_interior_markers_and_boundary_watershed():
     scores = compare_labels(seg.labels, ph.labels)
     assert scores["f1"][0.9] >= 0.97
     assert scores["oversegmented"] == 0 and scores["undersegmented"] == 0
+
+
+def test_unconfident_classifier_falls_back_to_the_classical_path():
+    from imaging.segment import classifier_entropy
+
+    ph = make_phantom((48, 48, 48), n_grains=20, size_range=(12, 18), noise=0.05, seed=4)
+    vague = TruthClassifier(ph.labels, certainty=0.5)
+    p = vague.predict_proba(ph.volume)
+    # entropy of (2/3, 1/6, 1/6) per voxel, normalised by log 3
+    expected = -(2 / 3 * np.log(2 / 3) + 2 / 6 * np.log(1 / 6)) / np.log(3)
+    assert classifier_entropy(p) == pytest.approx(expected, rel=1e-5)
+    seg = segment(ph.volume, classifier=vague)
+    assert seg.path_used == "classical"
+    assert "not confident" in seg.reason and f"{expected:.3f}" in seg.reason
+    assert seg.info["classifier_entropy"] == pytest.approx(expected, rel=1e-5)
+    confident = segment(ph.volume, classifier=TruthClassifier(ph.labels), max_entropy=0.5)
+    assert confident.path_used == "classifier"
 
 
 def _spheres(centres_radii, shape=(40, 40, 60)):
