@@ -1,119 +1,368 @@
-"""Engine speed: grain-steps per second, cost per step against N, thread speed-up, optional parts.
+"""Engine speed on dense settling packings: cost per grain-step, scaling, threads, optional parts.
 
-Usage: python benchmarks/bench_engine.py [--sizes 250 500 1000] [--steps 200] [--quick]
+Usage::
 
-Grains of unit size (sphere diameter 1, or an ellipsoid of the same volume), 1000 nodes each,
-grid spacing 1/20 of the grain size, stacked densely (simple cubic, 0.5% overlap, k^3 grains
-for the requested N) in a box under gravity, run ``--settle`` steps, then timed. Linear law,
-restitution 0.5, friction 0.5. Prints markdown tables.
+    python benchmarks/bench_engine.py                      # every section, N = 1000
+    python benchmarks/bench_engine.py --sections target    # one section
+    python benchmarks/bench_engine.py --sizes 250 1000 4000 --sections scaling
+    python benchmarks/bench_engine.py --export-yade packing.npz   # sphere packing for bench_yade.py
+
+Scene (the engine's speed target): ``N`` grains of volume-equivalent diameter 1 m, 1000 surface
+nodes each, level-set grid spacing 1/20 of the grain size, placed at random without overlap
+(bounding spheres) in a box of walls at 30% bounding-sphere volume fraction, settling under
+gravity. Linear law, kn = 3e8 N/m (impact overlaps below 3% of d, static ones 0.1%), restitution 0.3, friction 0.5, density 2650 kg/m^3,
+``dt = 0.05 t_c``. The box is 10 bounding diameters wide for N = 1000, its floor area grows with
+N and its height is fixed, so every N settles in the same time and to the same depth.
+
+The packing settles for ``--settle`` seconds (about the free-fall time from the top plus a few
+collision times: the bed is then dense, about 5 contacts per grain) and is cached in
+``benchmarks/out/cache`` (state and neighbour list are rebuilt from it; the springs restart from
+zero, which does not change the cost per step). Steps are then timed on one thread and on all.
+
+Grains: ``sphere`` (level-set spheres) and ``ct`` (8 superellipsoids, semi-axes up to 2:1,
+exponents drawn in [0.6, 1.4], i.e. from boxy to pointy, the irregular shapes of a CT library).
+
+Sections (markdown tables on stdout):
+
+- ``target``: microseconds per grain-step, one thread (target <= 12), and on all threads;
+- ``scaling``: cost per step from N = 250 to 4000 and its log-log slope (1 = linear);
+- ``optional``: the cost of friction, rolling resistance and walls when unused: the frictionless
+  scene (blocks skipped by flag) against the same scene with the friction or rolling block run
+  with zero coefficients, and against the same grains without walls;
+- ``profile``: where a step's time goes (integration, neighbour test and rebuild, kinematics,
+  contact loop split into culled and touching pairs, reduction, ledger, checks).
 """
 
 from __future__ import annotations
 
 import argparse
+import datetime
+import hashlib
+import os
+import platform
+import subprocess
 import time
+from pathlib import Path
 
 import numba
 import numpy as np
 
 from lsdem import LevelSet, Shape, pack
-from lsdem.scene import Material, Particles, Scene, TimeStep
+from lsdem import contact as C
+from lsdem.errors import SceneError
+from lsdem.scene import EngineOptions, Material, Particles, Scene, TimeStep, place_random
 from lsdem.simulation import Simulation
 from lsdem.walls import Wall
 
+HERE = Path(__file__).resolve().parent
+CACHE = HERE / "out" / "cache"
+KN = 3e8
+PHI0 = 0.3
+SAFETY = 0.05
 
-def library(kind: str):
+
+def library(kind: str, n_shapes: int = 8, seed: int = 7):
+    """Packed library of ``kind`` ("sphere" or "ct"), volume-equivalent diameter 1, h = 1/20."""
     if kind == "sphere":
-        ls = LevelSet.sphere(0.5, 0.05)
+        return pack([Shape.from_level_set(LevelSet.sphere(0.5, 0.05), 1000, seed=1)])
+    from scipy.special import beta
+    rng = np.random.default_rng(seed)
+    shapes = []
+    while len(shapes) < n_shapes:
+        aspect = np.sort(rng.uniform(1.0, 2.0, 2))[::-1]
+        semi = np.array([aspect[0], aspect[1], 1.0])
+        e1, e2 = rng.uniform(0.6, 1.4, 2)
+        # superellipsoid volume (Jaklic et al. 2000), scaled to volume-equivalent diameter 1
+        volume = 2 * semi.prod() * e1 * e2 * beta(e1 / 2 + 1, e1) * beta(e2 / 2, e2 / 2)
+        semi *= 1.0 / (2.0 * np.cbrt(3.0 * volume / (4.0 * np.pi)))
+        try:
+            ls = LevelSet.superellipsoid(semi, (e1, e2), 0.05)
+        except Exception:  # a near-box draw the grid builder cannot pad; draw again
+            continue
+        shapes.append(Shape.from_level_set(ls, 1000, seed=len(shapes)))
+    return pack(shapes)
+
+
+def material(friction=0.5, rolling=0.0, name="g"):
+    return Material(name, density=2650.0, kn=KN, restitution=0.3, friction=friction, rolling_friction=rolling)
+
+
+def box_of(pk, n):
+    rb = float(pk.bounding_radius.max())
+    width = 20.0 * rb * np.sqrt(n / 1000.0)
+    height = n * 4.0 / 3.0 * np.pi * float(np.mean(pk.bounding_radius ** 3)) / (PHI0 * width * width)
+    return np.array([width, width, height])
+
+
+def scene(pk, n, friction=0.5, rolling=0.0, particles=None, materials=None, pairs=(), walls=True, seed=1):
+    upper = box_of(pk, n)
+    while particles is None:
+        try:
+            particles = place_random(pk.bounding_radius, n, (0, 0, 0), upper, seed=seed, material="g",
+                                     max_attempts=20000)
+        except SceneError:  # narrow boxes (small N) jam earlier: give the cloud 10% more height
+            upper = upper * [1.0, 1.0, 1.1]
+    mats = (material(friction, rolling),) if materials is None else materials
+    w = (Wall("box", "g", lower=(0, 0, 0), upper=tuple(upper + [0, 0, 2 * upper[2]])),) if walls else ()
+    return Scene(particles, mats, walls=w, material_pairs=pairs, gravity=(0, 0, -9.81),
+                 time_step=TimeStep(safety=SAFETY), options=EngineOptions(overlap_tolerance=0.2))
+
+
+def settle_time(pk, n):
+    return float(np.sqrt(2 * box_of(pk, n)[2] / 9.81)) + 0.2
+
+
+def settled(kind, n, settle=None):
+    """Particles of a settled packing (cached by kind, N and settle time)."""
+    pk = library(kind)
+    settle = settle_time(pk, n) if settle is None else settle
+    tag = hashlib.sha1(f"{kind}-{n}-{settle}-{KN}-{PHI0}-{SAFETY}-v2".encode()).hexdigest()[:10]
+    path = CACHE / f"{kind}_{n}_{tag}.npz"
+    if path.exists():
+        d = np.load(path)
     else:
-        a = 0.5 * np.array([1.4, 1.0, 0.714]) / np.cbrt(1.4 * 0.714)
-        ls = LevelSet.ellipsoid(a, 0.05)
-    return pack([Shape.from_level_set(ls, 1000, seed=1)])
+        sim = Simulation(scene(pk, n), pk, parallel=True)
+        sim.run(settle)
+        st = sim.state
+        d = {"shape_id": st.shape_id, "position": st.position, "quaternion": st.quaternion,
+             "velocity": st.velocity, "omega": sim.angular_velocity()}
+        CACHE.mkdir(parents=True, exist_ok=True)
+        np.savez(path, **d)
+    parts = Particles(d["shape_id"], d["position"], d["quaternion"], d["velocity"], d["omega"], "g")
+    return pk, parts
 
 
-def scene(pk, n, friction=0.5, rolling=0.0, overlap=0.005):
-    """A dense simple-cubic stack of about ``n`` grains, each pressed 0.5% into its neighbours,
-    in a box, under gravity: every grain starts with its six contacts."""
-    k = int(round(n ** (1 / 3)))
-    nodes = pk.nodes_of(0)
-    extent = nodes.max(axis=0) - nodes.min(axis=0)
-    pitch = extent * (1 - overlap)
-    idx = np.stack(np.meshgrid(*(np.arange(k),) * 3, indexing="ij"), -1).reshape(-1, 3)
-    pos = (idx + 0.5) * pitch
-    box = k * pitch + 0.5 * overlap * extent
-    parts = Particles.at(0, pos, material="g")
-    mat = Material("g", density=2650.0, kn=1e8, restitution=0.5, friction=friction, rolling_friction=rolling)
-    return Scene(parts, (mat,), walls=(Wall("box", "g", lower=(0, 0, 0), upper=tuple(box)),),
-                 gravity=(0, 0, -9.81), time_step=TimeStep(safety=0.02))
+def simulation(kind, n, parallel=False, **kw):
+    pk, parts = settled(kind, n)
+    return Simulation(scene(pk, n, particles=parts, **kw), pk, parallel=parallel)
 
 
-def timed(sim, steps):
-    sim.step(2)  # compile / warm
-    t = time.perf_counter()
-    sim.step(steps)
-    return (time.perf_counter() - t) / steps
-
-
-def node_checks_per_second(pk, repeats=20):
-    """Narrow-phase throughput: nodes of two touching grains handled per second (culling included)."""
-    from lsdem.scene import EngineOptions
-    d = 0.98 * (pk.nodes_of(0)[:, 0].max() - pk.nodes_of(0)[:, 0].min())
-    sc = Scene(Particles.at(0, [[0, 0, 0], [d, 0, 0]], material="g"),
-               (Material("g", kn=1e8, friction=0.5),), options=EngineOptions(overlap_tolerance=1.0))
-    sim = Simulation(sc, pk, parallel=False)
-    sim._forces(sim.dt)
-    t = time.perf_counter()
+def timed(sim, steps, repeats=3):
+    """Seconds per step: best of ``repeats`` runs of ``steps`` steps (after a warm-up)."""
+    sim.step(3)
+    best = np.inf
     for _ in range(repeats):
-        sim._forces(sim.dt)
-    per = (time.perf_counter() - t) / repeats
-    return 2 * len(pk.nodes_of(0)) / per
+        t = time.perf_counter()
+        sim.step(steps)
+        best = min(best, (time.perf_counter() - t) / steps)
+    return best
+
+
+def load():
+    return os.getloadavg()[0]
+
+
+def machine():
+    cpu = platform.processor()
+    try:
+        cpu = next(line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                   if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return f"{cpu}, {os.cpu_count()} cores"
+
+
+# ---------------------------------------------------------------------------- sections
+
+
+def section_target(args):
+    threads = numba.config.NUMBA_NUM_THREADS
+    print("\n### Dense settling packing, N = %d, 1000 nodes, h = d/20\n" % args.sizes[0])
+    print("| grains | N | contacts/grain | pairs | neighbour builds / 100 steps | us/grain-step (1 thread) "
+          f"| us/grain-step ({threads} threads) | speed-up | load before/after |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for kind in args.kinds:
+        n = args.sizes[0]
+        sim = simulation(kind, n, parallel=True)
+        l0 = load()
+        per = {}
+        for t in sorted({1, threads}):
+            numba.set_num_threads(t)
+            b0 = sim.neighbours.builds
+            per[t] = timed(sim, args.steps)
+            builds = (sim.neighbours.builds - b0) / (3 * args.steps + 3) * 100
+        numba.set_num_threads(threads)
+        print(f"| {kind} | {n} | {2 * sim.contact_count() / n:.2f} | {len(sim.pair_i)} | {builds:.1f} "
+              f"| {per[1] / n * 1e6:.2f} | {per[threads] / n * 1e6:.2f} | {per[1] / per[threads]:.2f} "
+              f"| {l0:.2f} / {load():.2f} |")
+
+
+def section_scaling(args):
+    print("\n### Cost per step against N (1 thread)\n")
+    print("| grains | N | contacts/grain | s/step | us/grain-step |")
+    print("|---|---|---|---|---|")
+    for kind in args.kinds:
+        ns, ts = [], []
+        for n in args.sizes:
+            sim = simulation(kind, n, parallel=False)
+            t = timed(sim, max(10, args.steps * 1000 // n))
+            ns.append(sim.state.n)
+            ts.append(t)
+            print(f"| {kind} | {sim.state.n} | {2 * sim.contact_count() / sim.state.n:.2f} | {t:.3e} "
+                  f"| {t / sim.state.n * 1e6:.2f} |")
+        if len(ns) > 1:
+            slope = np.polyfit(np.log(ns), np.log(ts), 1)[0]
+            print(f"| {kind} | log-log slope | | {slope:.3f} | |")
+
+
+def section_optional(args):
+    n = args.sizes[0]
+    kind = "sphere"
+    print(f"\n### Cost of unused optional parts (sphere, N = {n}, 1 thread, best of 3 x {args.steps} steps, "
+          "interleaved twice)\n")
+    pk, parts = settled(kind, n)
+    # The step is assembled from flags: a frictionless scene skips the friction and rolling
+    # blocks per patch (one branch each). The unused-part overhead is measured against the same
+    # scene with the flag switched on and every coefficient zero: the block then runs and adds
+    # nothing, so the difference bounds what the skipped branch could cost.
+    variants = {
+        "frictionless scene (friction, rolling blocks skipped)": dict(friction=0.0),
+        "friction flag on, mu = 0 on every pair": "flag",
+        "rolling flag on, mu_r = 0 on every pair": "roll",
+        "frictionless, no walls": dict(friction=0.0, walls=False),
+    }
+    sims = {}
+    for label, kw in variants.items():
+        if kw == "flag":
+            sim = Simulation(scene(pk, n, particles=parts, friction=0.0), pk, parallel=False)
+            sim.friction = True  # the friction branch runs; mu = 0 gives zero force, no history
+        elif kw == "roll":
+            sim = Simulation(scene(pk, n, particles=parts, friction=0.0), pk, parallel=False)
+            sim.rolling = True
+        else:
+            sim = Simulation(scene(pk, n, particles=parts, **kw), pk, parallel=False)
+        sims[label] = sim
+    times = {k: np.inf for k in sims}
+    for _ in range(2):
+        for label, sim in sims.items():
+            times[label] = min(times[label], timed(sim, args.steps))
+    base = times["frictionless scene (friction, rolling blocks skipped)"]
+    print("| variant | us/grain-step | relative |")
+    print("|---|---|---|")
+    for label, t in times.items():
+        print(f"| {label} | {t / n * 1e6:.3f} | {t / base:.3f} |")
+
+
+def _timer():
+    acc = {}
+
+    def tick(name, t0):
+        t1 = time.perf_counter()
+        acc[name] = acc.get(name, 0.0) + t1 - t0
+        return t1
+    return acc, tick
+
+
+def section_profile(args):
+    from lsdem.integrate import drift, kick, kinematics
+    n = args.sizes[0]
+    for kind in args.kinds:
+        sim = simulation(kind, n, parallel=False)
+        sim.step(3)
+        st, dt = sim.state, sim.dt
+        acc, tick = _timer()
+        steps = args.steps
+        t_all = time.perf_counter()
+        for _ in range(steps):
+            t = time.perf_counter()
+            kick(st.velocity, st.angular_momentum, st.quaternion, sim.force, sim.torque, sim.inv_mass, 0.5 * dt)
+            drift(st.position, st.quaternion, st.angular_momentum, st.velocity, sim.inv_inertia, dt)
+            sim.step_count += 1
+            sim.time = sim.step_count * dt
+            if sim.walls.n:
+                sim.wall_offset[:] = sim.walls.offset(sim.time)
+            t = tick("integration (kick, drift)", t)
+            rebuild = sim.neighbours.needs_rebuild(st.position, sim.wall_offset if sim.walls.n else None)
+            t = tick("neighbour-list test", t)
+            if rebuild:
+                sim._rebuild()
+                t = tick("neighbour-list rebuild (broad phase + history remap)", t)
+            kinematics(st.quaternion, st.angular_momentum, sim.inv_inertia, st.velocity, sim.force, sim.torque,
+                       sim.inv_mass, 0.5 * dt, sim.rot, sim.omega_h, sim.vel_p, sim.omega_p)
+            t = tick("kinematics", t)
+            sim._contact_loop(dt)
+            t = tick("contact loop (narrow phase, laws)", t)
+            if sim.n_slots:
+                sim.hist_key, sim.hk_out = sim.hk_out, sim.hist_key
+                sim.hist_xi, sim.hx_out = sim.hx_out, sim.hist_xi
+                sim.hist_pt, sim.hp_out = sim.hp_out, sim.hist_pt
+            sim.force[:] = st.mass[:, None] * sim.gravity[None, :]
+            sim.torque[:] = 0.0
+            C.reduce_pairs(sim.pair_i, sim.pair_j, sim.out_f, sim.out_ti, sim.out_tj, sim.force, sim.torque)
+            C.sum_energies(sim.out_e, sim.totals)
+            t = tick("reduction, gravity", t)
+            kick(st.velocity, st.angular_momentum, st.quaternion, sim.force, sim.torque, sim.inv_mass, 0.5 * dt)
+            t = tick("integration (kick, drift)", t)
+            sim.ledger.advance(sim._rates(), dt)
+            t = tick("energy ledger", t)
+            sim._check_stability()
+            t = tick("stability check", t)
+        total = time.perf_counter() - t_all
+        # split the contact loop: pairs touching now against pairs culled by the proven rejections
+        touching = sim.out_e[:, C.E_PATCHES] > 0
+        loop = acc["contact loop (narrow phase, laws)"] / steps
+        t_touch = _loop_subset(sim, touching)
+        t_cull = _loop_subset(sim, ~touching)
+        print(f"\n### Profile of one step ({kind}, N = {n}, 1 thread, {steps} steps, "
+              f"{int(touching.sum())} touching of {len(touching)} candidate pairs)\n")
+        print("| part | us/step | share |")
+        print("|---|---|---|")
+        for name, v in sorted(acc.items(), key=lambda kv: -kv[1]):
+            print(f"| {name} | {v / steps * 1e6:.0f} | {v / total:.1%} |")
+        print(f"| of the contact loop: touching pairs | {t_touch * 1e6:.0f} | {t_touch / loop:.0%} of loop |")
+        print(f"| of the contact loop: culled pairs | {t_cull * 1e6:.0f} | {t_cull / loop:.0%} of loop |")
+        print(f"| total | {total / steps * 1e6:.0f} | 100% |")
+
+
+def _loop_subset(sim, sel, repeats=5):
+    """Seconds of one contact-loop call restricted to the pairs ``sel`` (state untouched)."""
+    saved = (sim.pair_i, sim.pair_j, sim.hist_key, sim.hist_xi, sim.hist_pt, sim.out_f, sim.out_ti, sim.out_tj,
+             sim.out_e, sim.out_status, sim.hk_out, sim.hx_out, sim.hp_out)
+    try:
+        sim.pair_i, sim.pair_j = sim.pair_i[sel], sim.pair_j[sel]
+        sim.hist_key, sim.hist_xi, sim.hist_pt = sim.hist_key[sel], sim.hist_xi[sel], sim.hist_pt[sel]
+        sim._pair_buffers(int(sel.sum()))
+        sim._contact_loop(sim.dt)
+        best = np.inf
+        for _ in range(repeats):
+            t = time.perf_counter()
+            sim._contact_loop(sim.dt)
+            best = min(best, time.perf_counter() - t)
+        return best
+    finally:
+        (sim.pair_i, sim.pair_j, sim.hist_key, sim.hist_xi, sim.hist_pt, sim.out_f, sim.out_ti, sim.out_tj,
+         sim.out_e, sim.out_status, sim.hk_out, sim.hx_out, sim.hp_out) = saved
+
+
+def export_yade(path, n):
+    """Write the settled sphere packing, the box and the time step for benchmarks/bench_yade.py."""
+    sim = simulation("sphere", n)
+    pk = sim.packed
+    upper = box_of(pk, n) + [0, 0, 2 * box_of(pk, n)[2]]
+    np.savez(path, position=sim.state.position, radius=0.5, spacing=0.05, n_nodes=1000, density=2650.0,
+             kn=KN, friction=0.5, dt=sim.dt, lower=np.zeros(3), upper=upper)
+    print(f"wrote {path}: {sim.state.n} spheres, dt = {sim.dt:.4g} s")
 
 
 def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--sizes", type=int, nargs="+", default=[250, 500, 1000])
-    ap.add_argument("--steps", type=int, default=100)
-    ap.add_argument("--settle", type=int, default=300)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--sizes", type=int, nargs="+", default=[1000])
+    ap.add_argument("--steps", type=int, default=50)
+    ap.add_argument("--kinds", nargs="+", default=["sphere", "ct"])
+    ap.add_argument("--sections", nargs="+", default=["target", "optional", "profile"],
+                    choices=["target", "scaling", "optional", "profile"])
+    ap.add_argument("--export-yade", metavar="NPZ")
     args = ap.parse_args()
-    threads = numba.config.NUMBA_NUM_THREADS
-    rows = []
-    for kind in ("sphere", "ellipsoid"):
-        pk = library(kind)
-        for n in args.sizes:
-            sim = Simulation(scene(pk, n), pk, parallel=True)
-            n = sim.state.n
-            sim.step(args.settle)
-            per = {}
-            for t in sorted({1, threads}):
-                numba.set_num_threads(t)
-                per[t] = timed(sim, args.steps)
-            numba.set_num_threads(threads)
-            contacts = sim.contact_count()
-            rows.append((kind, n, len(sim.pair_i), contacts, per[1], per[threads], n / per[1], per[1] / per[threads]))
-    print(f"\nthreads available: {threads}")
-    pk = library("sphere")
-    print(f"nodes handled per second per core (two touching spheres, 2 x 1000 nodes per evaluation, "
-          f"cluster culling on, forces included): {node_checks_per_second(pk):.3g}\n")
-    print("| grains | N | candidate pairs | contacts | s/step (1 thread) | s/step (all) | grain-steps/s/core | speed-up |")
-    print("|---|---|---|---|---|---|---|---|")
-    for r in rows:
-        print(f"| {r[0]} | {r[1]} | {r[2]} | {r[3]} | {r[4]:.3e} | {r[5]:.3e} | {r[6]:.3g} | {r[7]:.2f} |")
-
-    # optional parts: the same frictionless packing with and without friction/rolling/walls code
-    pk = library("sphere")
-    n = args.sizes[0]
-    base = Simulation(scene(pk, n, friction=0.0), pk, parallel=False)
-    n = base.state.n
-    base.step(args.settle)
-    t0 = timed(base, args.steps)
-    print("\n| variant (sphere, N=%d, 1 thread) | s/step | relative |" % n)
-    print("|---|---|---|")
-    print(f"| frictionless | {t0:.3e} | 1.00 |")
-    for label, kw in (("friction", dict(friction=0.5)), ("friction + rolling", dict(friction=0.5, rolling=0.1))):
-        s = Simulation(scene(pk, n, **kw), pk, parallel=False)
-        s.step(args.settle)
-        t = timed(s, args.steps)
-        print(f"| {label} | {t:.3e} | {t / t0:.2f} |")
+    if args.export_yade:
+        export_yade(args.export_yade, args.sizes[0])
+        return
+    up = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
+    print(f"Machine: {machine()}; numba {numba.__version__}, {numba.config.NUMBA_NUM_THREADS} threads; "
+          f"date: {datetime.date.today().isoformat()}; uptime before: {up}")
+    for name in args.sections:
+        globals()[f"section_{name}"](args)
+    up = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
+    print(f"\nuptime after: {up}")
 
 
 if __name__ == "__main__":

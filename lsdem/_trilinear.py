@@ -142,3 +142,28 @@ def evaluate_flat(phi_flat, offset, dims, origin, spacing, points, parallel=Fals
         points, out_phi, out_grad,
     )
     return out_phi, out_grad
+
+
+@nb.njit(cache=True, nogil=True)
+def phi_grad_central_at(phi, off, nx, ny, nz, ox, oy, oz, h, x, y, z):
+    """Gradient of the interpolated phi at (x, y, z) by central differences over one grid spacing.
+
+    ``(phi(p + h/2 e_a) - phi(p - h/2 e_a)) / h`` along each axis, from six evaluations of
+    :func:`phi_grad_at`. Inside a cell the trilinear gradient of :func:`phi_grad_at` is one-sided
+    (biased by about h / 2R next to grid lines on a sphere of radius R); the central difference
+    is second order and continuous across cells, which suits a single contact normal.
+
+    Returns
+    -------
+    (gx, gy, gz) : floats
+        Unnormalised gradient times ``h`` (the raw differences; divide by ``h`` for the
+        gradient, or normalise for a direction).
+    """
+    e = 0.5 * h
+    gx = (phi_grad_at(phi, off, nx, ny, nz, ox, oy, oz, h, x + e, y, z)[0]
+          - phi_grad_at(phi, off, nx, ny, nz, ox, oy, oz, h, x - e, y, z)[0])
+    gy = (phi_grad_at(phi, off, nx, ny, nz, ox, oy, oz, h, x, y + e, z)[0]
+          - phi_grad_at(phi, off, nx, ny, nz, ox, oy, oz, h, x, y - e, z)[0])
+    gz = (phi_grad_at(phi, off, nx, ny, nz, ox, oy, oz, h, x, y, z + e)[0]
+          - phi_grad_at(phi, off, nx, ny, nz, ox, oy, oz, h, x, y, z - e)[0])
+    return gx, gy, gz

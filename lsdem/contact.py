@@ -47,7 +47,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
-from ._trilinear import phi_grad_at
+from ._trilinear import phi_grad_at, phi_grad_central_at
 from .laws import damping_mixed, normal_linear, normal_mixed, rolling_constant, tangential_select
 from .packed import PackedLibrary
 
@@ -245,16 +245,15 @@ def _central_normal(phi, off, dims, origin, h, s, b, rot, pos, x, y, z, sign):
     interpolant over one grid spacing, times ``sign``, in the world frame.
 
     The trilinear gradient is one-sided inside a cell (biased by about h / 2R next to grid
-    lines); a single contact normal per patch is worth the six extra evaluations.
+    lines); a single contact normal per patch is worth the six extra evaluations
+    (:func:`lsdem._trilinear.phi_grad_central_at`).
     """
     dx, dy, dz = x - pos[b, 0], y - pos[b, 1], z - pos[b, 2]
     bx = rot[b, 0, 0] * dx + rot[b, 1, 0] * dy + rot[b, 2, 0] * dz
     by = rot[b, 0, 1] * dx + rot[b, 1, 1] * dy + rot[b, 2, 1] * dz
     bz = rot[b, 0, 2] * dx + rot[b, 1, 2] * dy + rot[b, 2, 2] * dz
-    e = 0.5 * h[s]
-    gx = _phi(phi, off, dims, origin, h, s, bx + e, by, bz)[0] - _phi(phi, off, dims, origin, h, s, bx - e, by, bz)[0]
-    gy = _phi(phi, off, dims, origin, h, s, bx, by + e, bz)[0] - _phi(phi, off, dims, origin, h, s, bx, by - e, bz)[0]
-    gz = _phi(phi, off, dims, origin, h, s, bx, by, bz + e)[0] - _phi(phi, off, dims, origin, h, s, bx, by, bz - e)[0]
+    gx, gy, gz = phi_grad_central_at(phi, off[s], dims[s, 0], dims[s, 1], dims[s, 2],
+                                     origin[s, 0], origin[s, 1], origin[s, 2], h[s], bx, by, bz)
     n = math.sqrt(gx * gx + gy * gy + gz * gz)
     if n <= 0.0:
         return 0.0, 0.0, 0.0

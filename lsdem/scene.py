@@ -312,8 +312,10 @@ class TimeStep:
     dt : float, optional
         Fixed step instead (checked against ``t_c``).
     reference_overlap : float
-        For the non-linear laws, ``t_c`` uses the stiffness at this overlap, as a fraction of the
-        smallest bounding radius.
+        Largest overlap the time-step estimate of the non-linear laws considers, as a fraction
+        of the smallest bounding radius. The estimate uses the stiffness at the peak overlap of
+        an impact at the scene's reference speed or under the weight of the packing, whichever
+        is larger, up to this cap (:func:`lsdem.simulation.collision_time_scale`).
     """
 
     safety: float = 0.02

@@ -60,12 +60,93 @@ class RunResult:
     max_depth: float
 
 
-def collision_time_scale(scene: Scene, packed: PackedLibrary, state: State, params: np.ndarray) -> tuple[float, str]:
-    """Smallest collision time (eq. 6) over material pairs, with the lightest particles.
+def contact_area_profile(packed: PackedLibrary, shape_id: int, heights: np.ndarray, n_directions: int = 256) -> np.ndarray:
+    """Largest node area within ``heights`` of a support plane of a shape, over directions.
 
-    For the linear law ``t_c = pi sqrt(m*/k) / sqrt(1 - alpha^2)``; for the Hertz and volumetric
-    laws ``k`` is replaced by the contact stiffness at the reference overlap
-    (``scene.time_step.reference_overlap`` times the smallest bounding radius).
+    For a direction ``n`` the support plane touches the shape's nodes at ``max n . x``; the area
+    of the nodes within ``h`` of it is the node area that penetrates a wall pressed ``h`` into
+    the shape from that side, i.e. the stiffness ``dF/dh`` of the volumetric law per unit ``kn``.
+    The maximum is over the six principal axes (flat faces of shapes in their principal frame)
+    and ``n_directions`` Fibonacci directions.
+
+    Parameters
+    ----------
+    packed : PackedLibrary
+    shape_id : int
+    heights : ndarray, shape (H,)
+        Penetration heights (m), increasing.
+
+    Returns
+    -------
+    ndarray, shape (H,)
+        Area (m^2), non-decreasing in ``h``; at least one node area for any ``h > 0``.
+    """
+    lo, hi = int(packed.node_start[shape_id]), int(packed.node_start[shape_id + 1])
+    x = packed.nodes[lo:hi]
+    a = packed.node_areas[lo:hi]
+    k = np.arange(n_directions) + 0.5
+    u = 1.0 - 2.0 * k / n_directions
+    r = np.sqrt(np.maximum(1.0 - u * u, 0.0))
+    golden = np.pi * (3.0 - np.sqrt(5.0))
+    dirs = np.concatenate([np.eye(3), -np.eye(3),
+                           np.column_stack([r * np.cos(golden * k), r * np.sin(golden * k), u])])
+    proj = x @ dirs.T  # (nodes, directions)
+    depth = proj.max(axis=0)[None, :] - proj
+    out = np.zeros(len(heights))
+    for d in range(dirs.shape[0]):
+        order = np.argsort(depth[:, d], kind="stable")
+        cum = np.cumsum(a[order])
+        count = np.searchsorted(depth[order, d], heights, side="right")
+        out = np.maximum(out, np.where(count > 0, cum[np.maximum(count - 1, 0)], 0.0))
+    return out
+
+
+def impact_velocity(scene: Scene, state: State, radius: np.ndarray, walls) -> tuple[float, float, float]:
+    """Reference approach speeds of particle pairs and of particles on walls, and the fall height.
+
+    ``v_pair = 2 max|v| + 2 max|omega| r``, ``v_wall = max|v| + max|omega| r + max|v_wall|``,
+    both plus ``sqrt(2 |g| H)`` with ``H`` the extent of the particles along gravity (plus two
+    bounding radii): the speed a grain gains falling through the packing.
+
+    Returns
+    -------
+    v_pair, v_wall, height : float
+    """
+    g = np.asarray(scene.gravity, dtype=np.float64)
+    gn = float(np.linalg.norm(g))
+    height = 0.0
+    if gn > 0:
+        along = state.position @ (g / gn)
+        height = float(along.max() - along.min() + 2.0 * radius.max())
+    fall = math.sqrt(2.0 * gn * height)
+    v = float(np.sqrt((state.velocity**2).sum(axis=1)).max())
+    w = float((np.sqrt((state.angular_velocity() ** 2).sum(axis=1)) * radius).max())
+    vw = float(np.sqrt((walls.velocity**2).sum(axis=1)).max()) if walls.n else 0.0
+    return 2.0 * (v + w) + fall, v + w + vw + fall, height
+
+
+def collision_time_scale(scene: Scene, packed: PackedLibrary, state: State, params: np.ndarray) -> tuple[float, str]:
+    """Shortest collision time (eq. 6) over material pairs and walls, with the lightest particles.
+
+    ``t_c = pi sqrt(m*/K) / sqrt(1 - alpha^2)`` with ``K`` the contact stiffness ``dF/d(delta)``:
+
+    - linear law: ``K = kn``;
+    - Hertz law ``F = kn delta^1.5``: ``K = 1.5 kn delta_ref^0.5``;
+    - volumetric law: ``K = s kn A(delta_ref)`` with ``A`` the node area that penetrates at the
+      overlap ``delta_ref`` (:func:`contact_area_profile`: both shapes at ``delta/2`` each and
+      ``s = 1/2`` between particles, the grain at ``delta`` and ``s = 1`` on a wall). A sphere
+      gives ``A = 2 pi R delta`` on a wall (``K = kn pi R* delta`` between spheres, the exact
+      derivative of ``kn`` times the overlap volume); a flat face gives its whole area at any overlap, so a box resting on a face
+      gets the short collision time of its face stiffness ``kn A_face``.
+
+    The reference overlap ``delta_ref`` is the larger of the peak overlap of a collision at the
+    reference approach speed (:func:`impact_velocity`: ``U(delta) = m* v^2 / 2`` with the
+    law's elastic energy ``U``) and the static overlap under the weight of a column of grains
+    ``m* |g| H / (2 r)`` (``F(delta) = W``), capped at ``time_step.reference_overlap`` times the
+    smallest bounding radius. Since ``K`` grows with the overlap, the collision time at the peak
+    overlap is the shortest of the collision (``0.78`` times the true Hertz duration, ``0.65``
+    times the volumetric sphere's) and a step ``t_c / 50`` resolves it; slow impacts get the
+    long collision times they have.
 
     Returns
     -------
@@ -76,30 +157,71 @@ def collision_time_scale(scene: Scene, packed: PackedLibrary, state: State, para
     best, where = math.inf, ""
     radius = packed.bounding_radius[state.shape_id]
     lightest = {}
+    shapes_of = {}
     for m in np.unique(state.material_id):
         sel = state.material_id == m
         lightest[int(m)] = (float(state.mass[sel].min()), float(radius[sel].min()))
-    wall_mats = {int(k) for k in wall_planes(scene.walls, scene.material_index).material}
+        shapes_of[int(m)] = np.unique(state.shape_id[sel])
+    walls = wall_planes(scene.walls, scene.material_index)
+    wall_mats = {int(k) for k in walls.material}
     names = [m.name for m in scene.materials]
+    v_pair, v_wall, height = impact_velocity(scene, state, np.asarray(radius, dtype=np.float64), walls)
+    gn = float(np.linalg.norm(np.asarray(scene.gravity, dtype=np.float64)))
+    laws = {int(params[a, b, C.P_LAW]) for a in lightest for b in list(lightest) + sorted(wall_mats)}
+    profiles = {}
+    if 2 in laws:
+        cap = scene.time_step.reference_overlap * float(radius.min())
+        grid = np.geomspace(1e-9 * cap, cap, 400)
+        for s in np.unique(state.shape_id):
+            profiles[int(s)] = (grid, contact_area_profile(packed, int(s), grid))
     candidates = []
+    count = {m: int(np.count_nonzero(state.material_id == m)) for m in lightest}
     for a, (ma, ra) in lightest.items():
         for b, (mb, rb) in lightest.items():
-            if b >= a:
-                candidates.append((a, b, ma * mb / (ma + mb), min(ra, rb), 0.5))
+            if b > a or (b == a and count[a] > 1):  # a lone particle has no partner of its material
+                candidates.append((a, b, ma * mb / (ma + mb), min(ra, rb), False, v_pair))
         for w in wall_mats:
-            candidates.append((a, w, ma, ra, 1.0))
-    for a, b, mstar, r, scale in candidates:
+            candidates.append((a, w, ma, ra, True, v_wall))
+    if not candidates:  # one particle and no walls: rate it against a copy of itself
+        candidates = [(a, a, 0.5 * ma, ra, False, v_pair) for a, (ma, ra) in lightest.items()]
+    for a, b, mstar, r, wall, v in candidates:
         kn, alpha, law = params[a, b, C.P_KN], params[a, b, C.P_ALPHA], int(params[a, b, C.P_LAW])
-        delta = scene.time_step.reference_overlap * r
+        cap = scene.time_step.reference_overlap * r
+        load = mstar * gn * max(1.0, height / (2.0 * r))
+        energy = 0.5 * mstar * v * v
         if law == 0:
             k = kn
         elif law == 1:
-            k = 1.5 * kn * math.sqrt(delta)
-        else:  # volumetric: dF/d(delta) = k * overlap cross-section ~ k * 2 pi r delta (both surfaces: x1/2 x2)
-            k = kn * 2.0 * math.pi * r * delta * (2.0 * scale)
+            delta = min(max((2.5 * energy / kn) ** 0.4, (load / kn) ** (2.0 / 3.0)), cap)
+            k = 1.5 * kn * math.sqrt(max(delta, 1e-12 * r))
+        else:
+            grid = next(iter(profiles.values()))[0]
+            area = np.zeros(len(grid))
+            sa = shapes_of[a]
+            sb = None if wall else shapes_of[b]
+            for s in sa:
+                g_s, p_s = profiles[int(s)]
+                if wall:
+                    area = np.maximum(area, p_s)
+                else:  # each shape penetrated by half the overlap, both surfaces at s = 1/2
+                    area = np.maximum(area, 0.5 * np.interp(0.5 * grid, g_s, p_s))
+            if not wall:
+                half = np.zeros(len(grid))
+                for s in sb:
+                    g_s, p_s = profiles[int(s)]
+                    half = np.maximum(half, 0.5 * np.interp(0.5 * grid, g_s, p_s))
+                area = area + half
+            stiff = kn * area
+            force = np.concatenate([[0.0], np.cumsum(0.5 * (stiff[1:] + stiff[:-1]) * np.diff(grid))])
+            work = np.concatenate([[0.0], np.cumsum(0.5 * (force[1:] + force[:-1]) * np.diff(grid))])
+            i_v = int(np.searchsorted(work, energy))
+            i_g = int(np.searchsorted(force, load))
+            k = float(stiff[min(max(i_v, i_g), len(grid) - 1)])
+            if k <= 0.0:
+                k = float(stiff[stiff > 0][0]) if np.any(stiff > 0) else kn * float(packed.node_areas.min())
         tc = collision_time(mstar, k, min(alpha, 0.99))
         if tc < best:
-            best, where = tc, f"({names[a]}, {names[b]})"
+            best, where = tc, f"({names[a]}, {'wall' if wall else names[b]})"
     return best, where
 
 

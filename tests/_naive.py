@@ -94,3 +94,38 @@ def naive_forces(packed, pos, quat, shape_id, kn, law, link=2.5):
                 torque[i] += np.cross(p - pos[i], f)
                 torque[j] -= np.cross(p - pos[j], f)
     return force, torque
+
+
+def naive_wall_forces(packed, pos, quat, shape_id, normal, offset, kn, law, link=2.5):
+    """Frictionless, undamped forces and torques (N, 3) of every particle on one wall plane, and
+    the number of contact patches of each particle (connected sets of penetrating nodes)."""
+    normal = np.asarray(normal, dtype=float)
+    n = len(pos)
+    force = np.zeros((n, 3))
+    torque = np.zeros((n, 3))
+    patches = np.zeros(n, int)
+    for i in range(n):
+        s = shape_id[i]
+        lo, hi = packed.node_start[s], packed.node_start[s + 1]
+        x = packed.nodes_of(s) @ rotation(quat[i]).T + pos[i]
+        d = offset - x @ normal
+        sel = d > 0
+        if not sel.any():
+            continue
+        x, d, area = x[sel], d[sel], packed.node_areas[lo:hi][sel]
+        ell = np.sqrt(packed.node_areas[lo:hi].mean())
+        dist = np.linalg.norm(x[:, None] - x[None], axis=-1)
+        _, label = connected_components(coo_matrix(dist < link * ell), directed=False)
+        for lab in np.unique(label):
+            m = label == lab
+            patches[i] += 1
+            if law == "volumetric":
+                f = (kn * area[m] * d[m])[:, None] * normal
+                force[i] += f.sum(0)
+                torque[i] += np.cross(x[m] - pos[i], f).sum(0)
+                continue
+            k = np.flatnonzero(m)[np.argmax(d[m])]
+            f = kn * d[k] * normal
+            force[i] += f
+            torque[i] += np.cross(x[k] + 0.5 * d[k] * normal - pos[i], f)
+    return force, torque, patches

@@ -100,3 +100,41 @@ def ellipsoid_shape(semi=(0.02, 0.012, 0.008), spacing=None, n_nodes=400, seed=0
 
 def packed_of(*shapes):
     return pack(shapes)
+
+
+def great_circle_sphere(radius=0.01, n_circle=4000, n_coarse=600, spacing=None):
+    """Sphere with ``n_circle`` nodes on the great circle y = 0 and ``n_coarse`` Fibonacci nodes.
+
+    A sphere rolling about the y axis on a plane always has a circle node within
+    ``pi R / n_circle`` of the lowest point, so node-based contact sees an almost perfectly round
+    rolling profile (height ripple ``R (pi / n_circle)^2 / 2``). Every node gets the mean area.
+    """
+    R = float(radius)
+    h = R / 10 if spacing is None else spacing
+    a = 2 * np.pi * (np.arange(n_circle) + 0.5) / n_circle
+    circle = np.column_stack([R * np.sin(a), np.zeros(n_circle), -R * np.cos(a)])
+    k = np.arange(n_coarse)
+    u = -1 + 2 * (k + 0.5) / n_coarse
+    s = np.sqrt(1 - u * u)
+    coarse = np.column_stack([R * s * np.cos(GOLDEN * k), R * s * np.sin(GOLDEN * k), R * u])
+    pts = np.concatenate([circle, coarse])
+    return TestShape(LevelSet.sphere(R, h), pts, np.full(len(pts), 4 * np.pi * R * R / len(pts)),
+                     4 / 3 * np.pi * R**3, np.full(3, 8 / 15 * np.pi * R**5), R * 1.0000001)
+
+
+def u_shape(n_nodes=1500, spacing=0.0005, seed=0):
+    """A U-shaped (non-convex) grain: a bar x in [-10, 10] mm, z in [4, 8] mm on two legs
+    x in +-[6, 10] mm, z in [-8, 8] mm, y in [-4, 4] mm, built by the library's own Shape
+    (principal frame; ``shape.pose`` maps it to the design frame above).
+    """
+    def boxes(p):
+        def box(c, half):
+            q = np.abs(p - np.asarray(c)) - np.asarray(half)
+            return np.maximum(np.maximum(q[..., 0], q[..., 1]), q[..., 2])
+        bar = box((0.0, 0.0, 0.006), (0.01, 0.004, 0.002))
+        left = box((-0.008, 0.0, 0.0), (0.002, 0.004, 0.008))
+        right = box((0.008, 0.0, 0.0), (0.002, 0.004, 0.008))
+        return np.minimum(np.minimum(bar, left), right)
+
+    ls = LevelSet.from_implicit(boxes, (-0.0105, -0.0045, -0.0085), (0.0105, 0.0045, 0.0085), spacing)
+    return Shape.from_level_set(ls, n_nodes, seed=seed)

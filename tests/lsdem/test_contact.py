@@ -67,3 +67,72 @@ def test_broadphase_matches_brute_force_polydisperse(ratio):
     got = list(zip(pi.tolist(), pj.tolist()))
     assert got == naive_pairs(pos, radius, 0.002)  # same pairs, in (i, j) order
     assert len(got) > 50
+
+
+# ---------------------------------------------------------------------------- multi-patch contacts
+
+_U = {}
+
+
+def u_library():
+    from _shapes import fibonacci_sphere, u_shape
+    if "pk" not in _U:
+        u = u_shape()
+        _U["pose"] = u.pose
+        _U["pk"] = packed_of(u, fibonacci_sphere(0.0065, n=1500, spacing=0.0005))
+    return _U["pk"], _U["pose"]
+
+
+def _u_world(pose, centre):
+    """Position and quaternion placing the U's design frame at ``centre`` (world axes)."""
+    from lsdem.state import quaternion_from_matrix
+    return np.asarray(centre) + pose.translation, quaternion_from_matrix(pose.rotation)
+
+
+@pytest.mark.parametrize("law,kn", [("linear", 1e5), ("volumetric", 1e11)])
+def test_u_grain_on_a_wall_has_two_patches(law, kn):
+    """The two legs of a U pressed into a floor (tilted: different depths) are two contacts,
+    each with its own depth and point; forces and torques match a per-node oracle."""
+    from _naive import naive_wall_forces
+    from lsdem.walls import Wall
+    pk, pose = u_library()
+    x, q = _u_world(pose, (0.0, 0.0, 0.008 - 0.0002))
+    tilt = np.array([np.cos(0.01), 0.0, np.sin(0.01), 0.0])  # 1.1 degrees about y
+    from _naive import rotation
+    from lsdem.state import quaternion_from_matrix
+    q = quaternion_from_matrix(rotation(tilt) @ rotation(q))
+    x = rotation(tilt) @ x
+    scene = Scene(Particles.at(0, [x], orientation=[q], material="m"), (Material("m", kn=kn, normal_law=law),),
+                  walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
+                  options=EngineOptions(overlap_tolerance=10.0))
+    sim = Simulation(scene, pk)
+    c = sim.contacts()
+    assert c["patches"].tolist() == [2]
+    ref_f, ref_t, patches = naive_wall_forces(pk, sim.state.position, sim.state.quaternion, [0],
+                                              (0, 0, 1), 0.0, kn, law)
+    assert patches.tolist() == [2]
+    scale = np.abs(ref_f).max()
+    np.testing.assert_allclose(sim.force, ref_f, atol=1e-9 * scale, rtol=1e-9)
+    np.testing.assert_allclose(sim.torque, ref_t, atol=1e-9 * scale * 0.01, rtol=1e-9)
+    # two distinct contacts: the tilt presses one leg deeper, so a torque about y remains
+    assert abs(sim.torque[0, 1]) > 1e-3 * scale * 0.008
+
+
+@pytest.mark.parametrize("law,kn", [("linear", 1e5), ("volumetric", 1e11)])
+def test_u_grain_straddling_a_sphere_has_two_patches(law, kn):
+    """A sphere between the legs of a U, off centre, touches both inner faces: two patches whose
+    forces (opposite, unequal) and torques match the per-node oracle of every pair."""
+    pk, pose = u_library()
+    xu, qu = _u_world(pose, (0.0, 0.0, 0.0))
+    xs = np.array([0.0002, 0.0, -0.003])  # gap 12 mm, diameter 13 mm: overlaps 0.3 (left), 0.7 mm (right)
+    scene = Scene(Particles.at([0, 1], [xu, xs], orientation=[qu, [1, 0, 0, 0]], material="m"),
+                  (Material("m", kn=kn, normal_law=law),), options=EngineOptions(overlap_tolerance=10.0))
+    sim = Simulation(scene, pk)
+    c = sim.contacts()
+    assert c["patches"].tolist() == [2]
+    ref_f, ref_t = naive_forces(pk, sim.state.position, sim.state.quaternion, [0, 1], kn, law)
+    scale = np.abs(ref_f).max()
+    np.testing.assert_allclose(sim.force, ref_f, atol=1e-9 * scale, rtol=1e-9)
+    np.testing.assert_allclose(sim.torque, ref_t, atol=1e-9 * scale * 0.01, rtol=1e-9)
+    # the two faces push the sphere in opposite directions; the deeper (right) one wins
+    assert sim.force[1, 0] < -0.1 * scale

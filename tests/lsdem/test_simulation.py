@@ -51,6 +51,44 @@ def test_elastic_gas_energy_drift():
     assert rep.dissipated_damping == 0.0
 
 
+def superellipsoid_library():
+    from lsdem import LevelSet, Shape
+    if "super" not in _GAS:
+        shapes = [Shape.from_level_set(LevelSet.superellipsoid((0.02, 0.013, 0.01), (0.6, 0.8), 0.0015), 200,
+                                       seed=1),
+                  Shape.from_level_set(LevelSet.superellipsoid((0.016, 0.014, 0.011), (1.3, 0.7), 0.0015), 200,
+                                       seed=2)]
+        _GAS["super"] = packed_of(*shapes)
+    return _GAS["super"]
+
+
+def test_elastic_gas_of_superellipsoids_energy_drift():
+    """Frictionless elastic gas of boxy and pointy superellipsoids (flat faces, edges, corners)
+    in a box: total energy drifts by less than 1e-3 over 1e4 steps, collisions happen, the
+    ledger closes and nothing is dissipated."""
+    pk = superellipsoid_library()
+    n, box, speed, seed = 40, 0.2, 0.5, 4
+    parts = place_random(pk.bounding_radius, n, (0, 0, 0), (box,) * 3, seed=seed, material="g")
+    rng = np.random.default_rng(seed)
+    parts = Particles(parts.shape_id, parts.position, parts.orientation, rng.normal(0, speed, (n, 3)),
+                      rng.normal(0, 20 * speed, (n, 3)), "g")
+    scene = Scene(parts, (Material("g", density=RHO, kn=8e9, normal_law="volumetric"),),
+                  walls=(Wall("box", "g", lower=(0, 0, 0), upper=(box,) * 3),), time_step=TimeStep(safety=0.02))
+    sim = Simulation(scene, pk)
+    e0 = sim.energy().total
+    rot0 = sim.energy().rotational
+    touched = 0
+    for _ in range(20):
+        sim.step(500)
+        touched += sim.contact_count()
+    rep = sim.energy()
+    assert touched > 0 and sim.neighbours.builds > 1
+    assert abs(rep.total / e0 - 1) < 1e-3, rep.summary()
+    assert rep.relative_error < 1e-3
+    assert rep.dissipated_damping == 0.0 and rep.dissipated_friction == 0.0
+    assert abs(rep.rotational / rot0 - 1) > 1e-3  # collisions exchanged energy with rotation
+
+
 def test_same_result_on_one_and_two_threads():
     scene, pk = gas_scene(n=30, friction=0.4, restitution=0.6, gravity=(0, 0, -9.81))
     results = []
@@ -58,10 +96,13 @@ def test_same_result_on_one_and_two_threads():
         numba.set_num_threads(threads)
         try:
             sim = Simulation(scene, pk, parallel=True)
-            sim.step(1500)
+            touched = 0
+            for _ in range(15):
+                sim.step(100)
+                touched += sim.contact_count()
         finally:
             numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
-        results.append((sim.state.position.copy(), sim.state.angular_momentum.copy(), sim.contact_count()))
+        results.append((sim.state.position.copy(), sim.state.angular_momentum.copy(), touched))
     assert results[0][2] > 0
     np.testing.assert_array_equal(results[0][0], results[1][0])
     np.testing.assert_array_equal(results[0][1], results[1][1])
