@@ -1,8 +1,9 @@
 """A bank of voxel features for pixel classification, in the spirit of ilastik.
 
 Per scale sigma (in voxels): Gaussian smoothing, Laplacian of Gaussian, Gaussian gradient
-magnitude, difference of Gaussians (sigma vs 1.6 sigma), the three Hessian eigenvalues and the
-three structure-tensor eigenvalues (inner and outer scale sigma), all float32.
+magnitude, difference of Gaussians (sigma vs 1.6 sigma), the three eigenvalues of the Hessian
+(Gaussian second derivatives at sigma) and of the structure tensor (Gaussian gradients at sigma,
+their products smoothed at sigma), descending, all float32.
 Features are computed blockwise with a halo wide enough for the largest filter, so a large volume
 never needs all its features in memory at once, and blockwise results equal whole-volume results.
 """
@@ -14,8 +15,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.ndimage as ndi
-from skimage.feature import (hessian_matrix, hessian_matrix_eigvals, structure_tensor,
-                             structure_tensor_eigenvalues)
 
 from .errors import SegmentationError
 
@@ -24,7 +23,7 @@ _PER_KIND = {"gaussian": 1, "log": 1, "gradient": 1, "dog": 1, "hessian": 3, "st
 #: Ratio of the two scales of a difference of Gaussians.
 DOG_RATIO = 1.6
 #: Filters are truncated at this many sigmas (scipy's default).
-TRUNCATE = 3.0
+TRUNCATE = 4.0
 
 
 @dataclass(frozen=True)
@@ -39,7 +38,7 @@ class FeatureConfig:
         Subset of :data:`FEATURE_KINDS`.
     """
 
-    scales: tuple = (0.7, 1.0, 1.6, 3.5, 5.0)
+    scales: tuple = (0.7, 1.6, 3.5)
     kinds: tuple = FEATURE_KINDS
 
     def __post_init__(self):
@@ -78,6 +77,37 @@ class FeatureConfig:
         return {"scales": list(self.scales), "kinds": list(self.kinds)}
 
 
+def symmetric_eigenvalues(a11, a22, a33, a12, a13, a23) -> np.ndarray:
+    """Eigenvalues, descending, of fields of symmetric 3x3 matrices given by their six entries.
+
+    Closed form (trigonometric solution of the characteristic cubic), vectorised: about a hundred
+    times faster than a stacked ``numpy.linalg.eigvalsh`` on volumes.
+    """
+    q = (a11 + a22 + a33) / 3.0
+    b11, b22, b33 = a11 - q, a22 - q, a33 - q
+    p1 = a12 * a12 + a13 * a13 + a23 * a23
+    p = np.sqrt((b11 * b11 + b22 * b22 + b33 * b33 + 2.0 * p1) / 6.0)
+    safe = np.where(p > 0, p, 1.0)
+    det = (b11 * (b22 * b33 - a23 * a23) - a12 * (a12 * b33 - a23 * a13) + a13 * (a12 * a23 - b22 * a13))
+    r = np.clip(det / (2.0 * safe**3), -1.0, 1.0)
+    phi = np.arccos(r) / 3.0
+    e1 = q + 2.0 * p * np.cos(phi)
+    e3 = q + 2.0 * p * np.cos(phi + 2.0 * np.pi / 3.0)
+    return np.stack([e1, 3.0 * q - e1 - e3, e3])
+
+
+def _hessian(block, s):
+    d = lambda order: ndi.gaussian_filter(block, s, order=order, truncate=TRUNCATE)  # noqa: E731
+    return symmetric_eigenvalues(d((2, 0, 0)), d((0, 2, 0)), d((0, 0, 2)), d((1, 1, 0)), d((1, 0, 1)), d((0, 1, 1)))
+
+
+def _structure(block, s):
+    g = [ndi.gaussian_filter(block, s, order=o, truncate=TRUNCATE) for o in ((1, 0, 0), (0, 1, 0), (0, 0, 1))]
+    w = lambda a, b: ndi.gaussian_filter(a * b, s, truncate=TRUNCATE)  # noqa: E731
+    return symmetric_eigenvalues(w(g[0], g[0]), w(g[1], g[1]), w(g[2], g[2]), w(g[0], g[1]), w(g[0], g[2]),
+                                 w(g[1], g[2]))
+
+
 def _features_of(block: np.ndarray, config: FeatureConfig) -> np.ndarray:
     out = np.empty((config.n_features,) + block.shape, dtype=np.float32)
     c = 0
@@ -93,11 +123,9 @@ def _features_of(block: np.ndarray, config: FeatureConfig) -> np.ndarray:
             elif k == "dog":
                 out[c] = smooth - ndi.gaussian_filter(block, DOG_RATIO * s, truncate=TRUNCATE)
             elif k == "hessian":
-                h = hessian_matrix(block, sigma=s, order="rc", use_gaussian_derivatives=True)
-                out[c:c + 3] = hessian_matrix_eigvals(h)
+                out[c:c + 3] = _hessian(block, s)
             elif k == "structure":
-                st = structure_tensor(ndi.gaussian_filter(block, s, truncate=TRUNCATE), sigma=s, order="rc")
-                out[c:c + 3] = structure_tensor_eigenvalues(st)
+                out[c:c + 3] = _structure(block, s)
             c += _PER_KIND[k]
     return out
 
@@ -125,7 +153,7 @@ def _check(data: np.ndarray, config: FeatureConfig) -> np.ndarray:
     return data
 
 
-def feature_blocks(data: np.ndarray, config: FeatureConfig = FeatureConfig(), block: int = 128):
+def feature_blocks(data: np.ndarray, config: FeatureConfig = FeatureConfig(), block: int = 96):
     """Features block by block: yields ``(inner_slices, features[F, bz, by, bx])``.
 
     The volume is padded by reflection at its border (scipy's default), exactly as whole-volume
@@ -141,7 +169,7 @@ def feature_blocks(data: np.ndarray, config: FeatureConfig = FeatureConfig(), bl
         yield inner, _features_of(piece, config)[(slice(None),) + local]
 
 
-def compute_features(data: np.ndarray, config: FeatureConfig = FeatureConfig(), block: int = 128) -> np.ndarray:
+def compute_features(data: np.ndarray, config: FeatureConfig = FeatureConfig(), block: int = 96) -> np.ndarray:
     """All features of a volume, shape (F, z, y, x), float32 (for small volumes and training)."""
     data = _check(data, config)
     out = np.empty((config.n_features,) + data.shape, dtype=np.float32)

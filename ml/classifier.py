@@ -86,7 +86,7 @@ class VoxelClassifier:
     feature_std: np.ndarray
     meta: dict = field(default_factory=dict)
 
-    def predict_proba(self, volume, block: int = 128) -> np.ndarray:
+    def predict_proba(self, volume, block: int = 96) -> np.ndarray:
         """Class probabilities of every voxel, shape (3, z, y, x), float32.
 
         Parameters
@@ -185,7 +185,7 @@ def _sample(annotations: np.ndarray, per_class: int, rng) -> np.ndarray:
     return np.sort(np.concatenate(chosen))
 
 
-def gather_features(data: np.ndarray, flat_index: np.ndarray, config: FeatureConfig, block: int = 128):
+def gather_features(data: np.ndarray, flat_index: np.ndarray, config: FeatureConfig, block: int = 96):
     """Features at the given flat voxel indices, shape (n, F), computed block by block."""
     out = np.empty((flat_index.size, config.n_features), dtype=np.float32)
     coords = np.unravel_index(flat_index, data.shape)

@@ -19,9 +19,9 @@ def test_blockwise_features_equal_whole_volume_scipy_filters(noise):
     assert feats.shape == (cfg.n_features,) + noise.shape
     c = 0
     for s in cfg.scales:
-        refs = [ndi.gaussian_filter(noise, s, truncate=3.0), ndi.gaussian_laplace(noise, s, truncate=3.0),
-                ndi.gaussian_gradient_magnitude(noise, s, truncate=3.0),
-                ndi.gaussian_filter(noise, s, truncate=3.0) - ndi.gaussian_filter(noise, 1.6 * s, truncate=3.0)]
+        refs = [ndi.gaussian_filter(noise, s, truncate=4.0), ndi.gaussian_laplace(noise, s, truncate=4.0),
+                ndi.gaussian_gradient_magnitude(noise, s, truncate=4.0),
+                ndi.gaussian_filter(noise, s, truncate=4.0) - ndi.gaussian_filter(noise, 1.6 * s, truncate=4.0)]
         for ref in refs:
             np.testing.assert_allclose(feats[c], ref, atol=2e-5)
             c += 1
@@ -48,7 +48,7 @@ def test_hessian_eigenvalues_of_a_quadratic():
 def test_feature_names_count_and_halo():
     cfg = FeatureConfig(scales=(0.7, 5.0))
     assert cfg.n_features == 2 * (4 + 3 + 3) == len(set(cfg.names))
-    assert cfg.halo >= 3 * 5.0 * 2  # structure tensor: inner + outer smoothing, truncated at 3 sigma
+    assert cfg.halo >= 4 * 5.0 * 2  # structure tensor: inner + outer smoothing, truncated at 4 sigma
 
 
 def test_blocks_cover_every_voxel_once(noise):
@@ -68,3 +68,22 @@ def test_bad_input_raises():
         FeatureConfig(kinds=("gabor",))
     with pytest.raises(SegmentationError, match="positive"):
         FeatureConfig(scales=(0.0,))
+
+
+def test_closed_form_eigenvalues_match_numpy():
+    from imaging.features import symmetric_eigenvalues
+
+    a = np.random.default_rng(1).normal(size=(500, 3, 3))
+    a = a + a.transpose(0, 2, 1)
+    a[:5] = np.eye(3) * 2.0  # degenerate: all three equal
+    e = symmetric_eigenvalues(a[:, 0, 0], a[:, 1, 1], a[:, 2, 2], a[:, 0, 1], a[:, 0, 2], a[:, 1, 2])
+    np.testing.assert_allclose(e.T, np.linalg.eigvalsh(a)[:, ::-1], atol=1e-10)
+
+
+def test_structure_tensor_of_a_linear_ramp():
+    # grey = 2 x + 1 y: the gradient is constant, so the tensor g g^T has eigenvalues (5, 0, 0)
+    z, y, x = np.meshgrid(*[np.arange(24.0)] * 3, indexing="ij")
+    ramp = (2 * x + y).astype(np.float32)
+    eig = compute_features(ramp, FeatureConfig(scales=(1.0,), kinds=("structure",)))[:, 8:16, 8:16, 8:16]
+    np.testing.assert_allclose(eig[0], 5.0, rtol=0.02)
+    np.testing.assert_allclose(eig[1:], 0.0, atol=1e-3)
