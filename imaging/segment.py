@@ -16,9 +16,13 @@ watershed of the inverted distance, then two repairs on the region adjacency gra
   meet in a groove.
 
 *Classifier*: an object with ``predict_proba(volume) -> (3, z, y, x)`` probabilities of
-background, grain interior and grain boundary. Markers are the connected components of
-confident interior, the grain mask is where background is not the most likely class, and the
-watershed floods the boundary probability.
+background, grain interior and grain boundary. The grain mask is where background is not the
+most likely class; the *cores* are where interior is more likely than boundary, so the boundary
+class has already cut touching grains apart; markers are the h-maxima of the distance transform
+of the cores, the watershed floods the inverted distance within the grain mask, and fragments
+are merged as on the classical path. When the classifier is not confident on the scan (mean
+normalised entropy above ``max_entropy``) the classical path runs instead, and the result says
+why.
 
 Grains cut by the volume border are flagged (and removed on request).
 """
@@ -530,7 +534,11 @@ def _classifier_probabilities(volume, classifier, shape):
     return _check_probabilities(classifier.predict_proba(volume), shape)
 
 
-def _with_classifier(p, min_size, interior_threshold, mask):
+def _with_classifier(p, spacing, h, min_size, mask, merge, interface_ratio, max_groove):
+    """Classifier path: grains where background is not the most likely class; markers are the
+    h-maxima of the distance transform of their *cores* (interior more likely than boundary), so
+    the boundary class separates touching grains before any marker is placed; watershed on that
+    distance within the grains, then the same fragment repair as the classical path."""
     background, interior, boundary = p
     grain = ~((background >= interior) & (background >= boundary))
     if mask is not None:
@@ -539,13 +547,19 @@ def _with_classifier(p, min_size, interior_threshold, mask):
         raise SegmentationError("no grain found: the classifier gives background as most likely everywhere")
     if grain.all():
         raise SegmentationError("every voxel is grain according to the classifier; no pore space")
-    seeds = (interior > interior_threshold) & grain
-    markers, n_markers = ndimage.label(seeds)
-    if n_markers == 0:
-        raise SegmentationError(f"no grain found: no voxel with interior probability above {interior_threshold}")
-    labels = watershed(boundary, markers, mask=grain)
+    core = grain & (interior > boundary)
+    if not core.any():
+        raise SegmentationError("no grain found: no voxel where the classifier finds interior more likely "
+                                "than boundary")
+    distance = ndimage.distance_transform_edt(core, sampling=spacing)
+    ridge = ndimage.gaussian_filter(distance, sigma=1.0 / spacing) * core
+    markers, n_markers = ndimage.label(h_maxima(ridge, h) & core, structure=np.ones((3, 3, 3)))
+    labels = watershed(-ridge, markers, mask=grain)
     labels, n_absorbed = _absorb_small(labels, min_size)
-    return labels, {"n_markers": int(n_markers), "n_absorbed": n_absorbed}
+    n_merged = 0
+    if merge:
+        labels, n_merged = merge_fragments(labels, spacing, interface_ratio=interface_ratio, max_groove=max_groove)
+    return labels, {"n_markers": int(n_markers), "n_absorbed": n_absorbed, "n_merged": n_merged}
 
 
 def segment(
@@ -562,7 +576,6 @@ def segment(
     max_groove: float = 0.15,
     split: bool = True,
     split_solidity: float = 0.9,
-    interior_threshold: float = 0.5,
     max_entropy: float = 0.25,
     remove_border: bool = False,
     mask=None,
@@ -575,7 +588,10 @@ def segment(
         Grey values, grains brighter than pores (preprocess first if needed). Not modified.
     classifier : object, optional
         Anything with ``predict_proba(volume) -> (3, nz, ny, nx)`` probabilities of background,
-        grain interior, grain boundary. When given, the classifier path is used.
+        grain interior, grain boundary. When given and confident (`max_entropy`), the classifier
+        path is used: markers from the distance transform of the voxels it finds more likely
+        interior than boundary (marker depth `h`), watershed within the voxels it does not find
+        background, and the fragment repair of the classical path (`merge`).
     threshold : {"iso50", "otsu", "multiotsu"} or float
         Binarisation of the classical path, see :func:`binarize`.
     smooth : float
@@ -599,8 +615,6 @@ def segment(
         Try to split regions of solidity below `split_solidity`.
     split_solidity : float
         Solidity below which a region is taken as possibly several grains.
-    interior_threshold : float
-        Classifier path: interior probability above which voxels seed markers.
     max_entropy : float
         Confidence criterion of the classifier path: when the mean per-voxel entropy of its
         probabilities, normalised to [0, 1] (:func:`classifier_entropy`), exceeds this value the
@@ -641,12 +655,13 @@ def segment(
         proba = _classifier_probabilities(vol, classifier, shape)
         entropy = classifier_entropy(proba)
     if entropy is not None and entropy <= max_entropy:
-        labels, info = _with_classifier(proba, min_size, interior_threshold, mask)
+        labels, info = _with_classifier(proba, rel_spacing, h, min_size, mask, merge, interface_ratio, max_groove)
         path = "classifier"
         reason = (f"classifier {type(classifier).__name__} is confident on this scan (mean normalised entropy "
-                  f"{entropy:.3f} <= {max_entropy}): markers from interior, watershed on boundary probability")
-        options = {"min_size": min_size, "interior_threshold": interior_threshold, "remove_border": remove_border,
-                   "max_entropy": max_entropy}
+                  f"{entropy:.3f} <= {max_entropy}): markers in the cores of its interior class, watershed "
+                  "within its grain class")
+        options = {"h": h, "min_size": min_size, "merge": merge, "interface_ratio": interface_ratio,
+                   "max_groove": max_groove, "remove_border": remove_border, "max_entropy": max_entropy}
     else:
         labels, info = _classical(grey, rel_spacing, threshold, smooth, h, min_size, hole_size, merge,
                                   interface_ratio, max_groove, split, split_solidity, mask)
