@@ -1,0 +1,5 @@
+"""``python -m pipelines`` runs the ``lsdem`` command."""
+
+from .cli import main
+
+main()

@@ -1,0 +1,115 @@
+"""The manifest of a run folder: which stages have finished, with what options and outputs.
+
+``run/manifest.json`` is rewritten atomically after every finished stage, so an interrupted
+pipeline leaves the record of its last finished stage intact and resumes from the next one.
+A stage counts as finished when the manifest lists it and every output it names still exists.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+from lsdem._atomic import atomic_path
+
+from .errors import PipelineError
+
+#: Version of the manifest layout.
+MANIFEST_VERSION = 1
+MANIFEST_NAME = "manifest.json"
+
+
+class Manifest:
+    """Finished stages of a run folder.
+
+    Parameters
+    ----------
+    folder : str or Path
+        The run folder (created when needed).
+    options : dict
+        The options of this run (JSON-serialisable). A folder made with other options is
+        refused unless ``restart`` is given.
+    restart : bool
+        Forget the stages recorded in the folder and start again.
+    """
+
+    def __init__(self, folder, options: dict, restart: bool = False):
+        self.folder = Path(folder)
+        self.path = self.folder / MANIFEST_NAME
+        self.options = json.loads(json.dumps(options))
+        self.stages: dict = {}
+        if self.path.exists() and not restart:
+            data = self._read()
+            if data.get("options") != self.options:
+                old = data.get("options") or {}
+                diff = sorted(k for k in set(old) | set(self.options) if old.get(k) != self.options.get(k))
+                raise PipelineError(f"{self.path}: the run folder was made with other options ({', '.join(diff)} "
+                                    "differ); use another output folder or --restart")
+            self.stages = dict(data.get("stages", {}))
+
+    def _read(self) -> dict:
+        try:
+            data = json.loads(self.path.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise PipelineError(f"{self.path}: unreadable run manifest ({exc}); use --restart") from None
+        if not isinstance(data, dict) or data.get("version") != MANIFEST_VERSION:
+            raise PipelineError(f"{self.path}: not a run manifest of version {MANIFEST_VERSION}; use --restart")
+        return data
+
+    def done(self, stage: str) -> bool:
+        """True when ``stage`` finished and all its outputs exist."""
+        entry = self.stages.get(stage)
+        return bool(entry) and all((self.folder / p).exists() for p in entry.get("outputs", []))
+
+    def record(self, stage: str, outputs, wall_s: float, info: dict | None = None) -> None:
+        """Mark ``stage`` finished (outputs relative to the run folder) and save the manifest."""
+        self.stages[stage] = {"outputs": [str(p) for p in outputs], "wall_s": float(wall_s),
+                              "finished": time.strftime("%Y-%m-%dT%H:%M:%S"), "info": info or {}}
+        self.save()
+
+    def forget(self, stage: str) -> None:
+        """Mark ``stage`` (and nothing else) unfinished."""
+        if self.stages.pop(stage, None) is not None:
+            self.save()
+
+    def info(self, stage: str) -> dict:
+        """What a finished stage recorded."""
+        return dict(self.stages.get(stage, {}).get("info", {}))
+
+    def save(self) -> Path:
+        data = {"version": MANIFEST_VERSION, "options": self.options, "stages": self.stages}
+        with atomic_path(self.path) as tmp:
+            Path(tmp).write_text(json.dumps(data, indent=2, default=_jsonable))
+        return self.path
+
+
+def read_manifest(folder) -> dict:
+    """The manifest of a run folder as a dict; PipelineError if there is none."""
+    path = Path(folder) / MANIFEST_NAME
+    if not path.is_file():
+        raise PipelineError(f"{path}: no run manifest (is {folder} a run folder written by `lsdem pipeline` "
+                            "or `lsdem simulate`?)")
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise PipelineError(f"{path}: unreadable run manifest ({exc})") from None
+
+
+def _jsonable(value):
+    import numpy as np
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+
+
+def write_json(path, data) -> Path:
+    """Write ``data`` as JSON atomically (numpy scalars and arrays allowed)."""
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        Path(tmp).write_text(json.dumps(data, indent=2, default=_jsonable))
+    return path

@@ -1,0 +1,166 @@
+"""The end-to-end pipeline: scan -> labels -> particle library -> simulation -> report.
+
+Stages and their outputs in the run folder (each written atomically, then recorded in
+``manifest.json``; an interrupted run resumes from the first unfinished stage):
+
+=============  ===========================================================
+stage          outputs
+=============  ===========================================================
+segment        ``labels.h5`` (dataset ``labels``), ``segmentation.json``
+extract        ``library.h5``, ``resolution.json``
+simulate       ``sim/`` (see :mod:`pipelines.simulate`)
+report         ``report.html``
+=============  ===========================================================
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+import imaging
+import lsdem
+from imaging.extract import extract_library
+
+from .console import Reporter
+from .manifest import Manifest, write_json
+from .resolution import choose_resolution
+from .scan import load_scan
+from .scene_spec import load_scene_file, resolve_scene_argument
+from .segmentation import choose_segmentation, run_segmentation
+
+STAGES = ("segment", "extract", "simulate", "report")
+
+
+def segmentation_summary(seg, volume, note: str, truth=None) -> dict:
+    """What ``segmentation.json`` holds: path, reason, counts, metrics against ``truth``."""
+    out = {"path_used": seg.path_used, "reason": seg.info.get("choice", {}).get("reason", seg.reason),
+           "engine_reason": seg.reason, "n_grains": seg.n_grains, "n_border": int(np.sum(seg.border_flags)),
+           "voxel_size": [float(v) for v in volume.spacing], "voxel_size_note": note,
+           "shape": list(volume.shape), "info": {k: v for k, v in seg.info.items() if k != "options"}}
+    if truth is not None:
+        out["metrics"] = imaging.compare_labels(seg.labels, truth, spacing=volume.spacing)
+    return out
+
+
+def run_pipeline(scan, out_dir, *, scene: str = "deposit", voxel_size: float | None = None,
+                 segmentation: str = "auto", model: str | None = None, classifier_budget: float = 30.0,
+                 threshold="iso50", crop=None, truth=None, grid_spacing: float | None = None,
+                 n_nodes: int | None = None, restart: bool = False, reporter: Reporter | None = None,
+                 workers: int | None = None) -> dict:
+    """Run every stage on one scan.
+
+    Parameters
+    ----------
+    scan : str or Path
+        Scan file or folder (any format :func:`imaging.read_volume` reads).
+    out_dir : str or Path
+        Run folder.
+    scene : str
+        "deposit", "replay", "oedometer" or a scene file (its ``library`` entry is replaced by the
+        run's library).
+    voxel_size : float, optional
+        Metres; default from the file, else :data:`pipelines.scan.DEFAULT_VOXEL_SIZE`.
+    segmentation : {"auto", "classifier", "classical"}
+    model : str, optional
+        Classifier model file (default the shipped one).
+    classifier_budget : float
+        Seconds the classifier may take on the whole scan in "auto" mode.
+    threshold : str or float
+        Classical-path threshold.
+    crop : 3 (start, stop) pairs, optional
+    truth : str or Path, optional
+        Ground-truth labels to score the segmentation against.
+    grid_spacing, n_nodes : optional
+        Resolution of the shapes (default chosen from the grain size).
+    restart : bool
+        Ignore finished stages of an earlier run in the folder.
+    reporter : Reporter, optional
+    workers : int, optional
+        Processes for the grain extraction.
+
+    Returns
+    -------
+    dict
+        ``report`` (path), ``manifest`` (path), ``stages`` (wall time per stage run now or before).
+    """
+    reporter = reporter or Reporter()
+    out = Path(out_dir)
+    scene_path = resolve_scene_argument(scene)
+    options = {"scan": str(Path(scan).resolve()), "scene": str(scene_path.resolve()), "voxel_size": voxel_size,
+               "segmentation": segmentation, "model": model, "threshold": threshold,
+               "crop": [list(c) for c in crop] if crop else None, "truth": str(truth) if truth else None,
+               "grid_spacing": grid_spacing, "n_nodes": n_nodes}
+    volume, note = load_scan(scan, voxel_size, crop)
+    out.mkdir(parents=True, exist_ok=True)
+    manifest = Manifest(out, options, restart=restart)
+    reporter.info(f"scan {scan}: {volume.shape[0]} x {volume.shape[1]} x {volume.shape[2]} voxels, {volume.dtype}")
+    reporter.choice("voxel size", f"{float(volume.spacing.min()) * 1e6:g} um", note)
+
+    if manifest.done("segment"):
+        reporter.info("segment: done before, skipped")
+        labels = imaging.read_labels(out / "labels.h5")
+    else:
+        t0 = time.perf_counter()
+        with reporter.progress("choosing the segmentation path"):
+            choice = choose_segmentation(volume, segmentation, model, classifier_budget)
+        reporter.choice("segmentation", "classifier" if choice.classifier is not None else "classical", choice.reason)
+        with reporter.progress("segmenting"):
+            seg = run_segmentation(volume, choice, threshold)
+        labels = seg.labels
+        true_labels = imaging.read_labels(truth) if truth else None
+        summary = segmentation_summary(seg, volume, note, true_labels)
+        imaging.write_labels(out / "labels.h5", labels, spacing=volume.spacing)
+        write_json(out / "segmentation.json", summary)
+        manifest.record("segment", ["labels.h5", "segmentation.json"], time.perf_counter() - t0,
+                        {"n_grains": seg.n_grains, "path_used": seg.path_used})
+        reporter.info(f"segment: {seg.n_grains} grains ({seg.path_used}) in {time.perf_counter() - t0:.1f} s")
+
+    if manifest.done("extract"):
+        reporter.info("extract: done before, skipped")
+        library = lsdem.ParticleLibrary.load(out / "library.h5")
+    else:
+        t0 = time.perf_counter()
+        res = choose_resolution(labels, float(volume.spacing.min()), grid_spacing, n_nodes)
+        reporter.choice("grid spacing", f"{res.grid_spacing * 1e6:.3g} um", res.reasons["grid_spacing"])
+        reporter.choice("surface nodes", f"{res.n_nodes} per grain", res.reasons["n_nodes"])
+        library = extract_library(volume, labels, grid_spacing=res.grid_spacing, n_nodes=res.n_nodes,
+                                  workers=workers, progress=not reporter.quiet)
+        library.save(out / "library.h5")
+        write_json(out / "resolution.json", res.to_dict())
+        manifest.record("extract", ["library.h5", "resolution.json"], time.perf_counter() - t0,
+                        {"n_shapes": len(library)})
+        reporter.info(f"extract: {len(library)} shapes in {time.perf_counter() - t0:.1f} s")
+
+    if manifest.done("simulate"):
+        reporter.info("simulate: done before, skipped")
+    else:
+        t0 = time.perf_counter()
+        spec = load_scene_file(scene_path, library=out / "library.h5")
+        reporter.info(f"simulate: scene {spec.kind} ({scene_path.name})")
+        summary = simulate_stage(spec, out / "sim", reporter, library)
+        manifest.record("simulate", ["sim/simulation.json", "sim/series.json", "sim/final.vtk"],
+                        time.perf_counter() - t0, {"energy_relative_error": summary["energy_relative_error"]})
+        reporter.info(f"simulate: {time.perf_counter() - t0:.1f} s, energy balance error "
+                      f"{100 * summary['energy_relative_error']:.2f} % ({summary['energy_phase']} phase)")
+
+    t0 = time.perf_counter()
+    report = report_stage(out, reporter)
+    manifest.record("report", ["report.html"], time.perf_counter() - t0)
+    return {"report": str(report), "manifest": str(manifest.path),
+            "stages": {k: v["wall_s"] for k, v in manifest.stages.items()}}
+
+
+def simulate_stage(spec, out_dir, reporter, library=None) -> dict:
+    """The simulation stage (a seam for tests)."""
+    from .simulate import simulate
+    return simulate(spec, out_dir, reporter, library)
+
+
+def report_stage(run_dir, reporter) -> Path:
+    """The report stage."""
+    from .report import write_report
+    with reporter.progress("writing the report"):
+        return write_report(run_dir)

@@ -1,0 +1,244 @@
+"""The HTML report of a run folder: one self-contained file, figures embedded as base64 PNG.
+
+Sections: segmentation (slices with label overlays, the path used and why, metrics against
+ground truth when given), library (size distribution, descriptor histograms, Zingg diagram,
+shape polydispersity), simulation (energy ledger and its balance error, packing fraction and
+coordination over time, the final state from two views, stress-strain for the oedometer, run time
+per stage), resolution (grid spacing, nodes, time step, and the error each is known to cost),
+and the paths of the trajectory and surface files. Sections whose inputs the run folder lacks
+say so.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import json
+from pathlib import Path
+
+import numpy as np
+
+import imaging
+import lsdem
+from lsdem._atomic import atomic_path
+
+from . import plots
+from .errors import PipelineError
+from .manifest import read_manifest
+from .resolution import known_errors
+
+REPORT_NAME = "report.html"
+
+_STYLE = """body{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222}
+table{border-collapse:collapse;margin:0.5em 0}td,th{border:1px solid #ccc;padding:3px 8px;font-size:90%;
+text-align:left}h2{border-bottom:2px solid #48c;padding-bottom:3px}img{max-width:100%}.note{color:#666}"""
+
+
+def _img(png: bytes, alt: str) -> str:
+    return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{base64.b64encode(png).decode()}">'
+
+
+def _table(rows, header=None) -> str:
+    out = ["<table>"]
+    if header:
+        out.append("<tr>" + "".join(f"<th>{html.escape(str(h))}</th>" for h in header) + "</tr>")
+    for row in rows:
+        out.append("<tr>" + "".join(f"<td>{html.escape(_fmt(c))}</td>" for c in row) + "</tr>")
+    out.append("</table>")
+    return "".join(out)
+
+
+def _fmt(value) -> str:
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    return str(value)
+
+
+def _json(path: Path):
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def _segmentation_section(run: Path, manifest: dict) -> str:
+    seg = _json(run / "segmentation.json")
+    if seg is None:
+        return "<p class='note'>No segmentation in this run (the simulation started from a library).</p>"
+    parts = [_table([("path used", seg["path_used"]), ("why", seg["reason"]), ("grains", seg["n_grains"]),
+                     ("grains cut by the border", seg["n_border"]),
+                     ("voxel size (m)", seg["voxel_size"][0]), ("voxel size source", seg["voxel_size_note"])])]
+    scan = manifest.get("options", {}).get("scan")
+    try:
+        volume = imaging.read_volume(scan, mmap=True) if scan else None
+    except lsdem.LsdemError:
+        volume = None
+    labels = imaging.read_labels(run / "labels.h5") if (run / "labels.h5").is_file() else None
+    truth_path = manifest.get("options", {}).get("truth")
+    truth = imaging.read_labels(truth_path) if truth_path and Path(truth_path).is_file() else None
+    crop = manifest.get("options", {}).get("crop")
+    if volume is not None and labels is not None:
+        grey = np.asarray(volume.data)
+        if crop:
+            box = tuple(slice(a, b) for a, b in crop)
+            grey = grey[box]
+            truth = truth[box] if truth is not None else None
+        if grey.shape == labels.shape:
+            parts.append(_img(plots.segmentation_slices(grey, labels, truth), "segmentation slices"))
+    metrics = seg.get("metrics")
+    if metrics:
+        rows = [("grains (segmented / true)", f"{metrics['n_pred']} / {metrics['n_truth']}")]
+        for key in ("precision", "recall", "f1"):
+            rows.append((f"{key} at IoU 0.5 / 0.75 / 0.9", " / ".join(f"{v:.3f}" for v in metrics[key].values())))
+        for key in ("adapted_rand_error", "oversegmented_fraction", "undersegmented_fraction",
+                    "volume_rel_error_median", "size_area_metric"):
+            if key in metrics:
+                rows.append((key.replace("_", " "), metrics[key]))
+        for key in ("d10", "d50", "d60"):
+            if key in metrics:
+                rows.append((f"{key.upper()} relative error", metrics[key]["rel_error"]))
+        parts.append("<h3>Against ground truth</h3>" + _table(rows))
+    else:
+        parts.append("<p class='note'>No ground truth given (--truth): no segmentation metrics.</p>")
+    return "".join(parts)
+
+
+def _library_section(library) -> str:
+    if library is None:
+        return "<p class='note'>No particle library found.</p>"
+    table = library.table()
+    stats = library.stats()
+    sd = stats["size_distribution"]
+    rows = [("grains", stats["count"]), ("D10 / D50 / D60 (mm)", f"{sd['D10'] * 1e3:.4g} / {sd['D50'] * 1e3:.4g} / "
+                                                               f"{sd['D60'] * 1e3:.4g}"),
+            ("Cu = D60/D10", sd["Cu"]), ("Cc = D30^2/(D10 D60)", sd["Cc"]),
+            ("shape polydispersity (RMS cv of the shape descriptors)", stats["shape_polydispersity"]),
+            ("size polydispersity (cv of D)", stats["size_polydispersity"]),
+            ("Zingg classes", ", ".join(f"{k}: {v}" for k, v in stats["zingg_counts"].items()))]
+    return "".join([_table(rows),
+                    _img(plots.size_distribution(table["equivalent_diameter"], table["volume"]), "size distribution"),
+                    _img(plots.descriptor_histograms(table), "descriptor histograms"),
+                    _img(plots.zingg_diagram(table), "Zingg diagram")])
+
+
+def _final_meshes(library, state) -> list:
+    from skimage.measure import marching_cubes
+    from scipy.spatial.transform import Rotation
+    meshes = {}
+    out = []
+    q = np.asarray(state["quaternion"])
+    rot = Rotation.from_quat(q[:, [1, 2, 3, 0]]).as_matrix()
+    for i, s in enumerate(np.asarray(state["shape_id"])):
+        s = int(s)
+        if s not in meshes:
+            ls = library.shapes[s].level_set
+            step = 2 if min(ls.dims) > 12 else 1
+            v, f, _, _ = marching_cubes(np.array(ls.phi), level=0.0, spacing=(ls.spacing,) * 3, step_size=step)
+            meshes[s] = (v + np.asarray(ls.origin), f)
+        v, f = meshes[s]
+        out.append((v @ rot[i].T + np.asarray(state["position"])[i], f))
+    return out
+
+
+def _simulation_section(run: Path, manifest: dict, library) -> tuple[str, dict | None]:
+    sim_dir = run / "sim" if (run / "sim" / "simulation.json").is_file() else run
+    summary = _json(sim_dir / "simulation.json")
+    if summary is None:
+        return "<p class='note'>No simulation in this run yet.</p>", None
+    series = _json(sim_dir / "series.json") or {}
+    rows = [("scene", f"{summary['kind']} ({summary['scene']['source']})"), ("grains", summary["n_particles"]),
+            ("energy balance error", f"{100 * summary['energy_relative_error']:.3f} % of the energy scale "
+                                     f"({summary['energy_balance_error_J']:.3g} J, {summary['energy_phase']} phase)")]
+    for key, value in summary.get("chosen", {}).items():
+        if isinstance(value, dict) and "value" in value:
+            rows.append((key, f"{value['value']:.4g} ({value['why']})"))
+        elif isinstance(value, (int, float)):
+            rows.append((key.replace("_", " "), value))
+        elif isinstance(value, dict):
+            rows.append((key, "; ".join(f"{k}: {_fmt(v)}" for k, v in value.items())))
+    phase_rows = [(p["name"], p["stopped_by"], p["time"], p["steps"], p["wall_s"],
+                   p["final"].get("packing_fraction", float("nan")), p["final"].get("coordination", float("nan")),
+                   f"{100 * p['final']['relative_error']:.3f} % ({p['final']['balance_error']:.3g} J)")
+                  for p in summary["phases"]]
+    parts = [_table(rows),
+             "<h3>Phases</h3>",
+             _table(phase_rows, ["phase", "ended by", "simulated time (s)", "steps", "wall time (s)",
+                                 "packing fraction", "mean coordination", "energy balance error"]),
+             "<p class='note'>Ended by: rule = the phase's criterion (settled: kinetic energy below the "
+             "threshold; relaxed: overlaps below the tolerance), max_time = simulated-time cap, "
+             "wall_clock = wall-clock cap. The relative balance error is measured against the largest energy "
+             "magnitude of the phase; for phases starting at rest (relax, compress) that scale is small, and "
+             "the absolute error in J is the figure to read.</p>"]
+    for name, s in series.items():
+        parts.append(f"<h3>Energy ledger: {html.escape(name)}</h3>" + _img(plots.energy_ledger(s), f"energy {name}"))
+    if series:
+        parts.append("<h3>Packing fraction and coordination</h3>"
+                     + _img(plots.packing_and_coordination(series), "packing and coordination")
+                     + "<p class='note'>Packing fraction below 80 % of the bed height, grains counted by their "
+                       "volume-equivalent spheres (pipelines.measures).</p>")
+    if "compress" in series:
+        parts.append("<h3>Oedometer: stress against strain</h3>" + _img(plots.stress_strain(series["compress"]),
+                                                                         "stress strain"))
+    state_path = sim_dir / "final_state.npz"
+    if library is not None and state_path.is_file():
+        with np.load(state_path) as state:
+            meshes = _final_meshes(library, dict(state))
+        parts.append("<h3>Final state</h3>" + _img(plots.render_packing(meshes), "final state"))
+    stages = {k: v["wall_s"] for k, v in manifest.get("stages", {}).items() if k != "report"}
+    if stages:
+        parts.append("<h3>Run time per stage</h3>" + _img(plots.stage_times(stages), "stage times")
+                     + _table([(k, f"{v:.1f} s") for k, v in stages.items()], ["stage", "wall time"]))
+    files = [(f"trajectory ({p['name']})", str((sim_dir / p["trajectory"]).resolve())) for p in summary["phases"]]
+    files += [("surfaces, VTK (ParaView)", str((sim_dir / "final.vtk").resolve())),
+              ("surfaces, PLY", str((sim_dir / "final.ply").resolve())),
+              ("time series (JSON)", str((sim_dir / "series.json").resolve())),
+              ("final state (NumPy)", str((sim_dir / "final_state.npz").resolve()))]
+    parts.append("<h3>Files</h3>" + _table(files, ["what", "path"]))
+    return "".join(parts), summary
+
+
+def _resolution_section(run: Path, library, summary) -> str:
+    res = _json(run / "resolution.json")
+    if res is None and library is not None:
+        table = library.table()
+        res = {"grid_spacing": float(np.median(table["grid_spacing"])), "n_nodes": int(np.median(table["n_nodes"])),
+               "cells_per_d50": float(np.median(table["equivalent_diameter"]) / np.median(table["grid_spacing"])),
+               "reasons": {"grid_spacing": "from the library", "n_nodes": "from the library"}}
+    if res is None:
+        return "<p class='note'>No resolution recorded.</p>"
+    rows = [("grid spacing (m)", res["grid_spacing"], res["reasons"]["grid_spacing"]),
+            ("surface nodes per grain", res["n_nodes"], res["reasons"]["n_nodes"]),
+            ("cells across D50", res["cells_per_d50"], "")]
+    dt_over_tc = None
+    if summary is not None:
+        dt_over_tc = summary["dt_over_tc"]
+        rows.append(("time step (s)", summary["dt"], f"t_c / {1 / dt_over_tc:.0f}, t_c = {summary['t_c']:.3g} s (eq. 6)"))
+    errs = known_errors(res, dt_over_tc)
+    return (_table(rows, ["choice", "value", "why"])
+            + "<h3>What each choice is known to cost</h3>"
+            + "<p class='note'>Known now: the accuracy figures measured by the tests (docs/shapes.md) and the engine's "
+              "time-step rule. Not yet known: the error of contact forces and bulk results against node count and "
+              "grid spacing, which needs a convergence study.</p>"
+            + _table([(e["quantity"], e["choice"], e["known_error"], e["source"]) for e in errs],
+                     ["quantity", "choice", "known error", "source"]))
+
+
+def write_report(run_dir) -> Path:
+    """Write ``run_dir/report.html`` from what the run folder holds; returns its path."""
+    run = Path(run_dir)
+    if not run.is_dir():
+        raise PipelineError(f"{run}: no such run folder")
+    manifest = read_manifest(run)
+    lib_path = run / "library.h5"
+    if not lib_path.is_file():
+        lib_path = Path(manifest.get("options", {}).get("library", lib_path))
+    library = lsdem.ParticleLibrary.load(lib_path) if lib_path.is_file() else None
+    sim_html, summary = _simulation_section(run, manifest, library)
+    body = [f"<h1>lsdem run: {html.escape(str(run.resolve()))}</h1>",
+            "<h2>Segmentation</h2>", _segmentation_section(run, manifest),
+            "<h2>Particle library</h2>", _library_section(library),
+            "<h2>Simulation</h2>", sim_html,
+            "<h2>Resolution</h2>", _resolution_section(run, library, summary)]
+    doc = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>lsdem report</title><style>{_STYLE}</style>"
+           f"</head><body>{''.join(body)}</body></html>")
+    path = run / REPORT_NAME
+    with atomic_path(path) as tmp:
+        Path(tmp).write_text(doc)
+    return path

@@ -1,0 +1,141 @@
+"""Choosing the segmentation path and running it.
+
+The pipelines use the default voxel classifier (``ml.train_default``) when it is available,
+confident and affordable, and the classical path (threshold, distance transform, marker
+watershed) otherwise. Whether it is confident and affordable is measured on a probe: a central
+block of :data:`PROBE_EDGE` voxels is classified, its mean normalised class entropy
+(``ml.classifier.mean_entropy``, 0 = certain, 1 = uniform) compared with
+:data:`MAX_ENTROPY`, and the time it took scaled to the whole volume compared with the time
+budget. The choice and its reason travel with the result.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+import imaging
+
+from .errors import PipelineError
+
+#: Edge (voxels) of the central block on which the classifier is probed.
+PROBE_EDGE = 32
+
+#: Largest mean normalised class entropy on the probe at which the classifier is trusted.
+MAX_ENTROPY = 0.3
+
+#: Default budget (s) for classifying the whole volume.
+CLASSIFIER_BUDGET_S = 30.0
+
+
+@dataclass(frozen=True)
+class SegmentationChoice:
+    """Which path to take and why.
+
+    Attributes
+    ----------
+    classifier : object or None
+        The classifier to pass to :func:`imaging.segment` (None: classical path).
+    reason : str
+    probe : dict
+        ``entropy``, ``probe_seconds``, ``estimated_seconds`` when a probe ran.
+    """
+
+    classifier: object
+    reason: str
+    probe: dict
+
+
+def _probe_block(volume):
+    shape = np.array(volume.shape)
+    edge = np.minimum(shape, PROBE_EDGE)
+    start = (shape - edge) // 2
+    roi = tuple((int(a), int(a + e)) for a, e in zip(start, edge))
+    return imaging.preprocess.crop(volume, roi), float(np.prod(edge))
+
+
+def probe_classifier(volume, classifier) -> dict:
+    """Classify a central block; returns its mean entropy, time and the whole-volume estimate."""
+    from ml.classifier import mean_entropy
+    block, n_block = _probe_block(volume)
+    t0 = time.perf_counter()
+    proba = classifier.predict_proba(block)
+    seconds = time.perf_counter() - t0
+    total = float(np.prod(volume.shape))
+    return {"entropy": float(mean_entropy(proba)), "probe_seconds": seconds,
+            "estimated_seconds": seconds * total / n_block}
+
+
+def load_classifier(model: str | None):
+    """The classifier named by ``model``: a file path, or "default" for the shipped model.
+
+    Returns ``(classifier or None, note)``; a missing default model is not an error (the
+    classical path is used), a missing named file is.
+    """
+    from ml.classifier import VoxelClassifier
+    from ml.train_default import default_model_path
+    if model is None or model == "default":
+        path = default_model_path()
+        if not path.is_file():
+            return None, f"no default classifier model at {path}"
+        return VoxelClassifier.load(path), f"default model {path.name}"
+    return VoxelClassifier.load(model), f"model {model}"
+
+
+def choose_segmentation(volume, mode: str = "auto", model: str | None = None,
+                        budget_s: float = CLASSIFIER_BUDGET_S) -> SegmentationChoice:
+    """Decide between the classifier and the classical path.
+
+    Parameters
+    ----------
+    volume : imaging.Volume
+    mode : {"auto", "classifier", "classical"}
+        "classifier" uses the model whatever the probe says; "classical" never loads one.
+    model : str, optional
+        Model file, default the shipped one.
+    budget_s : float
+        Largest estimated whole-volume classification time accepted in "auto" mode.
+    """
+    if mode not in ("auto", "classifier", "classical"):
+        raise PipelineError(f"segmentation mode must be auto, classifier or classical; got {mode!r}")
+    if mode == "classical":
+        return SegmentationChoice(None, "classical path requested (--classical)", {})
+    classifier, note = load_classifier(model)
+    if classifier is None:
+        if mode == "classifier":
+            raise PipelineError(f"--classifier requested but {note}")
+        return SegmentationChoice(None, f"{note}: classical path", {})
+    if mode == "classifier":
+        return SegmentationChoice(classifier, f"classifier requested ({note})", {})
+    probe = probe_classifier(volume, classifier)
+    if probe["entropy"] > MAX_ENTROPY:
+        return SegmentationChoice(None, f"{note} is not confident on this scan (mean class entropy "
+                                  f"{probe['entropy']:.2f} > {MAX_ENTROPY} on a {PROBE_EDGE}^3 probe): "
+                                  "classical path", probe)
+    if probe["estimated_seconds"] > budget_s:
+        return SegmentationChoice(None, f"{note} is confident (entropy {probe['entropy']:.2f}) but would take "
+                                  f"about {probe['estimated_seconds']:.0f} s on this volume, over the budget of "
+                                  f"{budget_s:.0f} s (--classifier-budget): classical path", probe)
+    return SegmentationChoice(classifier, f"{note} is confident (mean class entropy {probe['entropy']:.2f} "
+                              f"<= {MAX_ENTROPY}) and affordable (about {probe['estimated_seconds']:.0f} s)", probe)
+
+
+def run_segmentation(volume, choice: SegmentationChoice, threshold="iso50"):
+    """Segment with the chosen path; the result's ``info["choice"]`` holds the reason."""
+    seg = imaging.segment(volume, classifier=choice.classifier, threshold=threshold)
+    seg.info["choice"] = {"reason": choice.reason, **choice.probe}
+    return seg
+
+
+def parse_threshold(text: str | None):
+    """A threshold option: "iso50", "otsu", "multiotsu" or a number."""
+    if text is None:
+        return "iso50"
+    if text in ("iso50", "otsu", "multiotsu"):
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise PipelineError(f"--threshold {text!r}: expected iso50, otsu, multiotsu or a grey value") from None

@@ -1,0 +1,130 @@
+"""The lsdem command: help on every command, one-line failures, the library commands."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from pipelines.cli import app
+
+from conftest import ROOT, TINY_SCAN
+
+runner = CliRunner()
+
+COMMANDS = [[], ["segment"], ["extract"], ["simulate"], ["pipeline"], ["report"], ["library"],
+            ["library", "stats"], ["library", "compare"], ["library", "export"]]
+
+
+@pytest.mark.parametrize("command", COMMANDS, ids=lambda c: " ".join(c) or "lsdem")
+def test_every_command_has_help(command):
+    result = runner.invoke(app, [*command, "--help"])
+    assert result.exit_code == 0, result.output
+    assert "Usage" in result.output
+    if command and command != ["library"]:
+        assert "Examples" in result.output
+        assert "lsdem " + " ".join(command) in " ".join(result.output.split())
+
+
+def test_python_dash_m_runs_the_command():
+    out = subprocess.run([sys.executable, "-m", "pipelines", "--help"], cwd=ROOT, capture_output=True, text=True,
+                         timeout=120)
+    assert out.returncode == 0
+    assert "pipeline" in out.stdout and "segment" in out.stdout
+
+
+def _one_line_error(result):
+    assert result.exit_code == 1, result.output
+    lines = [line for line in result.output.splitlines() if line.strip()]
+    assert len(lines) == 1, result.output
+    assert lines[0].startswith("error: ")
+    return lines[0]
+
+
+def test_missing_scan_fails_with_its_name(tmp_path):
+    line = _one_line_error(runner.invoke(app, ["segment", str(tmp_path / "nothing.tif"), "-o",
+                                               str(tmp_path / "l.h5")]))
+    assert "nothing.tif" in line and "no such file" in line
+
+
+def test_corrupt_scan_fails_with_its_name(tmp_path):
+    bad = tmp_path / "corrupt.tif"
+    bad.write_bytes(b"II*\x00" + bytes(range(256)) * 4)
+    line = _one_line_error(runner.invoke(app, ["pipeline", str(bad), "-o", str(tmp_path / "run")]))
+    assert "corrupt.tif" in line
+
+
+def _scene(tmp_path, text):
+    path = tmp_path / "scene.toml"
+    path.write_text(text)
+    return path
+
+
+def test_invalid_scene_fails_naming_the_field(tmp_path):
+    (tmp_path / "lib.h5").write_bytes(b"")
+    path = _scene(tmp_path, 'kind = "deposit"\nlibrary = "lib.h5"\n[settle]\nkinetic_ratio = "low"\n')
+    line = _one_line_error(runner.invoke(app, ["simulate", str(path), "-o", str(tmp_path / "run")]))
+    assert "scene.toml" in line and "settle.kinetic_ratio" in line
+    path = _scene(tmp_path, 'kind = "avalanche"\nlibrary = "lib.h5"\n')
+    line = _one_line_error(runner.invoke(app, ["simulate", str(path), "-o", str(tmp_path / "run")]))
+    assert "kind" in line and "avalanche" in line
+    path = _scene(tmp_path, 'kind = "deposit\n')
+    line = _one_line_error(runner.invoke(app, ["simulate", str(path), "-o", str(tmp_path / "run")]))
+    assert "invalid TOML" in line
+
+
+def test_scene_with_a_missing_library_fails_naming_it(tmp_path):
+    path = _scene(tmp_path, 'kind = "deposit"\nlibrary = "gone.h5"\n')
+    line = _one_line_error(runner.invoke(app, ["simulate", str(path), "-o", str(tmp_path / "run")]))
+    assert "gone.h5" in line and "does not exist" in line
+
+
+def test_unknown_builtin_scene_fails(tmp_path):
+    line = _one_line_error(runner.invoke(app, ["pipeline", str(TINY_SCAN), "-o", str(tmp_path / "r"),
+                                               "--scene", "shear"]))
+    assert "shear" in line
+
+
+def test_interrupt_exits_130(tmp_path, monkeypatch):
+    import pipelines.pipeline as P
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(P, "run_pipeline", interrupted)
+    result = runner.invoke(app, ["pipeline", str(TINY_SCAN), "-o", str(tmp_path / "r")])
+    assert result.exit_code == 130
+    assert "resume" in result.output
+
+
+def test_library_commands_and_report(tiny_run, tmp_path):
+    run, _ = tiny_run
+    lib = str(run / "library.h5")
+    import lsdem
+    n = len(lsdem.ParticleLibrary.load(lib))
+    result = runner.invoke(app, ["library", "stats", lib])
+    assert result.exit_code == 0, result.output
+    assert f"grains: {n}" in result.output
+    result = runner.invoke(app, ["library", "compare", lib, lib])
+    assert result.exit_code == 0, result.output
+    row = [line for line in result.output.splitlines() if line.strip().startswith("sphericity")][0]
+    assert float(row.split()[1]) == 0.0 and float(row.split()[2]) == 0.0
+    result = runner.invoke(app, ["library", "export", lib, "-o", str(tmp_path / "meshes"), "--format", "ply"])
+    assert result.exit_code == 0, result.output
+    assert len(list((tmp_path / "meshes").glob("*.ply"))) == n
+    result = runner.invoke(app, ["report", str(run), "-q"])
+    assert result.exit_code == 0, result.output
+    assert "report.html" in result.output
+
+
+def test_segment_and_extract_commands(tmp_path):
+    labels = tmp_path / "labels.npy"
+    result = runner.invoke(app, ["segment", str(TINY_SCAN), "-o", str(labels), "--classical", "-q"])
+    assert result.exit_code == 0, result.output
+    lab = np.load(labels)
+    assert lab.shape == (64, 64, 64) and lab.dtype == np.uint32
+    crop_result = runner.invoke(app, ["extract", str(TINY_SCAN), str(labels), "-o", str(tmp_path / "lib.h5"),
+                                      "--crop", "0:32,0:64,0:64", "-q"])
+    line = _one_line_error(crop_result)
+    assert "do not match" in line
