@@ -281,6 +281,7 @@ def place_random(bounding_radius, count: int, lower, upper, shapes=None, seed: i
     placed_x = [] if existing is None else list(existing.position)
     placed_r = [] if existing is None else list(radius[existing.shape_id])
     pos = np.empty((count, 3))
+    n_existing = len(placed_x)
     for k in order:
         r = radius[ids[k]]
         lo, hi = lower + r, upper - r
@@ -292,8 +293,10 @@ def place_random(bounding_radius, count: int, lower, upper, shapes=None, seed: i
             if not len(pr) or np.all(((px - x) ** 2).sum(axis=1) >= (pr + r) ** 2):
                 break
         else:
-            raise SceneError(f"random placement: no free spot for grain {len(placed_x)} of {count} after "
-                             f"{max_attempts} attempts; enlarge the box or place fewer grains")
+            beside = f" ({n_existing} placed before, in existing)" if n_existing else ""
+            raise SceneError(f"random placement: no free spot for grain {len(placed_x) - n_existing + 1} of "
+                             f"{count}{beside} after {max_attempts} attempts; enlarge the box or place fewer "
+                             "grains")
         pos[k] = x
         placed_x.append(x)
         placed_r.append(r)

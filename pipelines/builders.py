@@ -6,11 +6,17 @@ library, m50: mass of a grain of volume-equivalent diameter D50, g: the gravity'
 - **box width** ``W = (2 V_s / 0.55)^(1/3)`` with ``V_s`` the solid volume, so that a bed at a
   packing fraction of 0.55 is about half as high as it is wide (and at least four of the largest
   bounding radii);
-- **placement height** the bounding spheres fill the placement region at 25 % (random placement
-  without overlap succeeds well below the 38 % jamming limit of random sequential addition);
-- **kn** the larger of ``m50 g n_layers / (0.005 D50)`` (the weight of the bed's ``n_layers``
-  layers compresses a contact by 0.5 % of D50) and ``m50 v^2 / (0.05 D50)^2`` (a grain falling
-  at ``v = sqrt(2 g H)`` from the top of the placement region overlaps by 5 % of D50 at impact);
+- **placement height** the bounding spheres fill the placement region at 30 % (random placement
+  without overlap succeeds below the 38 % jamming limit of random sequential addition; if it
+  fails, the fill is lowered in steps of 0.05 down to 15 % and the note says so). The denser the
+  placement, the lower the drop: the fall time grows as ``sqrt(H)`` and the stiffness needed
+  for the impacts as ``H``, so the number of steps to settle grows as ``H``;
+- **kn** the larger of ``m50 g n_layers / (0.001 D50)`` (the weight of the bed's ``n_layers``
+  layers compresses a contact by 0.1 % of D50: the settled, quasi-static state the deposit is
+  run for) and ``m50 v^2 / (0.1 D50)^2`` (a grain falling at ``v = sqrt(2 g H)`` from the top of
+  the placement region overlaps by at most 10 % of D50 at its first, transient impact). A
+  stiffer contact only shortens the time step (``dt ~ sqrt(m / kn)``) without changing the
+  settled packing, whose overlaps the static rule bounds;
 - **max_time** four free-fall times from the top of the placement region plus 0.02 s; frames
   every hundredth of it;
 - **settled** when the kinetic plus rotational energy falls below ``kinetic_ratio`` times
@@ -31,14 +37,16 @@ from lsdem.scene import EngineOptions
 
 from .errors import PipelineError
 
-#: Packing fraction of the bounding spheres in the placement region.
-PLACEMENT_FILL = 0.25
+#: Packing fraction of the bounding spheres in the placement region (first try).
+PLACEMENT_FILL = 0.30
+#: Lowest fill tried when random placement fails at a denser one.
+PLACEMENT_FILL_MIN = 0.15
 #: Assumed packing fraction of the settled bed, for the box size.
 BED_FRACTION = 0.55
 #: Overlap under the bed's weight, as a fraction of D50 (kn auto).
-STATIC_OVERLAP = 0.005
-#: Overlap at the first impact, as a fraction of D50 (kn auto).
-IMPACT_OVERLAP = 0.05
+STATIC_OVERLAP = 0.001
+#: Largest transient overlap at the first impact, as a fraction of D50 (kn auto).
+IMPACT_OVERLAP = 0.1
 MATERIAL = "grain"
 
 
@@ -83,6 +91,24 @@ def auto_stiffness(sc: Scales, layers: float, impact_speed: float) -> tuple[floa
         return static, (f"weight of {max(layers, 1.0):.1f} layers compresses a contact by "
                         f"{100 * STATIC_OVERLAP:g} % of D50")
     return impact, f"impact at {impact_speed:.3g} m/s overlaps by {100 * IMPACT_OVERLAP:g} % of D50"
+
+
+#: Overlap (fraction of D50) at which the volumetric relaxation matches the linear stiffness.
+RELAX_REFERENCE_OVERLAP = 0.02
+
+
+def relax_stiffness(kn_linear: float, sc: Scales) -> tuple[float, str]:
+    """Volumetric stiffness (N/m^3) of the replay relaxation from a linear one (N/m).
+
+    Two spheres of diameter D50 overlapping by ``delta`` under the volumetric law ``F = k V``
+    have the contact stiffness ``dF/d(delta) = k pi R* delta`` with ``R* = D50 / 4``; ``k`` is
+    chosen so that it equals ``kn_linear`` at ``delta = RELAX_REFERENCE_OVERLAP D50``.
+    """
+    delta = RELAX_REFERENCE_OVERLAP * sc.d50
+    k = kn_linear / (math.pi * 0.25 * sc.d50 * delta)
+    return k, (f"volumetric law (a potential: the energy balance is meaningful from overlapping starts); "
+               f"contact stiffness of two D50 spheres {kn_linear:.3g} N/m at an overlap of "
+               f"{100 * RELAX_REFERENCE_OVERLAP:g} % of D50")
 
 
 def material(spec, kn: float, **overrides) -> Material:
@@ -143,20 +169,35 @@ def deposit_layout(library, spec, sc: Scales) -> Layout:
         width = float(dep["box_width"])
         width_note = "given"
     sphere_volume = float((4.0 / 3.0 * math.pi * radius[ids] ** 3).sum())
-    height = max(sphere_volume / PLACEMENT_FILL / width**2, 2.2 * float(radius.max()))
-    parts = None
-    for k, i in enumerate(ids[np.argsort(-radius[ids], kind="stable")]):
+    order = ids[np.argsort(-radius[ids], kind="stable")]
+    fill = PLACEMENT_FILL
+    while True:
+        height = max(sphere_volume / fill / width**2, 2.2 * float(radius.max()))
         try:
-            more = place_random(radius, 1, [0.0, 0.0, 0.0], [width, width, height], shapes=[int(i)],
-                                seed=seed * 100003 + k, material=MATERIAL, existing=parts)
+            parts = _place(radius, order, width, height, seed)
+            break
         except lsdem.SceneError as exc:
-            raise PipelineError(f"{spec.source}: deposit: {exc} (box width {width:.3g} m)") from None
-        parts = more if parts is None else parts.concat(more)
+            if fill - 0.05 < PLACEMENT_FILL_MIN - 1e-12:
+                raise PipelineError(f"{spec.source}: deposit: {exc} (box width {width:.3g} m, bounding spheres "
+                                    f"filling {100 * fill:g} % of the placement region)") from None
+            fill = round(fill - 0.05, 10)
     layers = solid / BED_FRACTION / width**2 / sc.d50
     upper = np.array([width, width, 1.5 * height])
     return Layout(parts, np.zeros(3), upper, height, layers,
                   {"count": count_note, "box_width": f"{width:.4g} m ({width_note})",
-                   "placement_height": f"{height:.4g} m (bounding spheres fill {100 * PLACEMENT_FILL:g} %)"})
+                   "placement_height": f"{height:.4g} m (bounding spheres fill {100 * fill:g} %"
+                                       + (")" if fill == PLACEMENT_FILL else
+                                          f"; {100 * PLACEMENT_FILL:g} % left no free spot)")})
+
+
+def _place(radius, order, width, height, seed):
+    """Grains ``order`` (largest first) placed one by one without bounding-sphere overlap."""
+    parts = None
+    for k, i in enumerate(order):
+        more = place_random(radius, 1, [0.0, 0.0, 0.0], [width, width, height], shapes=[int(i)],
+                            seed=seed * 100003 + k, material=MATERIAL, existing=parts)
+        parts = more if parts is None else parts.concat(more)
+    return parts
 
 
 def replay_layout(library, sc: Scales) -> Layout:

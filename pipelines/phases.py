@@ -6,6 +6,13 @@ time each). After every frame it appends the state to an HDF5 trajectory
 when the phase ends) and the bulk measures to a time series, then asks the stopping rule. It ends
 when the rule says so, at ``max_time`` of simulated time, or past ``max_wall_seconds`` of wall
 clock, and records which.
+
+Threads: the contact loop gives the same result on one thread or many
+(:class:`lsdem.Simulation`), but which is faster depends on the number of pairs and on how busy
+the machine is (on a shared machine a multi-threaded loop can be twice as slow as a serial one).
+When the simulation leaves the choice open (``parallel=None``) and Numba has several threads,
+:class:`ThreadChoice` times one frame each way and runs the next frames the faster way, measuring
+again every :data:`RETIME_FRAMES` frames.
 """
 
 from __future__ import annotations
@@ -20,6 +27,9 @@ import numpy as np
 from lsdem.output import TrajectoryWriter
 
 from .measures import coordination_number, packing_fraction
+
+#: Frames between two timings of the serial and the multi-threaded contact loop.
+RETIME_FRAMES = 16
 
 #: Fields written to the trajectory of every phase.
 TRAJECTORY_FIELDS = ("position", "quaternion", "velocity", "angular_velocity")
@@ -61,6 +71,54 @@ class PhaseResult:
         return {"name": self.name, "stopped_by": self.stopped_by, "time": self.time, "steps": self.steps,
                 "wall_s": self.wall_s, "trajectory": self.trajectory, "warnings": self.warnings,
                 "final": {k: v[-1] for k, v in s.items() if v}, "frames": len(s.get("time", []))}
+
+
+class ThreadChoice:
+    """Runs frames serially or multi-threaded, whichever the last timing found faster.
+
+    Parameters
+    ----------
+    sim : lsdem.Simulation
+        Its ``parallel`` attribute is set before every frame and restored by :meth:`restore`.
+    """
+
+    def __init__(self, sim):
+        import numba
+        self.sim = sim
+        self.initial = sim.parallel
+        self.active = sim.parallel is None and numba.get_num_threads() > 1
+        self.frame = 0
+        self.timed = {}
+        self.choice = None
+
+    def before(self):
+        """Set the mode of the next frame."""
+        if not self.active:
+            return
+        k = self.frame % RETIME_FRAMES
+        self.sim.parallel = True if k == 0 else False if k == 1 else self.choice
+        self._t = time.perf_counter()
+        self._steps = self.sim.step_count
+
+    def after(self):
+        """Record the frame's wall time per step."""
+        if not self.active:
+            return
+        k = self.frame % RETIME_FRAMES
+        steps = max(self.sim.step_count - self._steps, 1)
+        if k < 2:
+            self.timed[k == 0] = (time.perf_counter() - self._t) / steps
+        if k == 1:
+            self.choice = self.timed[True] < self.timed[False]
+        self.frame += 1
+
+    def restore(self):
+        self.sim.parallel = self.initial
+
+    def summary(self) -> str:
+        if not self.active:
+            return "as the simulation chose"
+        return "multi-threaded" if self.choice else "serial"
 
 
 def frame_measures(sim, box) -> dict:
@@ -113,6 +171,7 @@ def run_phase(sim, name: str, trajectory_path, *, max_time: float, frame_interva
     t_start, steps_start = sim.time, sim.step_count
     wall0 = time.perf_counter()
     writer = TrajectoryWriter(trajectory_path, TRAJECTORY_FIELDS, sim)
+    threads = ThreadChoice(sim)
     stopped_by = "max_time"
     try:
         first = frame_measures(sim, box)
@@ -122,7 +181,9 @@ def run_phase(sim, name: str, trajectory_path, *, max_time: float, frame_interva
         with reporter.progress(f"{name}", total=n_frames) as bar, warnings.catch_warnings(record=True) as seen:
             warnings.simplefilter("always")
             for _ in range(n_frames):
+                threads.before()
                 sim.run(frame_interval)
+                threads.after()
                 writer.write(sim)
                 row = frame_measures(sim, box)
                 if extra is not None:
@@ -140,6 +201,8 @@ def run_phase(sim, name: str, trajectory_path, *, max_time: float, frame_interva
     except BaseException:
         writer.abort()
         raise
+    finally:
+        threads.restore()
     for message in caught:
         reporter.info(f"  warning ({name}): {message}")
     return PhaseResult(name, stopped_by, sim.time - t_start, sim.step_count - steps_start,

@@ -11,6 +11,14 @@ Outputs in the output folder:
 
 Phases by scene kind: deposit = settle; replay = relax (overlaps from segmentation, see
 ``pipelines/scenes/replay.toml``) then settle; oedometer = settle then compress; custom = run.
+
+The relaxation runs the volumetric normal law (force = stiffness x overlap volume, the exact
+gradient of a potential), whatever the scene's law: on irregular grains the linear law on a
+patch's deepest node is not the gradient of its elastic energy ``kn d^2 / 2`` (the deepest node
+changes, the normal is averaged over both sides), so starting from segmentation overlaps its
+contacts dissipate or create energy that no ledger term holds (a balance error of 16 % on the
+sample scan, the same at dt = t_c/25 and t_c/115), while the volumetric relaxation balances to
+0.3 %.
 """
 
 from __future__ import annotations
@@ -140,7 +148,9 @@ def _builtin(spec, library, out, reporter):
     particles = layout.particles
     if spec.kind == "replay":
         rep = spec.sections["replay"]
-        relax_mat = B.material(spec, kn * float(rep["relax_kn_factor"]), friction=0.0, restitution=None,
+        relax_kn, relax_why = B.relax_stiffness(kn * float(rep["relax_kn_factor"]), sc)
+        chosen["relax_kn"] = {"value": relax_kn, "law": "volumetric", "why": relax_why}
+        relax_mat = B.material(spec, relax_kn, friction=0.0, restitution=None, normal_law="volumetric",
                                damping_ratio=float(rep["relax_damping_ratio"]))
         scene = B.box_scene(layout, relax_mat, (0.0, 0.0, 0.0), safety, overlap_tolerance=float(rep["overlap_tolerance"]))
         sim = _make_sim(scene, packed, spec)

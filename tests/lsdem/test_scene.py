@@ -112,3 +112,15 @@ def test_placement_is_non_overlapping_and_seeded():
     assert np.all(d >= (r[:, None] + r[None]) - 1e-15)
     with pytest.raises(SceneError, match="no free spot"):
         place_random([R], 500, (0, 0, 0), (0.05, 0.05, 0.05), seed=1)
+
+
+def test_placement_failure_counts_the_grains_of_this_call():
+    from lsdem.scene import Particles, place_random
+    # a particle of bounding radius 3R at the centre of a 5R box leaves no spot for a grain of
+    # radius R: every admissible centre lies within sqrt(3) 1.5 R < 4 R of it
+    big = Particles.at(1, [[2.5 * R, 2.5 * R, 2.5 * R]])
+    with pytest.raises(SceneError, match=r"grain 1 of 1 \(1 placed before, in existing\)"):
+        place_random([R, 3 * R], 1, (0, 0, 0), (5 * R, 5 * R, 5 * R), shapes=[0], existing=big)
+    # without existing particles the count starts at the first grain of the call
+    with pytest.raises(SceneError, match=r"no free spot for grain (\d+) of 30 after"):
+        place_random([R], 30, (0, 0, 0), (4 * R, 4 * R, 4 * R), seed=0, max_attempts=50)

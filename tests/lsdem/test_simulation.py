@@ -240,3 +240,41 @@ def test_scene_errors_name_the_field():
         Particles.at(0, [[0, 0, 0]], orientation=[[0, 0, 0, 0]], material="m")
     with pytest.raises(SceneError, match="half the collision time"):
         Simulation(Scene(Particles.at(0, [[0, 0, 0]], material="m"), (mat,), time_step=TimeStep(dt=1.0)), pk)
+
+
+@pytest.mark.parametrize("law", ["linear", "volumetric"])
+def test_released_overlap_balances_elastic_energy_against_damping(law):
+    """Two spheres released at rest from an overlap d0 with damping ratio 0.9 (eq. 1): the
+    initial elastic energy must reappear as dissipation plus the kinetic energy of separation.
+
+    Reference (independent of the ledger): the overlap obeys x'' + 2 a w x' + w^2 x = 0 from
+    x(0) = d0, x'(0) = 0; it reaches zero at w_d t* = pi - atan(sqrt(1 - a^2) / a) with the
+    opening speed d0 w / sqrt(1 - a^2) exp(-a w t*) sin(w_d t*). The volumetric law is checked
+    against the energy it stores at t = 0 (its force is not linear in the overlap).
+    """
+    alpha, d0 = 0.9, 0.02 * R
+    mass = RHO * 4 / 3 * math.pi * R**3
+    mstar = mass / 2
+    kn = 1e4 if law == "linear" else 1e4 / (math.pi * 0.5 * R * d0)
+    mat = Material("m", density=RHO, kn=kn, damping_ratio=alpha, damping="eq1", normal_law=law)
+    parts = Particles.at(0, [[0, 0, 0], [0, 0, 2 * R - d0]], orientation=[FLIP, [1, 0, 0, 0]], material="m")
+    # eq. 1 still pulls (-c u_n) when the contact opens, so the step in which it ends errs by about
+    # 2 alpha w dt in the separation speed: a fine step for the speed, not for the balance
+    sim = Simulation(Scene(parts, (mat,), time_step=TimeStep(safety=0.0025)), packed())
+    start = sim.energy()
+    if law == "linear":
+        assert start.elastic_normal == pytest.approx(0.5 * kn * d0**2, rel=1e-6)
+    sim.run(20 * sim.t_c)
+    end = sim.energy()
+    assert end.elastic_normal == 0.0 and sim.contact_count() == 0
+    assert end.kinetic + end.dissipated_damping == pytest.approx(start.elastic_normal, rel=2e-3)
+    assert abs(end.balance_error) < 2e-3 * start.elastic_normal
+    if law == "linear":
+        w = math.sqrt(kn / mstar)
+        s = math.sqrt(1 - alpha**2)
+        t_star = (math.pi - math.atan(s / alpha)) / (w * s)
+        speed = d0 * w / s * math.exp(-alpha * w * t_star) * math.sin(w * s * t_star)
+        v = sim.state.velocity[:, 2]
+        assert v[1] - v[0] == pytest.approx(speed, rel=1e-2)
+        assert end.kinetic == pytest.approx(0.5 * mstar * speed**2, rel=2e-2)
+        assert end.dissipated_damping == pytest.approx(0.5 * kn * d0**2 - 0.5 * mstar * speed**2, rel=2e-3)
