@@ -638,8 +638,9 @@ def run_measured(sim, duration: float, n_frames: int, **options) -> dict:
 
 
 def trajectory_series(trajectory, packed, region=None, *, wall_normal=None, wall_offset=None,
-                      resolution: int = DEFAULT_RESOLUTION) -> dict:
-    """Geometric measures of every frame of a trajectory (no forces are recorded in it).
+                      stress_volume: float | None = None, resolution: int = DEFAULT_RESOLUTION) -> dict:
+    """Measures of every frame of a trajectory: geometric ones always, the stress when the
+    trajectory recorded the field ``contacts`` (pairs and forces per frame).
 
     Parameters
     ----------
@@ -652,14 +653,19 @@ def trajectory_series(trajectory, packed, region=None, *, wall_normal=None, wall
         Box of the packing fraction; default :func:`bed_region` of each frame.
     wall_normal : ndarray, shape (W, 3), optional
     wall_offset : ndarray, shape (W,) or callable, optional
-        Wall planes for the wall contacts of the fabric (a callable ``offset(t)`` for moving
-        walls, e.g. ``sim.walls.offset``).
+        Wall planes for the wall contacts of the fabric and the stress (a callable
+        ``offset(t)`` for moving walls, e.g. ``sim.walls.offset``).
+    stress_volume : float, optional
+        ``V`` of the Love-Weber stress (m^3); default the volume of each frame's bed region.
 
     Returns
     -------
     dict
         ``time`` (F,), ``packing_fraction`` (F,), ``coordination`` (F,) (grain contacts, all
-        grains), ``coordination_mechanical`` (F,), ``anisotropy`` (F,), ``fabric`` (F, 3, 3).
+        grains), ``coordination_mechanical`` (F,), ``anisotropy`` (F,), ``fabric`` (F, 3, 3);
+        with recorded contacts also ``stress`` (F, 3, 3) (Pa, compression positive), ``p`` and
+        ``q`` (F,) (Pa), from the recorded forces and branch vectors recomputed from the level
+        sets.
     """
     from .output import read_trajectory
 
@@ -675,10 +681,20 @@ def trajectory_series(trajectory, packed, region=None, *, wall_normal=None, wall
         c = detect_contacts(packed, x, q, sid, wall_normal, off)
         lo, hi = bed_region(packed, x, q, sid) if region is None else _box(*region)
         F = fabric_tensor(c["normal"]) if len(c["normal"]) else np.full((3, 3), np.nan)
-        frames.append({"time": float(t),
-                       "packing_fraction": packing_fraction(packed, x, q, sid, lo, hi, resolution=resolution),
-                       "coordination": coordination(c, len(x))["mean"],
-                       "coordination_mechanical": coordination(c, len(x), exclude_rattlers=True)["mean"],
-                       "anisotropy": fabric_anisotropy(F)["anisotropy"] if len(c["normal"]) else np.nan,
-                       "fabric": F})
+        frame = {"time": float(t),
+                 "packing_fraction": packing_fraction(packed, x, q, sid, lo, hi, resolution=resolution),
+                 "coordination": coordination(c, len(x))["mean"],
+                 "coordination_mechanical": coordination(c, len(x), exclude_rattlers=True)["mean"],
+                 "anisotropy": fabric_anisotropy(F)["anisotropy"] if len(c["normal"]) else np.nan,
+                 "fabric": F}
+        if "contacts" in traj:
+            rec = traj["contacts"]
+            sl = slice(rec["start"][k], rec["start"][k + 1])
+            geo = contact_geometry(packed, x, q, sid, rec["pair_i"][sl], rec["pair_j"][sl], wall_normal, off)
+            bed = bed_region(packed, x, q, sid)
+            volume = float(np.prod(bed[1] - bed[0])) if stress_volume is None else float(stress_volume)
+            sigma = love_weber_stress(rec["force"][sl], geo["branch"], volume)
+            inv = stress_invariants(sigma)
+            frame.update(stress=sigma, p=inv["p"], q=inv["q"])
+        frames.append(frame)
     return _stack(frames)

@@ -5,7 +5,10 @@ Every file is written to a temporary name beside its destination and moved into 
 
 Trajectory layout (HDF5): ``/time`` (F,), ``/step`` (F,), one dataset ``/<field>`` (F, N, 3|4) per
 recorded field, ``/energy/<term>`` (F,), attributes ``dt``, ``t_c``, ``n_particles`` and
-``/shape_id``, ``/material_id`` (N,).
+``/shape_id``, ``/material_id`` (N,). With the field ``contacts``, the pairs in contact at each
+frame are stored ragged: ``/contacts/start`` (F + 1,) row pointer into ``/contacts/pair_i``,
+``/contacts/pair_j`` (M,) (``pair_j >= N``: wall plane ``pair_j - N``) and ``/contacts/force``
+(M, 3), the total contact force on ``pair_i`` (N).
 """
 
 from __future__ import annotations
@@ -43,7 +46,8 @@ class TrajectoryWriter:
         self._tmp = self._ctx.__enter__()
         self.file = h5py.File(self._tmp, "w")
         n = sim.state.n
-        self.fields = tuple(fields)
+        self.contacts = "contacts" in fields
+        self.fields = tuple(name for name in fields if name != "contacts")
         f = self.file
         f.attrs.update(dt=sim.dt, t_c=sim.t_c, n_particles=n)
         f.create_dataset("shape_id", data=sim.state.shape_id)
@@ -57,6 +61,11 @@ class TrajectoryWriter:
         self.energy_terms = tuple(sim.energy().as_dict())
         for term in self.energy_terms:
             f.create_dataset(f"energy/{term}", shape=(0,), maxshape=(None,), dtype="f8")
+        if self.contacts:
+            f.create_dataset("contacts/start", data=np.zeros(1, np.int64), maxshape=(None,))
+            for name in ("pair_i", "pair_j"):
+                f.create_dataset(f"contacts/{name}", shape=(0,), maxshape=(None,), dtype="i8")
+            f.create_dataset("contacts/force", shape=(0, 3), maxshape=(None, 3), dtype="f8")
 
     def write(self, sim):
         f = self.file
@@ -69,6 +78,15 @@ class TrajectoryWriter:
             f[name][k] = _field(sim, name)
         for term, value in sim.energy().as_dict().items():
             f[f"energy/{term}"][k] = value
+        if self.contacts:
+            c = sim.contacts()
+            start = f["contacts/start"]
+            m0, m = int(start[-1]), len(c["pair_i"])
+            start.resize(k + 2, axis=0)
+            start[k + 1] = m0 + m
+            for name in ("pair_i", "pair_j", "force"):
+                f[f"contacts/{name}"].resize(m0 + m, axis=0)
+                f[f"contacts/{name}"][m0:] = c[name]
 
     def close(self):
         self.file.close()
@@ -85,6 +103,8 @@ def read_trajectory(path) -> dict:
     with h5py.File(path, "r") as f:
         out = {k: f[k][()] for k in f if isinstance(f[k], h5py.Dataset)}
         out["energy"] = {k: f["energy"][k][()] for k in f["energy"]} if "energy" in f else {}
+        if "contacts" in f:
+            out["contacts"] = {k: f["contacts"][k][()] for k in f["contacts"]}
         out["attrs"] = dict(f.attrs)
     return out
 

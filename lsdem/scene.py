@@ -70,7 +70,8 @@ from .state import normalize_quaternions, random_quaternions
 from .walls import Wall
 
 #: Fields that an output can record.
-OUTPUT_FIELDS = ("position", "quaternion", "velocity", "angular_velocity", "force", "torque")
+#: ``contacts`` records the pairs in contact and their forces per frame (ragged, see lsdem.output).
+OUTPUT_FIELDS = ("position", "quaternion", "velocity", "angular_velocity", "force", "torque", "contacts")
 
 
 @dataclass(frozen=True)

@@ -87,7 +87,7 @@ def test_love_weber_stress_of_a_chain_with_a_tangential_force():
     assert sigma[0, 1] == 0.0
 
 
-def _stack(tmp_path=None, steps=400):
+def _stack(tmp_path=None, steps=400, fields=Output().fields):
     """Two ring spheres stacked on a floor, started at their static overlaps, damped."""
     pk = packed_of(ring_sphere(R))
     z0 = R - 2 * MASS * G / KN
@@ -95,7 +95,8 @@ def _stack(tmp_path=None, steps=400):
     parts = Particles.at(0, [[0, 0, z0], [0, 0, z1]], material="m")
     mat = Material("m", density=RHO, kn=KN, damping_ratio=0.7)
     t_c = math.pi * math.sqrt(MASS / 2 / KN)
-    out = Output() if tmp_path is None else Output(path=str(tmp_path / "t.h5"), interval=100 * t_c / 50)
+    out = Output() if tmp_path is None else Output(path=str(tmp_path / "t.h5"), interval=100 * t_c / 50,
+                                                   fields=fields)
     scene = Scene(parts, (mat,), walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
                   gravity=(0, 0, -G), time_step=TimeStep(dt=t_c / 50), output=out)
     sim = Simulation(scene, pk)
@@ -151,6 +152,21 @@ def test_monitor_and_trajectory_series_follow_the_run(tmp_path):
     frames = A.run_measured(sim, 2 * sim.dt, 2)
     assert len(frames["time"]) == 3
     assert frames["time"][-1] == pytest.approx(sim.time)
+
+
+def test_stress_from_recorded_contacts_equals_the_weight_moment(tmp_path):
+    sim = _stack(tmp_path, steps=0, fields=("position", "quaternion", "contacts"))
+    sim.run(300 * sim.dt)
+    traj = read_trajectory(tmp_path / "t.h5")
+    rec = traj["contacts"]
+    assert len(rec["start"]) == len(traj["time"]) + 1
+    assert np.diff(rec["start"])[-1] == 2  # the pair and the floor
+    series = A.trajectory_series(traj, sim.packed, wall_normal=sim.walls.normal, wall_offset=sim.walls.offset)
+    volume = float(np.prod(np.diff(A.bed_region(sim.packed, sim.state.position, sim.state.quaternion,
+                                                 sim.state.shape_id), axis=0)))
+    # started at the static overlaps: sigma_zz V = 4 m g R at every frame
+    np.testing.assert_allclose(series["stress"][:, 2, 2] * volume, 4 * MASS * G * R, rtol=3e-3)
+    np.testing.assert_allclose(series["p"], series["stress"][:, 2, 2] / 3, rtol=1e-2)
 
 
 # ---------------------------------------------------------------------------- packing fraction
