@@ -10,12 +10,16 @@ from __future__ import annotations
 import functools
 import json
 import sys
+import warnings
 from pathlib import Path
 from typing import Optional
 
 import typer
 
 from lsdem.errors import LsdemError
+
+# an old system TBB only makes numba use its OpenMP or workqueue threading layer instead
+warnings.filterwarnings("ignore", message="The TBB threading layer requires TBB version")
 
 app = typer.Typer(name="lsdem", no_args_is_help=True, add_completion=False, rich_markup_mode="markdown",
                   help="Level-set DEM of granular materials from X-ray CT scans: segment a scan, extract "
@@ -47,6 +51,9 @@ def guarded(func):
             return func(*args, **kwargs)
         except LsdemError as exc:
             _fail(" ".join(str(exc).split()))
+        except OSError as exc:  # disk full, permissions, a folder that vanished: say which file
+            where = f"{exc.filename}: " if exc.filename else ""
+            _fail(f"{where}{exc.strerror or exc}; outputs written so far are complete, nothing partial was kept")
         except KeyboardInterrupt:
             _fail("interrupted; run the same command again to resume", 130)
 
@@ -327,6 +334,35 @@ def report(
     with rep.progress("writing the report"):
         path = write_report(run)
     _out(f"report: {path}", quiet)
+
+
+# ------------------------------------------------------------------------------------------ bench
+@app.command()
+@guarded
+def bench(
+    quick: bool = typer.Option(False, "--quick", help="Smaller problems (a few seconds)."),
+    as_json: bool = typer.Option(False, "--json", help="Print the figures as one JSON line."),
+):
+    """Measure the core speeds on this machine: level-set lookups per second, microseconds per
+    grain-step of a dense packing, seconds per extracted grain (one thread each).
+
+    Examples:
+
+        lsdem bench --quick
+        lsdem bench --json > bench.json
+    """
+    from .bench import run_bench
+
+    result = run_bench(quick=quick)
+    if as_json:
+        typer.echo(json.dumps(result))
+        return
+    step = result["step"]
+    typer.echo(f"machine: {result['machine']}")
+    typer.echo(f"level-set lookups (phi + grad, 1 core): {result['lookups_per_s'] / 1e6:.1f} M points/s")
+    typer.echo(f"DEM step ({step['grains']} touching spheres, {step['nodes']} nodes, {step['contacts']} contacts): "
+               f"{step['us_per_grain_step']:.1f} us per grain-step")
+    typer.echo(f"grain extraction (mask to shape): {result['extract_s_per_grain']:.2f} s per grain")
 
 
 def main() -> None:

@@ -14,7 +14,7 @@ from conftest import ROOT, TINY_SCAN
 runner = CliRunner()
 
 COMMANDS = [[], ["segment"], ["extract"], ["simulate"], ["pipeline"], ["report"], ["library"],
-            ["library", "stats"], ["library", "compare"], ["library", "export"]]
+            ["library", "stats"], ["library", "compare"], ["library", "export"], ["bench"]]
 
 
 @pytest.mark.parametrize("command", COMMANDS, ids=lambda c: " ".join(c) or "lsdem")
@@ -128,3 +128,32 @@ def test_segment_and_extract_commands(tmp_path):
                                       "--crop", "0:32,0:64,0:64", "-q"])
     line = _one_line_error(crop_result)
     assert "do not match" in line
+
+
+def test_bench_measures_a_stack_whose_contacts_are_counted_by_hand():
+    import json
+
+    result = runner.invoke(app, ["bench", "--quick", "--json"])
+    assert result.exit_code == 0, result.output
+    figures = json.loads(result.output.strip().splitlines()[-1])
+    step = figures["step"]
+    # a 3 x 3 x 3 simple-cubic stack on a floor: 3 * 3 * 2 * 3 = 54 neighbour pairs and 9 floor contacts
+    assert step["grains"] == 27 and step["contacts"] == 54 + 9
+    assert figures["lookups_per_s"] > 0 and step["us_per_grain_step"] > 0 and figures["extract_s_per_grain"] > 0
+
+
+def test_disk_full_while_writing_fails_in_one_line_and_leaves_no_partial_file(tmp_path, monkeypatch):
+    import errno
+
+    import imaging.io
+
+    def full_disk(tmp, data):
+        with open(tmp, "wb") as f:
+            f.write(b"\x93NUMPY partial")
+        raise OSError(errno.ENOSPC, "No space left on device", str(tmp))
+
+    monkeypatch.setattr(imaging.io, "_write_npy", full_disk)
+    labels = tmp_path / "labels.npy"
+    line = _one_line_error(runner.invoke(app, ["segment", str(TINY_SCAN), "-o", str(labels), "--classical", "-q"]))
+    assert "No space left on device" in line and "labels.npy" in line
+    assert list(tmp_path.iterdir()) == []  # neither the target nor the temporary file remains
