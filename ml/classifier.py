@@ -8,6 +8,7 @@ the block size whatever the volume size.
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,7 +19,7 @@ import torch
 from torch import nn
 
 import lsdem
-from imaging.features import FeatureConfig, feature_blocks
+from imaging.features import TRUNCATE, FeatureConfig, feature_blocks
 from lsdem._atomic import atomic_path
 from lsdem.errors import LsdemError
 
@@ -27,6 +28,8 @@ CLASSES = ("background", "interior", "boundary")
 UNLABELLED = 0
 FORMAT_NAME = "lsdem.voxel_classifier"
 FORMAT_VERSION = 1
+#: Voxels passed through the network at a time in :meth:`VoxelClassifier.predict_proba`.
+MLP_CHUNK = 1 << 16
 
 
 class ModelError(LsdemError, ValueError):
@@ -39,6 +42,29 @@ def normalise_intensity(data: np.ndarray) -> tuple[np.ndarray, tuple[float, floa
     if not hi > lo:
         raise ModelError("volume is constant: nothing to classify")
     return (np.asarray(data, dtype=np.float32) - lo) / (hi - lo), (float(lo), float(hi))
+
+
+def filter_support(config: FeatureConfig) -> int:
+    """Extent (voxels) of the widest Gaussian filter of a feature configuration:
+    ``2 ceil(4 sigma_max) + 1``. A volume must be at least this large along every axis."""
+    return 2 * int(math.ceil(TRUNCATE * max(config.scales))) + 1
+
+
+def _check_volume(data, config: FeatureConfig, what: str = "volume") -> np.ndarray:
+    """A 3-D numeric volume at least as large as the filter support, as an array."""
+    data = np.asarray(data)
+    if data.ndim != 3:
+        raise ModelError(f"{what} must be 3-D (z, y, x); got shape {data.shape}")
+    if data.dtype.kind not in "uif":
+        raise ModelError(f"{what} must hold numbers; got dtype {data.dtype}")
+    support = filter_support(config)
+    if min(data.shape) < support:
+        raise ModelError(f"{what} of shape {data.shape} is smaller than the filter support: the widest feature "
+                         f"filter (sigma {max(config.scales):g}) spans {support} voxels, so every axis needs at "
+                         f"least {support}; use a larger volume or features of smaller scales")
+    if data.dtype.kind == "f" and not np.all(np.isfinite(data)):
+        raise ModelError(f"{what} holds NaN or infinite values")
+    return data
 
 
 def boundary_annotations(labels: np.ndarray, width: int = 1) -> np.ndarray:
@@ -93,9 +119,21 @@ class VoxelClassifier:
         ----------
         volume : imaging.Volume or ndarray (z, y, x)
         block : int
-            Block edge in voxels; memory is about ``F * (block + 2 * halo)^3 * 4`` bytes.
+            Block edge in voxels. The features of one block and its halo are held at a time,
+            ``F * (block + 2 * halo)^3 * 4`` bytes (F = 30 channels and halo = 30 voxels for the
+            default features: 455 MB at the default block of 96) plus the filters' work arrays;
+            the network runs on :data:`MLP_CHUNK` voxels at a time. Measured peak of numpy
+            memory, output included: 0.5 GB at block 64, 0.9 GB at 96, 1.6 GB at 128 on a 128^3
+            scan. Larger blocks spend less time on halos (a 128^3 scan is classified twice as
+            fast in one block of 128 as in eight of 96).
+
+        Raises
+        ------
+        ModelError
+            When the volume is not 3-D, not numeric, holds NaN or infinite values, or is smaller
+            than the filter support (:func:`filter_support`) along an axis.
         """
-        data = getattr(volume, "data", volume)
+        data = _check_volume(getattr(volume, "data", volume), self.config)
         self._check_voxel_size(getattr(volume, "spacing", None))
         data, _ = normalise_intensity(data)
         out = np.empty((len(CLASSES),) + data.shape, dtype=np.float32)
@@ -104,9 +142,13 @@ class VoxelClassifier:
         self.model.eval()
         with torch.no_grad():
             for inner, feats in feature_blocks(data, self.config, block):
-                x = torch.from_numpy(feats.reshape(feats.shape[0], -1).T.copy())
-                p = torch.softmax(self.model((x - mean) / std), dim=1).numpy()
-                out[(slice(None),) + inner] = p.T.reshape((len(CLASSES),) + feats.shape[1:])
+                flat = feats.reshape(feats.shape[0], -1)
+                p = np.empty((len(CLASSES), flat.shape[1]), dtype=np.float32)
+                for start in range(0, flat.shape[1], MLP_CHUNK):
+                    x = torch.from_numpy(np.ascontiguousarray(flat[:, start:start + MLP_CHUNK].T))
+                    p[:, start:start + MLP_CHUNK] = torch.softmax(self.model((x - mean) / std), dim=1).numpy().T
+                out[(slice(None),) + inner] = p.reshape((len(CLASSES),) + feats.shape[1:])
+                del feats, flat  # free this block's features before the next block's are computed
         return out
 
     def _check_voxel_size(self, spacing):
@@ -146,7 +188,13 @@ class VoxelClassifier:
         if payload.get("format_version") != FORMAT_VERSION:
             raise ModelError(f"{path}: model format v{payload.get('format_version')} is not supported "
                              f"(this lsdem reads v{FORMAT_VERSION}); retrain or convert it")
-        config = FeatureConfig(**payload["config"])
+        missing = [k for k in ("config", "state_dict", "feature_mean", "feature_std", "meta") if k not in payload]
+        if missing:
+            raise ModelError(f"{path}: model file lacks {', '.join(missing)} (truncated or written by another tool)")
+        try:
+            config = FeatureConfig(**payload["config"])
+        except (TypeError, LsdemError) as exc:
+            raise ModelError(f"{path}: invalid feature configuration {payload['config']!r}: {exc}") from exc
         mean = np.asarray(payload["feature_mean"], dtype=np.float32)
         if mean.shape != (config.n_features,):
             raise ModelError(f"{path}: {mean.shape[0]} feature statistics for {config.n_features} channels")
@@ -159,18 +207,18 @@ class VoxelClassifier:
         return cls(config, model, mean, np.asarray(payload["feature_std"], dtype=np.float32), meta)
 
 
-def _check_annotations(annotations: np.ndarray, shape) -> np.ndarray:
+def _check_annotations(annotations: np.ndarray, shape, what: str = "annotations") -> np.ndarray:
     a = np.asarray(annotations)
     if a.shape != tuple(shape):
-        raise ModelError(f"annotations of shape {a.shape} do not match the volume {tuple(shape)}")
+        raise ModelError(f"{what} of shape {a.shape} do not match the volume {tuple(shape)}")
     if not np.issubdtype(a.dtype, np.integer):
-        raise ModelError(f"annotations must be integer class ids; got dtype {a.dtype}")
+        raise ModelError(f"{what} must be integer class ids; got dtype {a.dtype}")
     unknown = set(np.unique(a).tolist()) - set(range(len(CLASSES) + 1))
     if unknown:
-        raise ModelError(f"annotations hold unknown class ids {sorted(unknown)}; use 0 (unlabelled), "
+        raise ModelError(f"{what} hold unknown class ids {sorted(unknown)}; use 0 (unlabelled), "
                          + ", ".join(f"{i + 1} ({c})" for i, c in enumerate(CLASSES)))
     if not np.any(a > 0):
-        raise ModelError("annotations are empty: no voxel is labelled")
+        raise ModelError(f"{what} are empty: no voxel is labelled")
     return a
 
 
@@ -196,6 +244,7 @@ def gather_features(data: np.ndarray, flat_index: np.ndarray, config: FeatureCon
         if sel.any():
             local = tuple(c[sel] - s.start for c, s in zip(coords, inner))
             out[sel] = feats[(slice(None),) + local].T
+        del feats  # free this block's features before the next block's are computed
     return out
 
 
@@ -229,17 +278,30 @@ def train_classifier(volumes, annotations, config: FeatureConfig = FeatureConfig
 
     if not isinstance(volumes, (list, tuple)):
         volumes, annotations = [volumes], [annotations]
+    if not isinstance(annotations, (list, tuple)) or len(annotations) != len(volumes):
+        raise ModelError(f"need one annotation volume per training volume; got {len(volumes)} volumes and "
+                         f"{len(annotations) if isinstance(annotations, (list, tuple)) else 'a single'} annotations")
+    if not volumes:
+        raise ModelError("no training volume given")
+    for name, value in (("hidden", hidden), ("epochs", epochs), ("per_class", per_class)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+            raise ModelError(f"{name} must be a positive integer; got {value!r}")
     rng = np.random.default_rng(seed)
     xs, ys = [], []
-    for vol, ann in zip(volumes, annotations):
-        data = getattr(vol, "data", vol)
-        ann = _check_annotations(ann, np.shape(data))
+    for k, (vol, ann) in enumerate(zip(volumes, annotations)):
+        what = "training volume" if len(volumes) == 1 else f"training volume {k}"
+        data = _check_volume(getattr(vol, "data", vol), config, what)
+        ann = _check_annotations(ann, np.shape(data), what.replace("training volume", "annotations"))
         data, _ = normalise_intensity(data)
         idx = _sample(ann, per_class, rng)
         xs.append(gather_features(data, idx, config))
         ys.append(ann.ravel()[idx].astype(np.int64) - 1)
     x = np.concatenate(xs)
     y = np.concatenate(ys)
+    present = np.unique(y)
+    if present.size < 2:
+        raise ModelError(f"annotations label only {CLASSES[int(present[0])]}; label voxels of at least two of "
+                         f"the classes {', '.join(CLASSES)}")
     mean, std = x.mean(axis=0), x.std(axis=0) + 1e-6
     torch.manual_seed(seed)
     model = _mlp(config.n_features, hidden, len(CLASSES))

@@ -6,6 +6,12 @@ The phantoms span the conditions of typical laboratory scans: grains 10 to 40 vo
 blur sigma 0.6 to 1.4 voxel, noise 3 % to 12 % of the contrast, with and without ring artefacts
 and cupping. Features are in voxel units, so the model carries no voxel size (it is scale-free
 within the grain sizes it saw). Everything is seeded: the same command gives the same weights.
+
+Scans noisier or blurrier than these (e.g. noise 20 % with blur 1.2 voxel) are still segmented
+well by this model (benchmarks/bench_classifier.py); a model trained on phantoms matched to the
+scan (:func:`ml.train_matched.train_matched_classifier`) needs no annotation either. Adding such a
+hard phantom to the training set was measured: it merges fewer grains there but places grain
+surfaces less accurately (F1 at IoU 0.9 and median volume error worse), so it is not included.
 """
 
 from __future__ import annotations

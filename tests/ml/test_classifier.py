@@ -66,7 +66,7 @@ def test_training_is_reproducible_from_the_seed(trained):
 def test_save_load_round_trip(trained, held_out, tmp_path):
     path = trained.save(tmp_path / "model.pt")
     loaded = VoxelClassifier.load(path)
-    crop = held_out.volume.data[:20, :20, :20]
+    crop = held_out.volume.data[:32, :32, :32]
     np.testing.assert_array_equal(loaded.predict_proba(crop), trained.predict_proba(crop))
     assert loaded.meta["provenance"] == {"phantom_seed": 1}
     assert loaded.config == CONFIG
@@ -93,7 +93,7 @@ def test_model_file_errors(trained, tmp_path):
 
 
 def test_voxel_size_mismatch_warns(trained, held_out):
-    far = Volume(held_out.volume.data[:16, :16, :16], spacing=np.asarray(held_out.volume.spacing) * 4)
+    far = Volume(held_out.volume.data[:32, :32, :32], spacing=np.asarray(held_out.volume.spacing) * 4)
     with pytest.warns(UserWarning, match="voxel size"):
         trained.predict_proba(far)
 
@@ -106,3 +106,57 @@ def test_bad_annotations_raise():
         train_classifier(vol, np.zeros((12, 12, 12), np.uint8), FeatureConfig(scales=(1.0,)))
     with pytest.raises(ModelError, match="do not match"):
         train_classifier(vol, np.ones((12, 12, 11), np.uint8), FeatureConfig(scales=(1.0,)))
+    with pytest.raises(ModelError, match="unknown class ids \\[-1\\]"):
+        train_classifier(vol, np.full((12, 12, 12), -1, np.int16), FeatureConfig(scales=(1.0,)))
+    with pytest.raises(ModelError, match="integer class ids"):
+        train_classifier(vol, np.ones((12, 12, 12), np.float32), FeatureConfig(scales=(1.0,)))
+    with pytest.raises(ModelError, match="label only background"):
+        train_classifier(vol, np.ones((12, 12, 12), np.uint8), FeatureConfig(scales=(1.0,)))
+    with pytest.raises(ModelError, match="one annotation volume per training volume"):
+        train_classifier([vol, vol], [np.ones((12, 12, 12), np.uint8)], FeatureConfig(scales=(1.0,)))
+    two = np.ones((12, 12, 12), np.uint8)
+    two[6:] = 2
+    with pytest.raises(ModelError, match="annotations 1 are empty"):
+        train_classifier([vol, vol], [two, np.zeros_like(two)], FeatureConfig(scales=(1.0,)))
+    with pytest.raises(ModelError, match="epochs must be a positive integer"):
+        train_classifier(vol, two, FeatureConfig(scales=(1.0,)), epochs=0)
+
+
+def test_volume_smaller_than_the_filter_support_raises(trained):
+    # widest filter of scales up to 3.5: 2 * ceil(4 * 3.5) + 1 = 29 voxels
+    with pytest.raises(ModelError, match=r"shape \(28, 40, 40\) is smaller than the filter support.*29"):
+        trained.predict_proba(np.random.default_rng(0).normal(size=(28, 40, 40)))
+    trained.predict_proba(np.random.default_rng(0).normal(size=(29, 29, 29)))  # just large enough
+    ann = np.ones((8, 30, 30), np.uint8)
+    ann[:, 15:] = 2
+    with pytest.raises(ModelError, match="training volume of shape \\(8, 30, 30\\) is smaller"):
+        train_classifier(np.zeros((8, 30, 30), np.float32), ann, CONFIG)
+    with pytest.raises(ModelError, match="3-D"):
+        trained.predict_proba(np.zeros((40, 40)))
+
+
+def test_damaged_model_files_raise(trained, tmp_path):
+    path = trained.save(tmp_path / "m.pt")
+    raw = path.read_bytes()
+    truncated = tmp_path / "truncated.pt"
+    truncated.write_bytes(raw[: len(raw) // 2])
+    with pytest.raises(ModelError, match="truncated.pt: not a readable model file"):
+        VoxelClassifier.load(truncated)
+    payload = torch.load(path, weights_only=True)
+    torch.save({"something": "else"}, tmp_path / "foreign.pt")
+    with pytest.raises(ModelError, match="not a voxel classifier file"):
+        VoxelClassifier.load(tmp_path / "foreign.pt")
+    del payload["feature_std"]
+    torch.save(payload, tmp_path / "partial.pt")
+    with pytest.raises(ModelError, match="lacks feature_std"):
+        VoxelClassifier.load(tmp_path / "partial.pt")
+    payload = torch.load(path, weights_only=True)
+    payload["config"] = {"scales": [-1.0], "kinds": ["gaussian"]}
+    torch.save(payload, tmp_path / "badconfig.pt")
+    with pytest.raises(ModelError, match="invalid feature configuration"):
+        VoxelClassifier.load(tmp_path / "badconfig.pt")
+    payload = torch.load(path, weights_only=True)
+    payload["meta"]["hidden"] = 8  # weights of a wider network
+    torch.save(payload, tmp_path / "layout.pt")
+    with pytest.raises(ModelError, match="do not match the model layout"):
+        VoxelClassifier.load(tmp_path / "layout.pt")
