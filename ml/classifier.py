@@ -20,6 +20,7 @@ from torch import nn
 
 import lsdem
 from imaging.features import TRUNCATE, FeatureConfig, feature_blocks
+from imaging.segment import classifier_entropy
 from lsdem._atomic import atomic_path
 from lsdem.errors import LsdemError
 
@@ -333,10 +334,9 @@ def train_classifier(volumes, annotations, config: FeatureConfig = FeatureConfig
     return VoxelClassifier(config, model, mean.astype(np.float32), std.astype(np.float32), meta)
 
 
-def mean_entropy(proba: np.ndarray) -> float:
-    """Mean Shannon entropy of the class probabilities, normalised to [0, 1] by log(3)."""
-    p = np.clip(proba, 1e-7, 1.0)
-    return float((-(p * np.log(p)).sum(axis=0)).mean() / np.log(len(CLASSES)))
+#: Mean per-voxel entropy of class probabilities normalised to [0, 1]: the confidence measure the
+#: segmentation's fallback uses, so the pipeline's probe and segment() agree by construction.
+mean_entropy = classifier_entropy
 
 
 def class_iou(predicted: np.ndarray, truth: np.ndarray) -> dict:
