@@ -25,6 +25,14 @@ normalised entropy above ``max_entropy``) the classical path runs instead, and t
 why.
 
 Grains cut by the volume border are flagged (and removed on request).
+
+Memory: the classical path works in a few bytes per voxel (peak under 8 times a 16-bit scan, see
+BENCHMARKS.md). The distance transform is the ``edt`` package's (float32, no feature transform);
+the smoothed distance is then held as uint16 levels of a power-of-two quantum (1/256 voxel for
+distances up to 256 voxels, :func:`imaging._flood.quantum_for`), on which h-maxima and the
+watershed run as integer kernels (:mod:`imaging._flood`). The rounding moves the distance by at
+most half a quantum, so a maximum's depth, compared with `h`, is off by at most one quantum, and
+the watershed breaks ties among distances closer than a quantum first in, first out.
 """
 
 from __future__ import annotations
@@ -32,13 +40,15 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+import edt
 import numpy as np
 from scipy import ndimage
 from scipy.spatial import ConvexHull, QhullError
 from skimage.filters import threshold_multiotsu, threshold_otsu
 from skimage.morphology import h_maxima
-from skimage.segmentation import relabel_sequential, watershed
+from skimage.segmentation import watershed
 
+from . import _flood
 from .errors import SegmentationError
 from .volume import Volume
 
@@ -85,8 +95,8 @@ class Segmentation:
 # Input checks
 
 
-def _grey(volume) -> tuple[np.ndarray, np.ndarray]:
-    """Grey values as float32 and the voxel spacing relative to its smallest entry."""
+def _scan(volume) -> tuple[np.ndarray, np.ndarray]:
+    """Grey values as given (no copy) and the voxel spacing relative to its smallest entry."""
     if isinstance(volume, Volume):
         data, spacing = volume.data, np.asarray(volume.spacing)
         source = volume.meta.get("source")
@@ -100,14 +110,14 @@ def _grey(volume) -> tuple[np.ndarray, np.ndarray]:
         raise SegmentationError(f"volume{where} is empty (shape {data.shape})")
     if data.dtype.kind not in "uif":
         raise SegmentationError(f"volume{where} must hold numbers; got dtype {data.dtype}")
-    grey = np.asarray(data, dtype=np.float32)
-    if data.dtype.kind == "f" and not np.all(np.isfinite(grey)):
-        n_bad = int(np.count_nonzero(~np.isfinite(grey)))
-        raise SegmentationError(f"volume{where} holds {n_bad} NaN or infinite voxels")
-    lo, hi = float(grey.min()), float(grey.max())
+    if data.dtype.kind == "f":
+        n_bad = sum(int(np.count_nonzero(~np.isfinite(plane))) for plane in data)
+        if n_bad:
+            raise SegmentationError(f"volume{where} holds {n_bad} NaN or infinite voxels")
+    lo, hi = float(data.min()), float(data.max())
     if lo == hi:
         raise SegmentationError(f"volume{where} is constant (every voxel {lo}); nothing to segment")
-    return grey, spacing / spacing.min()
+    return data, spacing / spacing.min()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -146,6 +156,8 @@ def binarize(grey: np.ndarray, threshold="iso50") -> tuple[np.ndarray, float]:
     if sample.size > 2_000_000:
         # Every k-th voxel: histograms of a few million values are as good as all of them.
         sample = sample[:: sample.size // 2_000_000]
+    if sample.dtype.kind != "f" or sample.dtype.itemsize < 4:
+        sample = sample.astype(np.float32)  # integer scans: thresholds between grey values
     if isinstance(threshold, str):
         method = threshold.lower()
         if method == "otsu":
@@ -161,8 +173,8 @@ def binarize(grey: np.ndarray, threshold="iso50") -> tuple[np.ndarray, float]:
         t = float(threshold)
         if not np.isfinite(t):
             raise SegmentationError(f"threshold must be finite; got {threshold!r}")
-    mask = grey > t
-    n = int(mask.sum())
+    mask = _above(grey, t)
+    n = int(np.count_nonzero(mask))
     if n == 0:
         raise SegmentationError(f"no grain found: no voxel above the threshold {t:g} (max {grey.max():g})")
     if n == mask.size:
@@ -171,20 +183,31 @@ def binarize(grey: np.ndarray, threshold="iso50") -> tuple[np.ndarray, float]:
     return mask, t
 
 
+def _above(grey: np.ndarray, t: float) -> np.ndarray:
+    """``grey > t`` compared in float32 for integer and float32 grey values (as the thresholds
+    are computed), plane by plane so that no float copy of the volume is made."""
+    mask = np.empty(grey.shape, dtype=bool)
+    if grey.dtype.kind == "f" and grey.dtype.itemsize >= 8:
+        return np.greater(grey, t, out=mask)
+    t32 = np.float32(t)
+    for k in range(grey.shape[0]):
+        np.greater(np.asarray(grey[k], dtype=np.float32), t32, out=mask[k])
+    return mask
+
+
 def _clean(mask: np.ndarray, min_size: int, hole_size: int) -> np.ndarray:
-    """Drop grain specks of at most `min_size` voxels and fill holes of at most `hole_size`."""
-    out = mask.copy()
-    lab, _ = ndimage.label(out)
-    sizes = np.bincount(lab.ravel())
-    small = sizes <= min_size
+    """Drop grain specks of at most `min_size` voxels and fill holes of at most `hole_size`,
+    in place (one uint32 label buffer serves both steps)."""
+    lab = np.empty(mask.shape, dtype=np.uint32)
+    ndimage.label(mask, output=lab)
+    small = _flood.label_sizes(lab) <= min_size
     small[0] = False
-    out[small[lab]] = False
-    holes, _ = ndimage.label(~out)
-    sizes = np.bincount(holes.ravel())
-    fill = sizes <= hole_size
+    _flood.clear_where(mask, lab, small, False)
+    ndimage.label(~mask, output=lab)
+    fill = _flood.label_sizes(lab) <= hole_size
     fill[0] = False
-    out[fill[holes]] = True
-    return out
+    _flood.clear_where(mask, lab, fill, True)
+    return mask
 
 
 # ---------------------------------------------------------------------------------------------
@@ -340,13 +363,23 @@ def merge_fragments(labels, spacing=(1.0, 1.0, 1.0), *, interface_ratio: float =
         New label volume (same dtype; ids of merged regions disappear, leaving gaps).
     n_merged : int
     """
-    labels = np.array(labels, copy=True)
+    return _merge_inplace(np.array(labels, copy=True), spacing, interface_ratio, max_groove, max_rounds)
+
+
+def _sizes(labels: np.ndarray) -> np.ndarray:
+    """Voxel count per label (no int64 copy of the volume, unlike ``np.bincount``)."""
+    if labels.dtype == np.uint32 and labels.flags.c_contiguous:
+        return _flood.label_sizes(labels)
+    return np.bincount(labels.ravel())
+
+
+def _merge_inplace(labels, spacing, interface_ratio, max_groove, max_rounds):
     merged = 0
     for _ in range(max_rounds):
         a, b, area = _adjacency(labels)
         if a.size == 0:
             break
-        sizes = np.bincount(labels.ravel())
+        sizes = _sizes(labels)
         ratio = _interface_ratio(area, sizes[a], sizes[b])
         order = np.argsort(-ratio)
         objects = ndimage.find_objects(labels)
@@ -376,7 +409,8 @@ def split_nonconvex(labels, distance, spacing=(1.0, 1.0, 1.0), *, max_solidity: 
     """Split regions that are several grains, judged by convexity.
 
     A region with :func:`solidity` below `max_solidity` is re-flooded (watershed of the
-    inverted `distance`) from the h-maxima of `distance` with h / 2, then h / 4; the split is
+    inverted `distance`) from the h-maxima of `distance` with h / 2, then h / 4 (both on the
+    distance rounded to uint16 levels of at most 1/256 voxel, :mod:`imaging._flood`); the split is
     kept when every piece has more than `min_size` voxels and every pair of touching pieces
     meets in a groove (:func:`groove` at least `min_groove`), i.e. the pieces are separate grains
     by the same test that :func:`merge_fragments` uses.
@@ -386,7 +420,8 @@ def split_nonconvex(labels, distance, spacing=(1.0, 1.0, 1.0), *, max_solidity: 
     labels : ndarray of int, shape (nz, ny, nx)
         Not modified.
     distance : ndarray of float, shape (nz, ny, nx)
-        Distance transform of the grain mask (voxel units).
+        Distance transform of the grain mask (voxel units; uint16 values are taken as levels
+        of 1 voxel).
     spacing : sequence of 3 floats
 
     Returns
@@ -398,7 +433,12 @@ def split_nonconvex(labels, distance, spacing=(1.0, 1.0, 1.0), *, max_solidity: 
     flagged : list of int
         Ids of the regions found non-convex (split or not).
     """
-    labels = np.array(labels, copy=True)
+    return _split_inplace(np.array(labels, copy=True), distance, 1.0, spacing, max_solidity, h, min_size, min_groove)
+
+
+def _split_inplace(labels, distance, scale, spacing, max_solidity, h, min_size, min_groove):
+    """:func:`split_nonconvex` on `labels` in place; the distance is ``distance * scale`` (so
+    that uint16 levels serve, cut out one region at a time)."""
     objects = ndimage.find_objects(labels)
     next_id = int(labels.max()) + 1
     n_split = 0
@@ -410,12 +450,17 @@ def split_nonconvex(labels, distance, spacing=(1.0, 1.0, 1.0), *, max_solidity: 
         if region.sum() <= 2 * min_size or solidity(region, spacing) >= max_solidity:
             continue
         flagged.append(i)
-        d = np.where(region, distance[box], 0.0)
+        if distance.dtype == np.uint16:  # levels of the quantum `scale`
+            levels, quantum = np.where(region, distance[box], 0).astype(np.uint16), scale
+        else:
+            d = np.where(region, distance[box] * scale, 0.0).astype(np.float32)
+            quantum = _flood.quantum_for(float(d.max()))
+            levels = _flood.quantise(d, region, quantum)
         for h_try in (h / 2.0, h / 4.0):
-            markers, n = ndimage.label(h_maxima(d, h_try) & region, structure=np.ones((3, 3, 3)))
+            markers, n = _flood.h_maxima_markers(levels, _in_levels(h_try, quantum))
             if n < 2:
                 continue
-            pieces = watershed(-d, markers, mask=region)
+            pieces = _flood.watershed(levels, markers)
             if np.any(np.bincount(pieces.ravel())[1:] <= min_size):
                 continue
             pa, pb, _ = _adjacency(pieces)
@@ -431,9 +476,8 @@ def split_nonconvex(labels, distance, spacing=(1.0, 1.0, 1.0), *, max_solidity: 
 
 def _absorb_small(labels, min_size):
     """Give regions of at most `min_size` voxels to the neighbour they share most faces with,
-    or to the background when they touch none."""
-    labels = labels.copy()
-    sizes = np.bincount(labels.ravel())
+    or to the background when they touch none. In place."""
+    sizes = _sizes(labels)
     small = np.flatnonzero(sizes <= min_size)
     small = small[small > 0]
     if small.size == 0:
@@ -445,9 +489,25 @@ def _absorb_small(labels, min_size):
         for s, o in ((x, y), (y, x)):
             if sizes[s] <= min_size and sizes[o] > min_size and n > best[s]:
                 best[s], target[s] = n, o
-    remap = np.arange(sizes.size)
+    remap = np.arange(sizes.size, dtype=labels.dtype)
     remap[small] = target[small]
-    return remap[labels].astype(labels.dtype), int(small.size)
+    return _relabel(labels, remap), int(small.size)
+
+
+def _relabel(labels, table):
+    """``table[labels]`` in place for uint32 volumes (a new array otherwise)."""
+    if labels.dtype == np.uint32 and labels.flags.c_contiguous:
+        return _flood.apply_table(labels, table)
+    return table[labels].astype(labels.dtype)
+
+
+def _sequential(labels):
+    """Ids 1..n in increasing order of the old ids, in place (as skimage's relabel_sequential)."""
+    present = _sizes(labels) > 0
+    present[0] = False
+    table = np.zeros(present.size, dtype=np.uint32)
+    table[present] = np.arange(1, int(present.sum()) + 1, dtype=np.uint32)
+    return _relabel(labels, table)
 
 
 def _border_flags(labels: np.ndarray) -> np.ndarray:
@@ -462,16 +522,19 @@ def _border_flags(labels: np.ndarray) -> np.ndarray:
 
 
 def _finish(labels, remove_border):
-    """Consecutive ids, border flags, optional removal of cut grains."""
-    labels, _, _ = relabel_sequential(labels)
+    """Consecutive ids, border flags, optional removal of cut grains (in place for uint32)."""
+    if labels.dtype != np.uint32 or not labels.flags.c_contiguous:
+        labels = np.ascontiguousarray(labels, dtype=np.uint32)
+    labels = _sequential(labels)
     flags = _border_flags(labels)
     removed = 0
     if remove_border and flags.any():
-        labels = np.where(flags[labels], 0, labels)
+        keep = np.arange(flags.size, dtype=np.uint32)
+        keep[flags] = 0
+        labels = _sequential(_relabel(labels, keep))
         removed = int(flags.sum())
-        labels, _, _ = relabel_sequential(labels)
         flags = np.zeros(int(labels.max()) + 1, dtype=bool)
-    return labels.astype(np.uint32), flags, removed
+    return labels, flags, removed
 
 
 # ---------------------------------------------------------------------------------------------
@@ -479,34 +542,56 @@ def _finish(labels, remove_border):
 
 
 def _classical(grey, spacing, threshold, smooth, h, min_size, hole_size, merge, interface_ratio,
-               max_groove, split, split_solidity, mask):
+               max_groove, split, split_solidity, mask, on_step=None):
+    """The classical path; `on_step(name)`, when given, is called after each step (for
+    benchmarks/bench_imaging.py's per-step breakdown)."""
+    step = on_step if on_step is not None else (lambda name: None)
     info: dict[str, Any] = {}
     if smooth > 0:
-        grey = ndimage.gaussian_filter(grey, sigma=smooth / spacing)
+        grey = ndimage.gaussian_filter(np.asarray(grey, dtype=np.float32), sigma=smooth / spacing)
     binary, t = binarize(grey, threshold)
+    del grey  # the smoothed copy, if any
     info["threshold"] = t
     if mask is not None:
         binary &= mask
-    binary = _clean(binary, min_size, hole_size)
+    _clean(binary, min_size, hole_size)
     if not binary.any():
         raise SegmentationError(f"no grain found: every region above the threshold {t:g} has at most {min_size} voxels")
-    distance = ndimage.distance_transform_edt(binary, sampling=spacing)
-    # A little smoothing removes the voxel-scale ripples of the distance along flat faces and
-    # ridges, which would otherwise each become a marker.
-    ridge = ndimage.gaussian_filter(distance, sigma=1.0 / spacing) * binary
-    markers, n_markers = ndimage.label(h_maxima(ridge, h) & binary, structure=np.ones((3, 3, 3)))
-    info["n_markers"] = int(n_markers)
-    labels = watershed(-ridge, markers, mask=binary)
+    step("threshold")
+    levels, quantum = _ridge_levels(binary, spacing)
+    del binary  # the grain mask is now levels > 0
+    info["distance_quantum"] = quantum
+    step("distance")
+    labels, info["n_markers"] = _flood.h_maxima_markers(levels, _in_levels(h, quantum))
+    step("markers")
+    _flood.watershed(levels, labels)
+    step("watershed")
     labels, info["n_absorbed"] = _absorb_small(labels, min_size)
     info["n_merged"] = 0
     if merge:
-        labels, info["n_merged"] = merge_fragments(labels, spacing, interface_ratio=interface_ratio,
-                                                   max_groove=max_groove)
+        labels, info["n_merged"] = _merge_inplace(labels, spacing, interface_ratio, max_groove, 4)
     info["n_split"], info["nonconvex_ids"] = 0, []
     if split:
-        labels, info["n_split"], info["nonconvex_ids"] = split_nonconvex(
-            labels, ridge, spacing, max_solidity=split_solidity, h=h, min_size=min_size, min_groove=max_groove)
+        labels, info["n_split"], info["nonconvex_ids"] = _split_inplace(
+            labels, levels, quantum, spacing, split_solidity, h, min_size, max_groove)
+    step("repairs")
     return labels, info
+
+
+def _ridge_levels(binary, spacing):
+    """Smoothed Euclidean distance transform of the grain mask (voxels of the smallest spacing),
+    as uint16 levels (0 outside the mask) and their quantum."""
+    distance = edt.edt(binary, anisotropy=tuple(float(s) for s in spacing), black_border=False, parallel=1)
+    # A little smoothing removes the voxel-scale ripples of the distance along flat faces and
+    # ridges, which would otherwise each become a marker. In place: one float32 volume.
+    ndimage.gaussian_filter(distance, sigma=1.0 / spacing, output=distance)
+    quantum = _flood.quantum_for(float(distance.max()))
+    return _flood.quantise(distance, binary, quantum), quantum
+
+
+def _in_levels(h, quantum):
+    """Marker depth `h` (voxels) in whole levels of `quantum`, rounded up (at least 1)."""
+    return max(1, int(np.ceil(h / quantum - 1e-6)))
 
 
 def _check_probabilities(proba, shape) -> np.ndarray:
@@ -636,7 +721,7 @@ def segment(
         On an empty, constant or non-finite volume, when no grain or no pore is found, or when
         the classifier output is unusable.
     """
-    grey, rel_spacing = _grey(volume)
+    grey, rel_spacing = _scan(volume)
     shape = grey.shape
     if mask is not None:
         mask = np.asarray(mask, dtype=bool)
