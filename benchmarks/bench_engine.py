@@ -39,7 +39,6 @@ import argparse
 import datetime
 import hashlib
 import os
-import platform
 import subprocess
 import time
 from pathlib import Path
@@ -47,6 +46,7 @@ from pathlib import Path
 import numba
 import numpy as np
 
+from _machine import machine
 from lsdem import LevelSet, Shape, pack
 from lsdem import contact as C
 from lsdem.errors import SceneError
@@ -152,16 +152,6 @@ def load():
     return os.getloadavg()[0]
 
 
-def machine():
-    cpu = platform.processor()
-    try:
-        cpu = next(line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                   if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return f"{cpu}, {os.cpu_count()} cores"
-
-
 # ---------------------------------------------------------------------------- sections
 
 
@@ -187,14 +177,41 @@ def section_target(args):
               f"| {l0:.2f} / {load():.2f} |")
 
 
+def tiled_simulation(kind, n, parallel=False):
+    """N = k x 1000 grains: side-by-side copies of the settled N = 1000 packing in one wide box.
+
+    Settling 2000-4000 grains from scratch takes hours on two cores; tiles of the settled bed
+    have its density and contacts everywhere (the copies only touch across the former side
+    walls), which is what the cost per step depends on.
+    """
+    tiles = {2: (2, 1), 4: (2, 2), 8: (4, 2), 16: (4, 4)}.get(n // 1000)
+    if tiles is None or n % 1000:
+        raise SystemExit(f"--sizes: {n} is not 2, 4, 8 or 16 thousand grains (tiles of N = 1000)")
+    pk, parts = settled(kind, 1000)
+    box = box_of(pk, 1000)
+    copies = []
+    for ix in range(tiles[0]):
+        for iy in range(tiles[1]):
+            shift = np.array([ix * box[0], iy * box[1], 0.0])
+            copies.append(Particles(parts.shape_id, parts.position + shift, parts.orientation, parts.velocity,
+                                    parts.angular_velocity, "g"))
+    allp = copies[0]
+    for c in copies[1:]:
+        allp = allp.concat(c)
+    upper = (tiles[0] * box[0], tiles[1] * box[1], 3 * box[2])
+    sc = Scene(allp, (material(),), walls=(Wall("box", "g", lower=(0, 0, 0), upper=upper),),
+               gravity=(0, 0, -9.81), time_step=TimeStep(safety=SAFETY), options=EngineOptions(overlap_tolerance=0.2))
+    return Simulation(sc, pk, parallel=parallel)
+
+
 def section_scaling(args):
-    print("\n### Cost per step against N (1 thread)\n")
+    print("\n### Cost per step against N (1 thread; N > 1000: tiles of the settled N = 1000 bed)\n")
     print("| grains | N | contacts/grain | s/step | us/grain-step |")
     print("|---|---|---|---|---|")
     for kind in args.kinds:
         ns, ts = [], []
         for n in args.sizes:
-            sim = simulation(kind, n, parallel=False)
+            sim = simulation(kind, n, parallel=False) if n <= 1000 else tiled_simulation(kind, n)
             t = timed(sim, max(10, args.steps * 1000 // n))
             ns.append(sim.state.n)
             ts.append(t)
@@ -205,102 +222,95 @@ def section_scaling(args):
             print(f"| {kind} | log-log slope | | {slope:.3f} | |")
 
 
+class _Kernel:
+    """Time a simulation with another compiled contact loop (restored on exit)."""
+
+    def __init__(self, kernel):
+        self.kernel = kernel
+
+    def __enter__(self):
+        self.saved = C.pair_forces_serial
+        if self.kernel is not None:
+            C.pair_forces_serial = self.kernel
+
+    def __exit__(self, *exc):
+        C.pair_forces_serial = self.saved
+
+
 def section_optional(args):
     n = args.sizes[0]
     kind = "sphere"
     print(f"\n### Cost of unused optional parts (sphere, N = {n}, 1 thread, best of 3 x {args.steps} steps, "
           "interleaved twice)\n")
     pk, parts = settled(kind, n)
-    # The step is assembled from flags: a frictionless scene skips the friction and rolling
-    # blocks per patch (one branch each). The unused-part overhead is measured against the same
-    # scene with the flag switched on and every coefficient zero: the block then runs and adds
-    # nothing, so the difference bounds what the skipped branch could cost.
+    # A scene that uses no friction, rolling resistance or walls runs the shipped contact loop
+    # with those parts skipped by flags. Its cost is compared with the same scene on a copy of
+    # the loop where the parts are not compiled at all (C.specialised_pair_forces): the
+    # difference is what the unused part costs. The last rows run the friction and rolling
+    # blocks with zero coefficients (the parts used, adding nothing) for comparison.
+    frictionless = dict(friction=0.0)
+    no_walls = dict(friction=0.0, walls=False)
     variants = {
-        "frictionless scene (friction, rolling blocks skipped)": dict(friction=0.0),
-        "friction flag on, mu = 0 on every pair": "flag",
-        "rolling flag on, mu_r = 0 on every pair": "roll",
-        "frictionless, no walls": dict(friction=0.0, walls=False),
+        "frictionless scene, shipped loop": (frictionless, None, {}),
+        "frictionless scene, friction compiled out": (frictionless, dict(friction=False), {}),
+        "frictionless scene, rolling compiled out": (frictionless, dict(rolling=False), {}),
+        "frictionless scene, friction and rolling compiled out": (frictionless, dict(friction=False, rolling=False), {}),
+        "no walls, shipped loop": (no_walls, None, {}),
+        "no walls, walls compiled out": (no_walls, dict(walls=False), {}),
+        "friction block run with mu = 0": (frictionless, None, {"friction": True}),
+        "rolling block run with mu_r = 0": (frictionless, None, {"rolling": True}),
     }
     sims = {}
-    for label, kw in variants.items():
-        if kw == "flag":
-            sim = Simulation(scene(pk, n, particles=parts, friction=0.0), pk, parallel=False)
-            sim.friction = True  # the friction branch runs; mu = 0 gives zero force, no history
-        elif kw == "roll":
-            sim = Simulation(scene(pk, n, particles=parts, friction=0.0), pk, parallel=False)
-            sim.rolling = True
-        else:
-            sim = Simulation(scene(pk, n, particles=parts, **kw), pk, parallel=False)
-        sims[label] = sim
+    for label, (kw, compiled, flags) in variants.items():
+        sim = Simulation(scene(pk, n, particles=parts, **kw), pk, parallel=False)
+        for k, v in flags.items():
+            setattr(sim, k, v)
+        kernel = C.specialised_pair_forces(**compiled) if compiled else None
+        with _Kernel(kernel):
+            sim.step(1)  # compile
+        sims[label] = (sim, kernel)
     times = {k: np.inf for k in sims}
     for _ in range(2):
-        for label, sim in sims.items():
-            times[label] = min(times[label], timed(sim, args.steps))
-    base = times["frictionless scene (friction, rolling blocks skipped)"]
-    print("| variant | us/grain-step | relative |")
+        for label, (sim, kernel) in sims.items():
+            with _Kernel(kernel):
+                times[label] = min(times[label], timed(sim, args.steps))
+    print("| variant | us/grain-step | relative to its shipped loop |")
     print("|---|---|---|")
     for label, t in times.items():
+        base = times["no walls, shipped loop" if label.startswith("no walls") else "frictionless scene, shipped loop"]
         print(f"| {label} | {t / n * 1e6:.3f} | {t / base:.3f} |")
 
 
-def _timer():
-    acc = {}
+class _StageTimer:
+    """``Simulation.profiler``: wall-clock seconds per stage of the step, accumulated."""
 
-    def tick(name, t0):
-        t1 = time.perf_counter()
-        acc[name] = acc.get(name, 0.0) + t1 - t0
-        return t1
-    return acc, tick
+    def __init__(self):
+        self.acc = {}
+        self.t = time.perf_counter()
+
+    def __call__(self, stage):
+        now = time.perf_counter()
+        self.acc[stage] = self.acc.get(stage, 0.0) + now - self.t
+        self.t = now
 
 
 def section_profile(args):
-    from lsdem.integrate import drift, kick, kinematics
     n = args.sizes[0]
     for kind in args.kinds:
         sim = simulation(kind, n, parallel=False)
         sim.step(3)
-        st, dt = sim.state, sim.dt
-        acc, tick = _timer()
         steps = args.steps
+        timer = _StageTimer()
+        sim.profiler = timer
         t_all = time.perf_counter()
-        for _ in range(steps):
-            t = time.perf_counter()
-            kick(st.velocity, st.angular_momentum, st.quaternion, sim.force, sim.torque, sim.inv_mass, 0.5 * dt)
-            drift(st.position, st.quaternion, st.angular_momentum, st.velocity, sim.inv_inertia, dt)
-            sim.step_count += 1
-            sim.time = sim.step_count * dt
-            if sim.walls.n:
-                sim.wall_offset[:] = sim.walls.offset(sim.time)
-            t = tick("integration (kick, drift)", t)
-            rebuild = sim.neighbours.needs_rebuild(st.position, sim.wall_offset if sim.walls.n else None)
-            t = tick("neighbour-list test", t)
-            if rebuild:
-                sim._rebuild()
-                t = tick("neighbour-list rebuild (broad phase + history remap)", t)
-            kinematics(st.quaternion, st.angular_momentum, sim.inv_inertia, st.velocity, sim.force, sim.torque,
-                       sim.inv_mass, 0.5 * dt, sim.rot, sim.omega_h, sim.vel_p, sim.omega_p)
-            t = tick("kinematics", t)
-            sim._contact_loop(dt)
-            t = tick("contact loop (narrow phase, laws)", t)
-            if sim.n_slots:
-                sim.hist_key, sim.hk_out = sim.hk_out, sim.hist_key
-                sim.hist_xi, sim.hx_out = sim.hx_out, sim.hist_xi
-                sim.hist_pt, sim.hp_out = sim.hp_out, sim.hist_pt
-            sim.force[:] = st.mass[:, None] * sim.gravity[None, :]
-            sim.torque[:] = 0.0
-            C.reduce_pairs(sim.pair_i, sim.pair_j, sim.out_f, sim.out_ti, sim.out_tj, sim.force, sim.torque)
-            C.sum_energies(sim.out_e, sim.totals)
-            t = tick("reduction, gravity", t)
-            kick(st.velocity, st.angular_momentum, st.quaternion, sim.force, sim.torque, sim.inv_mass, 0.5 * dt)
-            t = tick("integration (kick, drift)", t)
-            sim.ledger.advance(sim._rates(), dt)
-            t = tick("energy ledger", t)
-            sim._check_stability()
-            t = tick("stability check", t)
+        timer.t = t_all
+        sim.step(steps)
         total = time.perf_counter() - t_all
+        sim.profiler = None
+        acc = timer.acc
         # split the contact loop: pairs touching now against pairs culled by the proven rejections
         touching = sim.out_e[:, C.E_PATCHES] > 0
-        loop = acc["contact loop (narrow phase, laws)"] / steps
+        loop = acc["contact loop"] / steps
         t_touch = _loop_subset(sim, touching)
         t_cull = _loop_subset(sim, ~touching)
         print(f"\n### Profile of one step ({kind}, N = {n}, 1 thread, {steps} steps, "
@@ -315,13 +325,10 @@ def section_profile(args):
 
 
 def _loop_subset(sim, sel, repeats=5):
-    """Seconds of one contact-loop call restricted to the pairs ``sel`` (state untouched)."""
-    saved = (sim.pair_i, sim.pair_j, sim.hist_key, sim.hist_xi, sim.hist_pt, sim.out_f, sim.out_ti, sim.out_tj,
-             sim.out_e, sim.out_status, sim.hk_out, sim.hx_out, sim.hp_out)
+    """Seconds of one contact-loop call on the pairs ``sel`` only (the others skipped)."""
+    saved = sim.pair_skip
     try:
-        sim.pair_i, sim.pair_j = sim.pair_i[sel], sim.pair_j[sel]
-        sim.hist_key, sim.hist_xi, sim.hist_pt = sim.hist_key[sel], sim.hist_xi[sel], sim.hist_pt[sel]
-        sim._pair_buffers(int(sel.sum()))
+        sim.pair_skip = ~sel
         sim._contact_loop(sim.dt)
         best = np.inf
         for _ in range(repeats):
@@ -330,8 +337,7 @@ def _loop_subset(sim, sel, repeats=5):
             best = min(best, time.perf_counter() - t)
         return best
     finally:
-        (sim.pair_i, sim.pair_j, sim.hist_key, sim.hist_xi, sim.hist_pt, sim.out_f, sim.out_ti, sim.out_tj,
-         sim.out_e, sim.out_status, sim.hk_out, sim.hx_out, sim.hp_out) = saved
+        sim.pair_skip = saved
 
 
 def export_yade(path, n):

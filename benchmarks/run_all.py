@@ -16,21 +16,9 @@ import subprocess
 import sys
 from pathlib import Path
 
+from _machine import machine
+
 HERE = Path(__file__).resolve().parent
-
-
-def machine() -> str:
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    import os
-
-    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}"
 
 
 def main(argv=None) -> int:
@@ -46,7 +34,7 @@ def main(argv=None) -> int:
         scripts = [s for s in scripts if s.name in wanted]
     out_dir = HERE / "out"
     out_dir.mkdir(exist_ok=True)
-    header = f"Machine: {machine()}; date: {datetime.date.today().isoformat()}\n\n"
+    header = f"Machine: {machine()}, Python {platform.python_version()}; date: {datetime.date.today().isoformat()}\n\n"
     failed = []
     for script in scripts:
         print(f"== {script.name}", flush=True)

@@ -14,8 +14,12 @@ Geometry of one pair (i, j):
    first: phi is a distance to within its interpolation error (covered by one grid spacing), so
    ``phi_j(centre_i) > R_i + h_j`` proves that no node of i is inside j. Nodes are grouped in
    compact clusters (:func:`build_geometry`); a cluster of radius r whose centre is outside j's
-   bounding sphere by more than r, or where ``phi_j > r + h_j``, is skipped whole, so the work per
-   pair scales with the nodes near the contact.
+   bounding sphere by more than r, or where ``phi_j > r + h_j``, is skipped whole, and in a
+   cluster that is not, a node closer to the centre than ``phi_j(centre) - h_j`` is skipped
+   without evaluation (a third fewer evaluations on CT-like grains), so the work per pair scales
+   with the nodes near the contact. All rejections are proofs: the forces are the same as with
+   every node evaluated. Widened by ``margin``, they also give each pair's node gap wherever it
+   is below the margin (``out_gap``, used by the surrogate gate, :mod:`lsdem.gate`).
 3. The penetrating nodes (depth ``-phi``, normal the partner's gradient) are split into patches:
    connected sets of nodes, linked when closer than ``link`` node spacings. Each patch is one
    contact. For a wall (a plane) the nodes of i are tested against the plane.
@@ -59,6 +63,12 @@ E_UN, E_UT, E_PDAMP, E_PTAN, E_PROLL, E_PWALL, E_DEPTH, E_PATCHES = range(8)
 N_ENERGY = 8
 #: History key of a patch contact (matched by position rather than by key).
 PATCH_KEY = np.int64(1) << np.int64(62)
+#: Compile-time switches of the optional parts of the contact loop. The shipped kernels keep every
+#: part and skip unused ones by the scene's flags; :func:`specialised_pair_forces` compiles a copy
+#: with parts removed, which measures what an unused part costs (benchmarks/bench_engine.py).
+COMPILE_FRICTION = True
+COMPILE_ROLLING = True
+COMPILE_WALLS = True
 #: Scratch columns (float): x(3), unit normal n(3), depth, area, |grad phi|.
 _SX, _SN, _SD, _SA, _SG = 0, 3, 6, 7, 8
 _NSF = 9
@@ -158,13 +168,20 @@ def _collect_grid(side, src, dst, ps, pd, Rs, Rd, xs, q, t, sign, margin,
     ``q`` (9 entries, row-major) and ``t`` map src body coordinates to dst body coordinates.
     Normals are stored as the direction of the force on the pair's first particle: ``sign``
     is +1 when ``ps`` is that particle and -1 otherwise.
+
+    Returns the new record count and a lower bound of ``min phi_dst`` over the nodes of src
+    (the node gap; exact for the nodes evaluated, a bound for the rest, up to the interpolation
+    error). Rejections are widened by ``margin``, so a bound below ``margin`` always comes from
+    an evaluated node: with ``margin > 0`` the gap is known wherever it is below the margin.
     """
     hd = h[dst]
     rd = brad[dst]
     # proven rejection of every node of src at once
     value, _, _, _ = _phi(phi, off, dims, origin, h, dst, t[0], t[1], t[2])
     if value > brad[src] + hd + margin:
-        return m
+        return m, value - brad[src] - hd
+    gap = np.inf
+    far2 = np.inf  # smallest squared distance of a node outside dst's bounding sphere
     for cl in range(c_start[src], c_start[src + 1]):
         cx, cy, cz = c_centre[cl, 0], c_centre[cl, 1], c_centre[cl, 2]
         yx = q[0] * cx + q[1] * cy + q[2] * cz + t[0]
@@ -172,10 +189,14 @@ def _collect_grid(side, src, dst, ps, pd, Rs, Rd, xs, q, t, sign, margin,
         yz = q[6] * cx + q[7] * cy + q[8] * cz + t[2]
         rc = c_rad[cl]
         reach = rd + rc + margin
-        if yx * yx + yy * yy + yz * yz > reach * reach:
+        r2 = yx * yx + yy * yy + yz * yz
+        if r2 > reach * reach:
+            # outside dst's bounding sphere, where phi >= the distance to that sphere
+            gap = min(gap, math.sqrt(r2) - rc - rd)
             continue
         value, _, _, _ = _phi(phi, off, dims, origin, h, dst, yx, yy, yz)
         if value > rc + hd + margin:
+            gap = min(gap, value - rc - hd)
             continue
         for kk in range(cn_start[cl], cn_start[cl + 1]):
             k = cn_nodes[kk]
@@ -183,9 +204,12 @@ def _collect_grid(side, src, dst, ps, pd, Rs, Rd, xs, q, t, sign, margin,
             yx = q[0] * px + q[1] * py + q[2] * pz + t[0]
             yy = q[3] * px + q[4] * py + q[5] * pz + t[1]
             yz = q[6] * px + q[7] * py + q[8] * pz + t[2]
-            if yx * yx + yy * yy + yz * yz > rd * rd:
+            r2 = yx * yx + yy * yy + yz * yz
+            if r2 > (rd + margin) * (rd + margin):
+                far2 = min(far2, r2)
                 continue
             value, gx, gy, gz = _phi(phi, off, dims, origin, h, dst, yx, yy, yz)
+            gap = min(gap, value)
             if value >= 0.0:
                 continue
             gn = math.sqrt(gx * gx + gy * gy + gz * gz)
@@ -203,7 +227,9 @@ def _collect_grid(side, src, dst, ps, pd, Rs, Rd, xs, q, t, sign, margin,
             sf[m, _SA] = areas[k]
             sf[m, _SG] = gn
             m += 1
-    return m
+    if far2 < np.inf:
+        gap = min(gap, math.sqrt(far2) - rd)
+    return m, gap
 
 
 @nb.njit(cache=True)
@@ -390,9 +416,9 @@ def _pair_forces(tangential_code, friction, rolling,
                 phi, off, dims, origin, h, nodes, areas, brad,
                 c_start, c_centre, c_rad, cn_start, cn_nodes, ell,
                 pos, rot, vel_h, omega_h, vel_p, omega_p, shape, mat, mass,
-                w_normal, w_offset, w_vel, w_mat, pair_i, pair_j, params,
+                w_normal, w_offset, w_vel, w_mat, pair_i, pair_j, pair_skip, params,
                 hk_in, hx_in, hp_in, hk_out, hx_out, hp_out,
-                out_f, out_ti, out_tj, out_e, out_status, scratch_i, scratch_f, scratch_claim,
+                out_f, out_ti, out_tj, out_e, out_gap, out_status, scratch_i, scratch_f, scratch_claim,
                 dt, margin, link, w_reg):
     """Forces, torques and energy terms of every candidate pair (the contact loop).
 
@@ -411,14 +437,20 @@ def _pair_forces(tangential_code, friction, rolling,
     w_normal (W, 3) unit normals into the domain, w_offset (W,) with plane ``n . x = offset``,
     w_vel (W, 3), w_mat (W,) int64.
     pair_i, pair_j (P,) int64: j >= N means wall j - N.
+    pair_skip (P,) bool: pairs not checked at all (their outputs are zero, ``out_gap`` is left
+        as it was): the gate of a contact surrogate.
     params (M, M, N_PARAMS): law parameters per material pair.
     hk_in, hx_in, hp_in (P, K), (P, K, 3), (P, K, 3): springs of the previous step (K may be 0).
     hk_out, hx_out, hp_out: same shapes, written.
     out_f, out_ti, out_tj (P, 3): force on i, torques on i and j. out_e (P, N_ENERGY).
+    out_gap (P,): lower bound of the pair's node gap (min over the nodes of either particle of
+        the partner's phi; negative in contact), up to the interpolation error.
     out_status (P,) int64: 1 when a pair has more friction contacts than K.
     scratch_i (C, S, 3) int64, scratch_f (C, S, 8), scratch_claim (C, K) int64, S >= 2 max nodes.
     dt, margin, link, w_reg : float
     """
+    friction = friction and COMPILE_FRICTION
+    rolling = rolling and COMPILE_ROLLING
     n_pairs = pair_i.shape[0]
     n_chunks = scratch_i.shape[0]
     n_total_nodes = nodes.shape[0]
@@ -432,7 +464,7 @@ def _pair_forces(tangential_code, friction, rolling,
             n_part = pos.shape[0]
             i = pair_i[p]
             j = pair_j[p]
-            wall = j >= n_part
+            wall = COMPILE_WALLS and j >= n_part
             w = j - n_part if wall else 0
             for a in range(3):
                 out_f[p, a] = 0.0
@@ -443,9 +475,13 @@ def _pair_forces(tangential_code, friction, rolling,
             out_status[p] = 0
             for s in range(hk_out.shape[1]):
                 hk_out[p, s] = -1
+            if pair_skip[p]:
+                continue
             s_i = shape[i]
             m = 0
             if wall:
+                out_gap[p] = (w_normal[w, 0] * pos[i, 0] + w_normal[w, 1] * pos[i, 1] + w_normal[w, 2] * pos[i, 2]
+                              - w_offset[w] - brad[s_i])
                 m = _collect_wall(i, s_i, rot, pos, w_normal[w, 0], w_normal[w, 1], w_normal[w, 2], w_offset[w],
                                   nodes, areas, brad, c_start, c_centre, c_rad, cn_start, cn_nodes, si, sf, 0)
                 mat_j = w_mat[w]
@@ -458,7 +494,9 @@ def _pair_forces(tangential_code, friction, rolling,
                 dy = pos[i, 1] - pos[j, 1]
                 dz = pos[i, 2] - pos[j, 2]
                 reach = brad[s_i] + brad[s_j] + margin
-                if dx * dx + dy * dy + dz * dz > reach * reach:
+                r2 = dx * dx + dy * dy + dz * dz
+                if r2 > reach * reach:
+                    out_gap[p] = math.sqrt(r2) - brad[s_i] - brad[s_j]
                     continue
                 # q = Rj^T Ri maps i-body to j-body; t = Rj^T (xi - xj)
                 q = (rot[j, 0, 0] * rot[i, 0, 0] + rot[j, 1, 0] * rot[i, 1, 0] + rot[j, 2, 0] * rot[i, 2, 0],
@@ -473,16 +511,17 @@ def _pair_forces(tangential_code, friction, rolling,
                 t = (rot[j, 0, 0] * dx + rot[j, 1, 0] * dy + rot[j, 2, 0] * dz,
                      rot[j, 0, 1] * dx + rot[j, 1, 1] * dy + rot[j, 2, 1] * dz,
                      rot[j, 0, 2] * dx + rot[j, 1, 2] * dy + rot[j, 2, 2] * dz)
-                m = _collect_grid(0, s_i, s_j, i, j, rot, rot, pos, q, t, 1.0, margin,
-                                  phi, off, dims, origin, h, nodes, areas, brad,
-                                  c_start, c_centre, c_rad, cn_start, cn_nodes, si, sf, 0)
+                m, gap_i = _collect_grid(0, s_i, s_j, i, j, rot, rot, pos, q, t, 1.0, margin,
+                                         phi, off, dims, origin, h, nodes, areas, brad,
+                                         c_start, c_centre, c_rad, cn_start, cn_nodes, si, sf, 0)
                 qt = (q[0], q[3], q[6], q[1], q[4], q[7], q[2], q[5], q[8])
                 tt = (-(q[0] * t[0] + q[3] * t[1] + q[6] * t[2]),
                       -(q[1] * t[0] + q[4] * t[1] + q[7] * t[2]),
                       -(q[2] * t[0] + q[5] * t[1] + q[8] * t[2]))
-                m = _collect_grid(1, s_j, s_i, j, i, rot, rot, pos, qt, tt, -1.0, margin,
-                                  phi, off, dims, origin, h, nodes, areas, brad,
-                                  c_start, c_centre, c_rad, cn_start, cn_nodes, si, sf, m)
+                m, gap_j = _collect_grid(1, s_j, s_i, j, i, rot, rot, pos, qt, tt, -1.0, margin,
+                                         phi, off, dims, origin, h, nodes, areas, brad,
+                                         c_start, c_centre, c_rad, cn_start, cn_nodes, si, sf, m)
+                out_gap[p] = min(gap_i, gap_j)
                 mat_j = mat[j]
                 mstar = mass[i] * mass[j] / (mass[i] + mass[j])
                 spacing = max(ell[s_i], ell[s_j])
@@ -684,9 +723,11 @@ def _pair_forces(tangential_code, friction, rolling,
 
 
 
-def _clone(func, name):
-    """A copy of a Python function under another name (its own Numba cache entry)."""
-    f = types.FunctionType(func.__code__, func.__globals__, name, func.__defaults__, func.__closure__)
+def _clone(func, name, constants=None):
+    """A copy of a Python function under another name (its own Numba cache entry), optionally
+    with some module constants replaced (Numba freezes globals at compile time)."""
+    env = func.__globals__ if not constants else dict(func.__globals__, **constants)
+    f = types.FunctionType(func.__code__, env, name, func.__defaults__, func.__closure__)
     f.__qualname__ = name
     f.__doc__ = func.__doc__
     return f
@@ -696,6 +737,19 @@ def _clone(func, name):
 pair_forces = nb.njit(cache=True, parallel=True)(_clone(_pair_forces, "pair_forces"))
 #: The same loop on the calling thread only (no thread start-up: faster for a few pairs).
 pair_forces_serial = nb.njit(cache=True)(_clone(_pair_forces, "pair_forces_serial"))
+
+
+def specialised_pair_forces(friction: bool = True, rolling: bool = True, walls: bool = True, parallel=False):
+    """The contact loop compiled without the parts switched off here (not cached).
+
+    A scene that uses none of a part runs the shipped loop with that part skipped by a flag;
+    comparing it with this copy, where the part is not compiled at all, measures the cost of
+    the unused part. Arguments are those of :data:`pair_forces`; a switched-off part must be
+    unused by the scene (its flag False, no walls).
+    """
+    consts = {"COMPILE_FRICTION": bool(friction), "COMPILE_ROLLING": bool(rolling), "COMPILE_WALLS": bool(walls)}
+    name = "pair_forces_" + "".join(k[8].lower() if v else "x" for k, v in consts.items())
+    return nb.njit(cache=False, parallel=parallel)(_clone(_pair_forces, name, consts))
 
 
 @nb.njit(cache=True)

@@ -24,3 +24,8 @@ class SceneError(LsdemError, ValueError):
 
 class SimulationError(LsdemError, RuntimeError):
     """A simulation cannot continue (unstable, non-finite state, bad checkpoint)."""
+
+
+class SurrogateError(LsdemError, ValueError):
+    """A learned contact-surrogate file is missing, corrupt, of another layout, or made for
+    another particle library."""

@@ -367,6 +367,22 @@ class EngineOptions:
         Largest initial penetration accepted, as a fraction of the smaller bounding radius.
     rolling_regularization : float
         Rolling speed (rad/s) below which rolling resistance is viscous.
+    coherence : bool
+        Skip the exact check of pairs proven apart since their last check (their gap then
+        exceeded the motion since; :mod:`lsdem.coherence`). The forces are the same either way.
+    coherence_margin : float
+        Width by which the narrow phase's rejections are widened, as a fraction of the median
+        bounding radius, so that it measures each pair's gap up to that width: the motion a
+        separated pair may make before it is checked again.
+    surrogate : str, optional
+        A trained contact surrogate (``.npz``, see docs/surrogate.md) used as a gate between the
+        broad phase and the exact narrow phase (:mod:`lsdem.gate`); relative to the scene file.
+        A surrogate that does not match the library is reported and the run checks every pair.
+    surrogate_audit : float
+        Fraction of the pairs the surrogate skips that are checked exactly every step, in (0, 1].
+    surrogate_miss_budget : float
+        Largest fraction of audited skipped pairs found in contact before the surrogate is
+        switched off for the run.
     """
 
     skin: float | None = None
@@ -374,6 +390,11 @@ class EngineOptions:
     max_contacts: int | None = None
     overlap_tolerance: float = 0.02
     rolling_regularization: float = 1e-3
+    coherence: bool = True
+    coherence_margin: float = 0.01
+    surrogate: str | None = None
+    surrogate_audit: float = 0.05
+    surrogate_miss_budget: float = 1e-3
 
 
 @dataclass(frozen=True, eq=False)
@@ -451,6 +472,13 @@ class Scene:
                 raise SceneError(f"output.fields: unknown field {f!r} (known: {list(OUTPUT_FIELDS)})")
         if self.output.interval is not None and not self.output.interval > 0:
             raise SceneError(f"output.interval must be positive; got {self.output.interval!r}")
+        op = self.options
+        if not (math.isfinite(op.coherence_margin) and op.coherence_margin >= 0):
+            raise SceneError(f"options.coherence_margin must be >= 0; got {op.coherence_margin!r}")
+        if not (0 < op.surrogate_audit <= 1):
+            raise SceneError(f"options.surrogate_audit must lie in (0, 1]; got {op.surrogate_audit!r}")
+        if not (0 <= op.surrogate_miss_budget < 1):
+            raise SceneError(f"options.surrogate_miss_budget must lie in [0, 1); got {op.surrogate_miss_budget!r}")
         for k, pair in enumerate(self.material_pairs):
             if len(pair.materials) != 2 or any(m not in idx for m in pair.materials):
                 raise SceneError(f"material_pairs[{k}].materials must name two scene materials; "
@@ -548,6 +576,9 @@ class Scene:
             raise SceneError(f"{path}: cannot read scene file: {exc}") from None
         except tomllib.TOMLDecodeError as exc:
             raise SceneError(f"{path}: invalid TOML: {exc}") from None
+        sur = data.get("options", {}).get("surrogate") if isinstance(data.get("options"), dict) else None
+        if isinstance(sur, str) and not Path(sur).is_absolute():
+            data["options"]["surrogate"] = str(path.parent / sur)
         try:
             return cls.from_dict(data, bounding_radius)
         except SceneError as exc:

@@ -18,6 +18,7 @@ import numpy as np
 
 from . import contact as C
 from .broadphase import NeighbourList, pair_keys
+from .coherence import Coherence
 from .energy import EnergyLedger, EnergyReport, gravitational_energy, kinetic_energy, rotational_energy
 from .errors import SceneError, SimulationError
 from .integrate import drift, kick, kinematics
@@ -50,6 +51,9 @@ class RunResult:
         Neighbour-list builds since the start of the simulation.
     max_depth : float
         Largest penetration depth at the end (m).
+    surrogate : dict, optional
+        Counters of the contact-surrogate gate (:meth:`lsdem.gate.SurrogateGate.report`) when
+        the run used one.
     """
 
     steps: int
@@ -58,6 +62,7 @@ class RunResult:
     energy: EnergyReport
     neighbour_builds: int
     max_depth: float
+    surrogate: dict | None = None
 
 
 def contact_area_profile(packed: PackedLibrary, shape_id: int, heights: np.ndarray, n_directions: int = 256) -> np.ndarray:
@@ -239,6 +244,9 @@ class Simulation:
         Run the contact loop on all Numba threads (True), on the calling thread (False), or
         (None) multi-threaded from :data:`PARALLEL_MIN_PAIRS` candidate pairs on. The result is
         the same either way.
+    surrogate : lsdem.surrogate.Surrogate, optional
+        A loaded contact surrogate to gate the narrow phase with (instead of the scene's
+        ``options.surrogate`` file); see :mod:`lsdem.gate`.
 
     Attributes
     ----------
@@ -250,10 +258,13 @@ class Simulation:
         Collision time of eq. 6 used for ``dt``.
     time : float
     step_count : int
+    profiler : callable or None
+        Called with the name of every stage of a step as it ends ("integration", "neighbour-list
+        test", "kinematics", "contact loop", ...), e.g. to time them; None (default) for none.
     """
 
     def __init__(self, scene: Scene, packed: PackedLibrary, quiet: bool = True, parallel: bool | None = None,
-                 _restore=None):
+                 surrogate=None, _restore=None):
         if not isinstance(scene, Scene):
             raise SceneError(f"scene must be a Scene; got {type(scene).__name__}")
         if not isinstance(packed, PackedLibrary):
@@ -287,18 +298,28 @@ class Simulation:
         self.radius = packed.bounding_radius[self.state.shape_id].astype(np.float64)
         opts = scene.options
         self.skin = float(opts.skin) if opts.skin is not None else 0.1 * float(np.median(self.radius))
-        self.margin = 0.0
         self.link = float(opts.link)
         self.w_reg = float(opts.rolling_regularization)
         self.neighbours = NeighbourList(self.radius, self.skin)
+        self.coherence = (Coherence(self.state.position, self.state.quaternion, self.radius)
+                          if opts.coherence else None)
+        self.gate = self._make_gate(surrogate)
+        self.margin = max(float(opts.coherence_margin) * float(np.median(self.radius)) if opts.coherence else 0.0,
+                          self.gate.margin if self.gate is not None else 0.0)
         self._choose_dt()
         self._allocate()
         self.time = 0.0
         self.step_count = 0
+        self.profiler = None
         self.ledger = EnergyLedger()
         self._speed_warned = False
         if _restore is not None:
             _restore(self)
+            if self.coherence is not None:
+                self.coherence = Coherence(self.state.position, self.state.quaternion, self.radius)
+                self.coherence.reset(len(self.pair_i))
+            if self.gate is not None:
+                self.gate.reset(len(self.pair_i))
         else:
             self._rebuild(initial=True)
             self._forces(spring_dt=0.0)
@@ -327,6 +348,25 @@ class Simulation:
         self.uses = {"friction": self.friction, "rolling": self.rolling, "walls": self.walls.n > 0,
                      "gravity": bool(np.any(self.gravity != 0)), "normal": sorted(used["normal"]),
                      "damping": sorted(used["damping"]), "tangential": tang}
+
+    def _make_gate(self, surrogate):
+        """The contact-surrogate gate, or None; a surrogate that does not fit falls back to exact."""
+        opts = self.scene.options
+        if surrogate is None and opts.surrogate is None:
+            return None
+        from .gate import SurrogateGate
+        from .surrogate import SurrogateError, library_fingerprint, load_surrogate
+        try:
+            if surrogate is None:
+                surrogate = load_surrogate(opts.surrogate, self.packed)
+            elif surrogate.library_fingerprint != library_fingerprint(self.packed):
+                raise SurrogateError("the surrogate was trained on another library (fingerprint "
+                                     f"{surrogate.library_fingerprint[:12]} != {library_fingerprint(self.packed)[:12]})")
+        except SurrogateError as exc:
+            warnings.warn(f"{exc}; the run checks every pair exactly", RuntimeWarning, stacklevel=3)
+            return None
+        return SurrogateGate(surrogate, self.radius, audit=opts.surrogate_audit,
+                             miss_budget=opts.surrogate_miss_budget)
 
     def _choose_dt(self):
         tc, where = collision_time_scale(self.scene, self.packed, self.state, self.params)
@@ -376,6 +416,8 @@ class Simulation:
         self.out_tj = np.zeros((n_pairs, 3))
         self.out_e = np.zeros((n_pairs, C.N_ENERGY))
         self.out_status = np.zeros(n_pairs, np.int64)
+        self.out_gap = np.full(n_pairs, np.inf)
+        self.pair_skip = np.zeros(n_pairs, np.bool_)
         self.hk_out = np.full((n_pairs, self.n_slots), -1, np.int64)
         self.hx_out = np.zeros((n_pairs, self.n_slots, 3))
         self.hp_out = np.zeros((n_pairs, self.n_slots, 3))
@@ -383,6 +425,7 @@ class Simulation:
     # ------------------------------------------------------------------ neighbour list
     def _rebuild(self, initial=False):
         old_keys = None if initial else pair_keys(self.neighbours.pair_i, self.neighbours.pair_j, self.n_bodies)
+        new_keys = None
         self.neighbours.build(self.state.position, self.walls.normal if self.walls.n else None,
                               self.wall_offset if self.walls.n else None)
         self.pair_i, self.pair_j = self.neighbours.pair_i, self.neighbours.pair_j
@@ -403,6 +446,15 @@ class Simulation:
             self.hist_xi = np.zeros((n_pairs, self.n_slots, 3))
             self.hist_pt = np.zeros((n_pairs, self.n_slots, 3))
         self._pair_buffers(n_pairs)
+        for memory in (self.coherence, self.gate):
+            if memory is None:
+                continue
+            if initial:
+                memory.reset(n_pairs)
+            else:
+                if new_keys is None:
+                    new_keys = pair_keys(self.pair_i, self.pair_j, self.n_bodies)
+                memory.remap(old_keys, new_keys)
         if not self._speed_warned:
             vmax = float(np.sqrt((self.state.velocity**2).sum(axis=1)).max())
             limit = 0.5 * float(self.geometry.node_spacing.min())
@@ -419,11 +471,23 @@ class Simulation:
         h = 0.5 * self.dt if spring_dt > 0 else 0.0
         kinematics(st.quaternion, st.angular_momentum, self.inv_inertia, st.velocity, self.force, self.torque,
                    self.inv_mass, h, self.rot, self.omega_h, self.vel_p, self.omega_p)
+        self._mark("kinematics")
+        if self.coherence is not None:
+            self.coherence.decide(self.pair_i, self.pair_j, self.pair_skip)
+        if self.gate is not None:
+            self.gate.decide(st.position, self.rot, st.shape_id, self.pair_i, self.pair_j, self.pair_skip)
+            self._mark("surrogate gate")
         while True:
             self._contact_loop(spring_dt)
             if not (self.n_slots and self.out_status.any()):
                 break
             self._grow_slots()
+        self._mark("contact loop")
+        if self.coherence is not None:
+            self.coherence.record(self.pair_i, self.pair_j, self.pair_skip, self.out_gap)
+        if self.gate is not None:
+            self.gate.record(self.pair_skip, self.out_e, self.out_gap, self.pair_i, self.pair_j, self.step_count)
+            self._mark("surrogate gate")
         if self.n_slots:
             self.hist_key, self.hk_out = self.hk_out, self.hist_key
             self.hist_xi, self.hx_out = self.hx_out, self.hist_xi
@@ -432,6 +496,7 @@ class Simulation:
         self.torque[:] = 0.0
         C.reduce_pairs(self.pair_i, self.pair_j, self.out_f, self.out_ti, self.out_tj, self.force, self.torque)
         C.sum_energies(self.out_e, self.totals)
+        self._mark("force reduction")
 
     def _contact_loop(self, spring_dt):
         st, pk, g, w = self.state, self.packed, self.geometry, self.walls
@@ -445,9 +510,9 @@ class Simulation:
                       g.node_spacing,
                       st.position, self.rot, st.velocity, self.omega_h, self.vel_p, self.omega_p, st.shape_id,
                       st.material_id, st.mass, w.normal, self.wall_offset, w.velocity, w.material,
-                      self.pair_i, self.pair_j, self.params,
+                      self.pair_i, self.pair_j, self.pair_skip, self.params,
                       self.hist_key, self.hist_xi, self.hist_pt, self.hk_out, self.hx_out, self.hp_out,
-                      self.out_f, self.out_ti, self.out_tj, self.out_e, self.out_status,
+                      self.out_f, self.out_ti, self.out_tj, self.out_e, self.out_gap, self.out_status,
                       self.scratch_i, self.scratch_f, self.scratch_claim,
                       float(spring_dt), self.margin, self.link, self.w_reg)
 
@@ -512,12 +577,27 @@ class Simulation:
             self.time = self.step_count * dt
             if self.walls.n:
                 self.wall_offset[:] = self.walls.offset(self.time)
+            if self.coherence is not None:
+                self.coherence.advance(st.position, st.quaternion)
+            self._mark("integration")
             if self.neighbours.needs_rebuild(st.position, self.wall_offset if self.walls.n else None):
+                self._mark("neighbour-list test")
                 self._rebuild()
+                self._mark("neighbour-list rebuild")
+            else:
+                self._mark("neighbour-list test")
             self._forces(spring_dt=dt)
             kick(st.velocity, st.angular_momentum, st.quaternion, self.force, self.torque, self.inv_mass, 0.5 * dt)
+            self._mark("integration")
             self.ledger.advance(self._rates(), dt)
+            self._mark("energy ledger")
             self._check_stability()
+            self._mark("stability check")
+
+    def _mark(self, stage: str) -> None:
+        """End of a stage of the step: tell :attr:`profiler` (a callable of the stage name), if set."""
+        if self.profiler is not None:
+            self.profiler(stage)
 
     def _check_stability(self):
         st = self.state
@@ -595,7 +675,8 @@ class Simulation:
             rec.abort()
             raise
         return RunResult(steps=self.step_count - start, time=self.time, dt=self.dt, energy=self.energy(),
-                         neighbour_builds=self.neighbours.builds, max_depth=self.max_depth())
+                         neighbour_builds=self.neighbours.builds, max_depth=self.max_depth(),
+                         surrogate=self.gate.report() if self.gate is not None else None)
 
     # ------------------------------------------------------------------ diagnostics
     def energy(self) -> EnergyReport:

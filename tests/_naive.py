@@ -129,3 +129,15 @@ def naive_wall_forces(packed, pos, quat, shape_id, normal, offset, kn, law, link
             force[i] += f
             torque[i] += np.cross(x[k] + 0.5 * d[k] * normal - pos[i], f)
     return force, torque, patches
+
+
+def naive_node_gap(packed, pos, quat, shape_id, i, j):
+    """Minimum over the nodes of either particle of the partner's phi, every node evaluated."""
+    Ri, Rj = rotation(quat[i]), rotation(quat[j])
+    gaps = []
+    for s_src, s_dst, R_src, x_src, R_dst, x_dst in ((shape_id[i], shape_id[j], Ri, pos[i], Rj, pos[j]),
+                                                      (shape_id[j], shape_id[i], Rj, pos[j], Ri, pos[i])):
+        p = packed.nodes_of(s_src) @ R_src.T + x_src
+        phi, _ = packed.evaluate(s_dst, (p - x_dst) @ R_dst)
+        gaps.append(phi.min())
+    return min(gaps)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from _naive import naive_forces, naive_pairs
+from _naive import naive_forces, naive_node_gap, naive_pairs
 from _shapes import ellipsoid_shape, packed_of
 from lsdem.broadphase import build_pairs
 from lsdem.contact import build_geometry
@@ -44,6 +44,34 @@ def test_contact_loop_matches_naive_all_pairs(law, kn):
     assert np.abs(sim.force.sum(0)).max() < 1e-12 * scale
     total = sim.torque.sum(0) + np.cross(sim.state.position, sim.force).sum(0)
     assert np.abs(total).max() < 1e-12 * scale
+
+
+@pytest.mark.parametrize("margin_of_radius", [0.0, 0.3])
+def test_pair_gap_is_a_bound_and_exact_below_the_margin(margin_of_radius):
+    """out_gap never exceeds the node gap with every node evaluated, equals it below the margin,
+    and widening the rejections by the margin leaves the forces bit for bit unchanged."""
+    pk = lib()
+    pos, quat, sid = _cluster(14, seed=5)
+    scene = Scene(Particles.at(sid, pos, orientation=quat, material="m"),
+                  (Material("m", kn=1e4),), options=EngineOptions(overlap_tolerance=10.0, coherence=False))
+    sim = Simulation(scene, pk)
+    force = sim.force.copy()
+    margin = margin_of_radius * float(pk.bounding_radius.min())
+    sim.margin = margin
+    sim._forces(spring_dt=0.0)
+    np.testing.assert_array_equal(sim.force, force)
+    n = sim.state.n
+    grains = np.nonzero(sim.pair_j < n)[0]
+    assert len(grains) > 20
+    checked = 0
+    for p in grains:
+        i, j = int(sim.pair_i[p]), int(sim.pair_j[p])
+        ref = naive_node_gap(pk, sim.state.position, sim.state.quaternion, sid, i, j)
+        assert sim.out_gap[p] <= ref + 1e-12
+        if ref < margin or ref < 0:
+            checked += 1
+            assert sim.out_gap[p] == pytest.approx(ref, abs=1e-12)
+    assert checked >= 5
 
 
 def test_node_clusters_partition_the_nodes():
