@@ -261,6 +261,10 @@ class Simulation:
     profiler : callable or None
         Called with the name of every stage of a step as it ends ("integration", "neighbour-list
         test", "kinematics", "contact loop", ...), e.g. to time them; None (default) for none.
+    findings : list of lsdem.preflight.Finding
+        Pre-flight findings of the scene (emitted as warnings when built).
+    expected_error : lsdem.accuracy.ExpectedError
+        Resolution in use and its expected errors (printed when built unless quiet).
     """
 
     def __init__(self, scene: Scene, packed: PackedLibrary, quiet: bool = True, parallel: bool | None = None,
@@ -312,7 +316,15 @@ class Simulation:
         self.step_count = 0
         self.profiler = None
         self.ledger = EnergyLedger()
-        self._speed_warned = False
+        # pre-flight warnings (the coarse step is _choose_dt's) and the expected error of the
+        # resolution in use, from the accuracy-cost study (lsdem.preflight, lsdem.accuracy)
+        from . import accuracy, preflight
+        self.findings = preflight.warn(preflight.preflight(scene, packed, simulation=self), skip=("dt",))
+        self.expected_error = accuracy.simulation_expected_error(self)
+        if not quiet:
+            accuracy.report(self.expected_error)
+        # the run-time tunnelling warning is not repeated when the pre-flight gave one
+        self._speed_warned = any(f.code.startswith("tunnelling") for f in self.findings)
         if _restore is not None:
             _restore(self)
             if self.coherence is not None:

@@ -365,6 +365,97 @@ def bench(
     typer.echo(f"grain extraction (mask to shape): {result['extract_s_per_grain']:.2f} s per grain")
 
 
+# ------------------------------------------------------------------------------------------ advise
+@app.command()
+@guarded
+def advise(
+    library: Path = typer.Argument(..., help="Particle-library file (.h5)."),
+    grains: int = typer.Option(3, "--grains", "-k", help="Grains of the library to study (drawn at random)."),
+    target_error: float = typer.Option(0.05, "--target-error", help="Largest acceptable error (fraction, 0.05 = 5 %)."),
+    plot: Optional[Path] = typer.Option(None, "--plot", help="PNG of error against run time."),
+    as_json: Optional[Path] = typer.Option(None, "--json", help="Write the measured table as JSON."),
+    seed: int = typer.Option(0, help="Seed of the grain sample."),
+    quiet: bool = QUIET,
+):
+    """Measure error against run time of candidate resolutions on a sample of a library's grains,
+    and suggest the cheapest that meets a target error.
+
+    Candidates: D/h 10 and 20, 100 / 300 / 1000 nodes, dt = t_c/25, t_c/50, t_c/100, against the
+    same grains at D/h 30, 2000 nodes, t_c/200 (docs/resolution.md).
+
+    Examples:
+
+        lsdem advise library.h5
+
+        lsdem advise library.h5 --grains 5 --target-error 0.1 --plot advice.png
+    """
+    from lsdem._atomic import atomic_path
+
+    from .advise import QUANTITIES, advise as run_advise, format_table, plot_error_vs_time, worst_error
+    rep = _reporter(quiet, False)
+    with rep.progress("measuring candidate resolutions"):
+        result = run_advise(library, grains=grains, target=target_error, seed=seed)
+    typer.echo(f"{len(result['grains'])} grains of {library}: {', '.join(result['grains'])}; reference D/h, nodes, "
+               f"t_c/dt = {tuple(result['reference'])}")
+    typer.echo("errors (RMS over the grains) and run time per grain-step / per collision time:")
+    typer.echo(format_table(result["rows"]))
+    best = result["suggestion"]
+    if best is None:
+        typer.echo(f"no candidate meets the target error {100 * target_error:g} %: refine beyond D/h "
+                   f"{max(r.cells for r in result['rows']):g} and {max(r.n_nodes for r in result['rows'])} nodes")
+    else:
+        typer.echo(f"suggested: D/h = {best.cells:g} (grid spacing D/{best.cells:g}), {best.n_nodes} nodes per grain, "
+                   f"dt = t_c/{best.steps_per_tc:g} (time_step.safety = {1 / best.steps_per_tc:.3g}): largest error "
+                   f"{100 * worst_error(best, QUANTITIES):.2g} % <= {100 * target_error:g} %, "
+                   f"{best.us_per_tc:.0f} us per grain per t_c")
+    if plot is not None:
+        plot_error_vs_time(result["rows"], plot, title=f"{library.name}: error against run time", suggestion=best)
+        typer.echo(f"plot: {plot}")
+    if as_json is not None:
+        doc = {k: v for k, v in result.items() if k not in ("rows", "suggestion")}
+        doc["rows"] = [r.as_dict() for r in result["rows"]]
+        doc["suggestion"] = best.as_dict() if best is not None else None
+        with atomic_path(as_json) as tmp:
+            tmp.write_text(json.dumps(doc, indent=1, default=float))
+        typer.echo(f"table: {as_json}")
+
+
+# ------------------------------------------------------------------------------------------ check
+@app.command()
+@guarded
+def check(
+    scene: Path = typer.Argument(..., help="Scene file: a pipeline scene (with `kind`) or a plain lsdem scene."),
+    library: Optional[Path] = typer.Option(None, help="Library (needed by a plain scene; else replaces the scene's)."),
+):
+    """Pre-flight checks of a scene without running it: time step against the collision time,
+    tunnelling, mass and stiffness ratios; each finding names the field at fault and its fix.
+    Exits with status 2 if a finding is an error.
+
+    Examples:
+
+        lsdem check data_samples/deposit.toml
+
+        lsdem check my_scene.toml --library library.h5
+    """
+    from lsdem.accuracy import expected_errors, library_resolution
+    from lsdem.preflight import preflight
+
+    from .advise import scene_for_check
+    sc, packed = scene_for_check(scene, library)
+    findings = preflight(sc, packed)
+    cells, nodes = library_resolution(packed, sc.particles.shape_id)
+    typer.echo(f"{scene}: {sc.particles.n} particles, {len(sc.materials)} materials, {len(sc.walls)} walls")
+    ts = sc.time_step
+    if ts.dt is None:
+        typer.echo("  " + expected_errors(cells, nodes, 1.0 / ts.safety).summary())
+    for f in findings:
+        typer.echo(f"  {f}")
+    if not findings:
+        typer.echo("  no findings: the time step, speeds, masses and stiffnesses are in range")
+    if any(f.severity == "error" for f in findings):
+        raise typer.Exit(2)
+
+
 def main() -> None:
     """Entry point of ``python -m pipelines``."""
     app(prog_name="lsdem")

@@ -9,9 +9,13 @@ Rules (median grain size D50 in voxels from the segmentation, by volume-equivale
 - surface nodes per grain: :data:`NODES_PER_GRAIN` for a scan of up to
   :data:`FEW_GRAINS` grains, fewer (down to :data:`MIN_NODES`) beyond, in proportion, so that the
   simulation of the whole scan stays within minutes; the node spacing is about
-  ``D sqrt(pi / (0.866 n))`` (0.13 D at 200 nodes).
+  ``D sqrt(pi / (0.866 n))`` (0.11 D at 300 nodes).
 
-The errors each choice is known to cost are the figures of docs/shapes.md, measured by the tests.
+Both follow the recommended defaults of the accuracy-cost study (docs/resolution.md): D/h = 20,
+not finer than the voxel, and 300 nodes per grain.
+
+The errors each choice is known to cost are the figures of docs/shapes.md, measured by the tests,
+and the contact errors of the accuracy-cost study (docs/resolution.md, :mod:`lsdem.accuracy`).
 """
 
 from __future__ import annotations
@@ -22,9 +26,9 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 #: Cells across the median grain above which the grid is coarsened.
-TARGET_CELLS_PER_D50 = 30.0
+TARGET_CELLS_PER_D50 = 20.0
 #: Surface nodes per grain for small scans.
-NODES_PER_GRAIN = 200
+NODES_PER_GRAIN = 300
 #: Fewest surface nodes per grain.
 MIN_NODES = 100
 #: Grain count up to which every grain gets NODES_PER_GRAIN nodes.
@@ -113,13 +117,26 @@ def known_errors(resolution: dict, dt_over_tc: float | None = None) -> list[dict
         {"quantity": "surface nodes", "choice": f"{resolution['n_nodes']} nodes per grain",
          "known_error": "area weights sum within 0.4 %; nodes within 0.025-0.07 h of the surface; contact forces are "
                         "sampled at the node spacing (about "
-                        f"{math.sqrt(math.pi / (0.866 * resolution['n_nodes'])):.2f} D): the error of the contact "
-                        "force against node count has not been measured yet",
+                        f"{math.sqrt(math.pi / (0.866 * resolution['n_nodes'])):.2f} D): the contact-force error of the "
+                        "accuracy model is the next row",
          "source": "docs/shapes.md section 3"},
     ]
+    if math.isfinite(cells) and cells > 0:
+        from lsdem.accuracy import expected_errors
+        model = expected_errors(cells, resolution["n_nodes"], 1.0 / dt_over_tc if dt_over_tc else 25.0)
+        e = model.errors
+        rows.append({"quantity": "contact force, torque, restitution (accuracy model)",
+                     "choice": f"D/h = {cells:.3g}, {resolution['n_nodes']} nodes, dt = t_c/{model.steps_per_tc:.3g}",
+                     "known_error": f"normal force {100 * e['force_pair']:.2g} % (pair), {100 * e['force_plane']:.2g} % "
+                                    f"(plane); torque {100 * e['torque_pair']:.2g} %; restitution "
+                                    f"{100 * e['restitution']:.2g} %, against the finest resolution studied"
+                                    + (" (outside the study: clamped)" if model.clamped else ""),
+                     "source": "docs/resolution.md (lsdem.accuracy)"})
     if dt_over_tc is not None:
         rows.append({"quantity": "time step", "choice": f"dt = t_c / {1.0 / dt_over_tc:.0f}",
-                     "known_error": "restitution errors exceed a few per cent for dt > t_c / 50; "
-                                    "the energy balance error of this run is reported with the simulation",
-                     "source": "lsdem.simulation (time-step check)"})
+                     "known_error": "energy balance error of a settling run 12 % at t_c/10, 1.6 % at t_c/25, "
+                                    "0.5 % at t_c/50 and finer; the restitution error depends on the nodes more "
+                                    "than on the step; the energy balance error of this run is reported with the "
+                                    "simulation",
+                     "source": "docs/resolution.md, lsdem.simulation (time-step check)"})
     return rows

@@ -11,7 +11,7 @@ import imaging
 from pipelines.errors import PipelineError
 from pipelines.manifest import Manifest
 from pipelines.measures import coordination_number, packing_fraction
-from pipelines.resolution import TARGET_CELLS_PER_D50, choose_resolution
+from pipelines.resolution import NODES_PER_GRAIN, TARGET_CELLS_PER_D50, choose_resolution
 from pipelines.scan import DEFAULT_VOXEL_SIZE, load_scan
 from pipelines.scene_spec import load_scene_file, template_path
 from pipelines.segmentation import choose_segmentation
@@ -82,7 +82,7 @@ def test_resolution_follows_the_grain_size():
     counts = np.bincount(_balls(8).ravel())[1:]
     assert small.d50_voxels == pytest.approx(np.median((6 * counts / math.pi) ** (1 / 3)))
     assert small.grid_spacing == 1e-5
-    assert small.n_nodes == 200
+    assert small.n_nodes == NODES_PER_GRAIN == 300
     big = choose_resolution(_balls(24), 1e-5)
     assert big.cells_per_d50 == pytest.approx(TARGET_CELLS_PER_D50)
     assert big.grid_spacing == pytest.approx(1e-5 * big.d50_voxels / TARGET_CELLS_PER_D50)

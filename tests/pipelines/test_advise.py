@@ -1,0 +1,127 @@
+"""``lsdem advise``: the short accuracy-cost study on grains of the sample library, and
+``lsdem check``: pre-flight findings of a scene file without running it."""
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from lsdem import LevelSet
+from lsdem.mass import level_set_mass_properties
+from pipelines import advise as A
+from pipelines.cli import app
+
+ROOT = Path(__file__).resolve().parents[2]
+LIBRARY = ROOT / "data_samples" / "sample_library.h5"
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def short():
+    return A.advise(LIBRARY, grains=2, target=0.3, cells=(10, 20), nodes=(100, 300), steps=(10, 50),
+                    reference=(30, 1000, 100), orientations=3)
+
+
+def test_structure_of_the_short_study(short):
+    rows = short["rows"]
+    assert len(rows) == 2 * 2 * 2 and len(short["grains"]) == 2
+    assert {(r.cells, r.n_nodes, r.steps_per_tc) for r in rows} == {
+        (c, n, s) for c in (10.0, 20.0) for n in (100, 300) for s in (10.0, 50.0)}
+    for r in rows:
+        assert set(r.errors) == set(A.QUANTITIES)
+        assert all(np.isfinite(v) and v >= 0 for v in r.errors.values())
+        assert r.us_per_step > 0 and r.us_per_tc == pytest.approx(r.us_per_step * r.steps_per_tc)
+        assert r.bytes_per_grain > 0
+
+
+def test_errors_fall_with_resolution(short):
+    by = {(r.cells, r.n_nodes, r.steps_per_tc): r.errors for r in short["rows"]}
+    for n in (100, 300):
+        for q in ("volume", "distance"):
+            assert by[(20.0, n, 10.0)][q] < by[(10.0, n, 10.0)][q], q
+    assert by[(20.0, 300, 10.0)]["force_pair"] < by[(20.0, 100, 10.0)]["force_pair"]
+    assert by[(20.0, 300, 10.0)]["force_plane"] < by[(20.0, 100, 10.0)]["force_plane"]
+    # finer grids cost more memory, more nodes more time per step
+    mem = {(r.cells, r.n_nodes): r.bytes_per_grain for r in short["rows"]}
+    assert mem[(20.0, 100)] > mem[(10.0, 100)]
+
+
+def test_suggestion_is_the_cheapest_row_meeting_the_target(short):
+    target = short["target"]
+    ok = [r for r in short["rows"] if max(r.errors.values()) <= target]
+    best = short["suggestion"]
+    if not ok:
+        assert best is None
+        return
+    assert max(best.errors.values()) <= target
+    assert best.us_per_tc == min(r.us_per_tc for r in ok)
+    assert A.suggest(short["rows"], 1e-9) is None
+
+
+def test_resampled_grain_keeps_its_volume():
+    """A level-set sphere resampled from h = R/10 to R/5 and R/20 (cubic B-spline of the samples)
+    keeps the analytic volume within the level-set quadrature error."""
+    r = 1e-3
+    ls = LevelSet.sphere(r, r / 10)
+    exact = 4 / 3 * math.pi * r**3
+    for h in (r / 5, r / 20):
+        v = level_set_mass_properties(A.resample_level_set(ls, h)).volume
+        assert abs(v / exact - 1) < 2e-3, h
+
+
+def test_pareto_front_by_hand():
+    cost = [1.0, 2.0, 3.0, 4.0, 2.5]
+    error = [0.5, 0.6, 0.2, 0.1, 0.3]
+    assert A.pareto_front(cost, error).tolist() == [0, 4, 2, 3]
+
+
+def test_cli_advise_prints_the_table_suggests_and_plots(tmp_path):
+    png, table = tmp_path / "advice.png", tmp_path / "advice.json"
+    res = runner.invoke(app, ["advise", str(LIBRARY), "--grains", "1", "--target-error", "0.5", "--plot", str(png),
+                              "--json", str(table), "--quiet"])
+    assert res.exit_code == 0, res.output
+    assert "D/h" in res.output and "us/tc" in res.output
+    doc = json.loads(table.read_text())
+    assert len(doc["rows"]) == 2 * 3 * 3
+    if doc["suggestion"] is not None:
+        assert "suggested: D/h" in res.output
+        assert max(doc["suggestion"]["errors"].values()) <= 0.5
+    assert png.stat().st_size > 1000 and png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_cli_advise_names_a_missing_library(tmp_path):
+    res = runner.invoke(app, ["advise", str(tmp_path / "none.h5")])
+    assert res.exit_code == 1 and "none.h5" in res.output
+
+
+def test_cli_check_scene_file(tmp_path):
+    res = runner.invoke(app, ["check", str(ROOT / "data_samples" / "deposit.toml")])
+    assert res.exit_code == 0, res.output
+    assert "resolution D/h" in res.output and "no findings" in res.output
+    # a plain scene whose fixed step is coarse: the finding names time_step.dt
+    scene = tmp_path / "scene.toml"
+    scene.write_text("""
+gravity = [0.0, 0.0, -9.81]
+[time_step]
+dt = 1e-3
+[[materials]]
+name = "m"
+kn = 1e5
+[[walls]]
+type = "plane"
+point = [0, 0, 0]
+normal = [0, 0, 1]
+material = "m"
+[[particles]]
+shape = 0
+position = [0.0, 0.0, 0.001]
+material = "m"
+""")
+    res = runner.invoke(app, ["check", str(scene), "--library", str(LIBRARY)])
+    assert "time_step.dt" in res.output and "fix:" in res.output, res.output
+    assert res.exit_code == 2  # dt > t_c/2: an error
+    res = runner.invoke(app, ["check", str(scene)])
+    assert res.exit_code == 1 and "--library" in res.output
