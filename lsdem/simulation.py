@@ -642,11 +642,13 @@ class Simulation:
            previous step;
         2. drift: ``x += dt v``; the orientation and body angular momentum follow the free-rotor
            splitting ``R3(dt/2) R2(dt/2) R1(dt) R2(dt/2) R3(dt/2)`` (:mod:`lsdem.integrate`);
-        3. time and wall offsets advance to ``t + dt``;
+        3. time and wall offsets advance to ``t + dt``; each particle's path (``|dx| + R theta``,
+           :mod:`lsdem.coherence`) grows by the step's motion;
         4. the neighbour list is rebuilt if anything moved more than ``skin / 2`` (springs of
-           pairs that stay listed are carried over);
-        5. forces at the new positions: contact loop (parallel, per pair), fixed-order
-           reduction, gravity. Damping and viscous friction use the predicted end-of-step
+           pairs that stay listed, and the gaps of their last checks, are carried over);
+        5. forces at the new positions: pairs proven apart since their last check are skipped,
+           then the contact surrogate, if any, skips the pairs it calls safe (:mod:`lsdem.gate`);
+           contact loop over the others (parallel, per pair), fixed-order reduction, gravity. Damping and viscous friction use the predicted end-of-step
            velocity ``v + dt/2 F_old/m``; spring increments use the half-step velocity;
         6. half kick with the new forces;
         7. energy ledger: dissipation and wall work by the trapezoidal rule;

@@ -6,6 +6,7 @@ the contact edge; its level set is the exact sphere distance.
 """
 
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 
@@ -138,3 +139,10 @@ def u_shape(n_nodes=1500, spacing=0.0005, seed=0):
 
     ls = LevelSet.from_implicit(boxes, (-0.0105, -0.0045, -0.0085), (0.0105, 0.0045, 0.0085), spacing)
     return Shape.from_level_set(ls, n_nodes, seed=seed)
+
+
+@cache
+def two_ellipsoids():
+    """Packed library of two ellipsoids (300 and 200 nodes), shared by the contact-loop tests."""
+    return packed_of(ellipsoid_shape((0.02, 0.012, 0.008), n_nodes=300, seed=1),
+                     ellipsoid_shape((0.012, 0.01, 0.009), n_nodes=200, seed=2))

@@ -7,19 +7,12 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from _naive import naive_node_gap
-from _shapes import ellipsoid_shape, packed_of
+from _shapes import two_ellipsoids
 from lsdem.coherence import advance_paths
 from lsdem.scene import EngineOptions, Material, Particles, Scene, TimeStep, place_random
 from lsdem.simulation import Simulation
 
-_LIB = {}
-
-
-def lib():
-    if "pk" not in _LIB:
-        _LIB["pk"] = packed_of(ellipsoid_shape((0.02, 0.012, 0.008), n_nodes=300, seed=1),
-                               ellipsoid_shape((0.012, 0.01, 0.009), n_nodes=200, seed=2))
-    return _LIB["pk"]
+lib = two_ellipsoids
 
 
 def _wxyz(rot):

@@ -4,21 +4,14 @@ import numpy as np
 import pytest
 
 from _naive import naive_forces, naive_node_gap, naive_pairs
-from _shapes import ellipsoid_shape, packed_of
+from _shapes import packed_of, two_ellipsoids
 from lsdem.broadphase import build_pairs
 from lsdem.contact import build_geometry
 from lsdem.scene import EngineOptions, Material, Particles, Scene
 from lsdem.simulation import Simulation
 from lsdem.state import random_quaternions
 
-_LIB = {}
-
-
-def lib():
-    if "pk" not in _LIB:
-        _LIB["pk"] = packed_of(ellipsoid_shape((0.02, 0.012, 0.008), n_nodes=300, seed=1),
-                               ellipsoid_shape((0.012, 0.01, 0.009), n_nodes=200, seed=2))
-    return _LIB["pk"]
+lib = two_ellipsoids
 
 
 def _cluster(n, seed):

@@ -13,20 +13,13 @@ import pytest
 
 import lsdem
 
-from _shapes import ellipsoid_shape, packed_of
+from _shapes import two_ellipsoids
 from lsdem.scene import EngineOptions, Material, Particles, Scene, TimeStep, place_random
 from lsdem.simulation import Simulation
 from lsdem.surrogate import N_POSE, Surrogate, library_fingerprint, save_surrogate, shape_support
 
-_LIB = {}
+lib = two_ellipsoids
 STEPS = 400
-
-
-def lib():
-    if "pk" not in _LIB:
-        _LIB["pk"] = packed_of(ellipsoid_shape((0.02, 0.012, 0.008), n_nodes=300, seed=1),
-                               ellipsoid_shape((0.012, 0.01, 0.009), n_nodes=200, seed=2))
-    return _LIB["pk"]
 
 
 def constant(pk, probability_logit, delta=0.0, fingerprint=None):
