@@ -13,9 +13,15 @@ contact loop, every candidate pair is put in one of four classes:
 
 The surrogate never supplies forces: a skipped pair contributes nothing. An online audit checks
 a random fraction of the skipped pairs exactly every step; a pair found in contact there is a
-*miss* (a lost contact force), counted with its depth. When the audited miss rate exceeds the
-budget the gate switches itself off for the rest of the run, with a warning, and every pair is
-checked exactly from the next step on.
+*miss* (a lost contact force), counted with its depth, and its check is remembered like any
+other (so it is resolved exactly from then on). When the audited miss rate exceeds the budget
+the gate switches itself off for the rest of the run, with a warning, and every pair is checked
+exactly from the next step on.
+
+An audit of 1 is a *shadow* run: every pair called safe is checked, so the run is the exact one,
+while the pair memories learn only what they would have learnt had those pairs been skipped; the
+audit then counts every contact the surrogate would have missed on this trajectory, a dry run
+to validate a surrogate on a scene before trusting it.
 
 The exact loop, run with its rejections widened by the margin (``Simulation.margin``), returns a
 lower bound of each checked pair's node gap that is exact below the margin; that is what the
@@ -82,7 +88,7 @@ class SurrogateGate:
     radius : ndarray, shape (N,)
         Bounding radius of every particle (m).
     audit : float
-        Fraction of the skipped pairs checked exactly every step, in (0, 1].
+        Fraction of the skipped pairs checked exactly every step, in (0, 1]; 1 is a shadow run.
     miss_budget : float
         Largest accepted fraction of audited skipped pairs found in contact.
     seed : int
@@ -109,6 +115,8 @@ class SurrogateGate:
         self.miss_budget = float(miss_budget)
         self.rng = np.random.default_rng(seed)
         self.margin = self.delta * float(self.radius.max())
+        #: every pair called safe is audited: the run is exact, the audit counts every miss
+        self.shadow = self.audit >= 1.0
         self.active = True
         self.switched_off_step = None
         self.last_gap = np.zeros(0)

@@ -379,7 +379,8 @@ class EngineOptions:
         broad phase and the exact narrow phase (:mod:`lsdem.gate`); relative to the scene file.
         A surrogate that does not match the library is reported and the run checks every pair.
     surrogate_audit : float
-        Fraction of the pairs the surrogate skips that are checked exactly every step, in (0, 1].
+        Fraction of the pairs the surrogate skips that are checked exactly every step, in (0, 1];
+        1 is a shadow run: exact, counting every contact the surrogate would have missed.
     surrogate_miss_budget : float
         Largest fraction of audited skipped pairs found in contact before the surrogate is
         switched off for the run.

@@ -495,10 +495,15 @@ class Simulation:
                 break
             self._grow_slots()
         self._mark("contact loop")
+        # what the pair memories learn from this step: in a shadow run (audit of every pair the
+        # surrogate calls safe) the audited pairs count as skipped, as they would have been
+        remembered = self.pair_skip
+        if self.gate is not None and self.gate.shadow:
+            remembered = self.pair_skip | self.gate.audited
         if self.coherence is not None:
-            self.coherence.record(self.pair_i, self.pair_j, self.pair_skip, self.out_gap)
+            self.coherence.record(self.pair_i, self.pair_j, remembered, self.out_gap)
         if self.gate is not None:
-            self.gate.record(self.pair_skip, self.out_e, self.out_gap, self.pair_i, self.pair_j, self.step_count)
+            self.gate.record(remembered, self.out_e, self.out_gap, self.pair_i, self.pair_j, self.step_count)
             self._mark("surrogate gate")
         if self.n_slots:
             self.hist_key, self.hk_out = self.hk_out, self.hist_key

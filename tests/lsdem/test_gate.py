@@ -65,19 +65,31 @@ def test_unsafe_surrogate_changes_nothing():
     np.testing.assert_array_equal(sim.state.angular_momentum, exact.state.angular_momentum)
 
 
-def test_full_audit_is_exact_and_counts_every_new_contact_as_a_miss():
+def test_shadow_run_is_exact_and_counts_every_contact_it_would_miss():
     exact, contact = run_exact()
-    # contacts present now that were absent at the previous step (a safe-calling surrogate with
-    # delta = 0 gates exactly the pairs not in contact at their last check)
-    new = sum(len([k for k in contact[s] if k not in contact[s - 1]]) for s in range(1, STEPS))
-    assert new >= 3
+    # a surrogate calling every pair safe, with delta = 0, would never check a pair again once
+    # it is apart at a check (the start): every contact step of the run would be missed
+    would_miss = sum(len(c) for c in contact)
+    assert would_miss >= 10
     sim = Simulation(scene(audit=1.0, budget=0.999), lib(), surrogate=constant(lib(), -40.0, delta=0.0))
+    assert sim.gate.shadow
     sim.step(STEPS)
     np.testing.assert_array_equal(sim.state.position, exact.state.position)
     rep = sim.gate.report()
     assert rep["skipped"] == 0 and rep["audited"] == rep["gated"] > 0
-    assert rep["misses"] == new
+    assert rep["misses"] == would_miss
     assert rep["active"] and 0 < rep["max_miss_depth"] < 0.5
+
+
+def test_audited_misses_are_resolved_exactly_from_then_on():
+    """Outside a shadow run an audited miss is remembered: the pair is exact while it is near."""
+    exact, contact = run_exact()
+    new = sum(len([k for k in contact[s] if k not in contact[s - 1]]) for s in range(1, STEPS))
+    sim = Simulation(scene(audit=0.999, budget=0.999), lib(), surrogate=constant(lib(), -40.0, delta=0.0))
+    assert not sim.gate.shadow
+    sim.step(STEPS)
+    rep = sim.gate.report()
+    assert 0 < rep["misses"] <= new + 2
 
 
 def test_audit_switches_a_bad_surrogate_off():
