@@ -15,7 +15,10 @@ times:
   :mod:`lsdem.coherence`);
 - *gated*: the trained surrogate as a gate after those filters (audit 5 %, budget 1e-3);
 - *shadow*: the gate with an audit of 100 %: every pair it calls safe is checked anyway, so the
-  run is the exact one and the audit counts every contact the gate would have missed.
+  run is the exact one and the audit counts every contact the gate would have missed;
+- *perturbed*: exact, with one grain moved by 1e-9 of its bounding radius at the start: the
+  spread any perturbation leaves at the end of a chaotic settling run, the floor against which
+  the gated run's differences are read.
 
 Per run: packing fraction of the bed and mean coordination number at the end
 (:func:`lsdem.analysis.measure`), the audit's misses, the skipped fraction of candidate pairs,
@@ -99,6 +102,14 @@ def run(scene, packed, surrogate, duration, audit=None):
                  "phi": m["packing_fraction"], "z": m["coordination"], "gate": res.surrogate}
 
 
+def perturbed(scene, packed):
+    """The scene with its first grain moved by 1e-9 of its bounding radius along x."""
+    parts = scene.particles
+    position = parts.position.copy()
+    position[0, 0] += 1e-9 * float(packed.bounding_radius[parts.shape_id[0]])
+    return dataclasses.replace(scene, particles=dataclasses.replace(parts, position=position))
+
+
 def narrow_phase_now(sim_exact, sim_gate, repeats=5):
     """Narrow phase per step at the state of ``sim_exact``, exact and gated (best of repeats)."""
     g = sim_gate
@@ -148,8 +159,9 @@ def main():
         ex_sim, ex = run(scene, packed, None, args.time)
         gt_sim, gt = run(scene, packed, sur, args.time)
         _, sh = run(scene, packed, sur, args.time, audit=1.0)
-        rows.append((ex, gt, sh))
-        for name, r in (("exact", ex), ("gated", gt), ("shadow", sh)):
+        _, pt = run(perturbed(scene, packed), packed, None, args.time)
+        rows.append((ex, gt, sh, pt))
+        for name, r in (("exact", ex), ("gated", gt), ("shadow", sh), ("perturbed", pt)):
             g = r["gate"] or {}
             skipped = f"{g['proven_fraction']:.3f} + {g['skipped_fraction']:.3f}" if g else "-"
             print(f"| {seed} | {name} | {r['steps']} | {r['phi']:.4f} | {r['z']:.3f} | {r['step_ms']:.2f} | "
@@ -158,15 +170,18 @@ def main():
         best, skipped, n_pairs = narrow_phase_now(ex_sim, gt_sim)
         print(f"|  | narrow phase at the end state, best of 5: exact {1e3 * best['exact']:.2f} ms, gated "
               f"{1e3 * best['gated']:.2f} ms ({skipped} of {n_pairs} pairs skipped) | | | | | | | | |")
-    d_phi = [abs(g["phi"] - e["phi"]) for e, g, _ in rows]
-    d_z = [abs(g["z"] - e["z"]) for e, g, _ in rows]
-    same = all(sh["phi"] == e["phi"] and sh["z"] == e["z"] for e, _, sh in rows)
+    d_phi = [abs(g["phi"] - e["phi"]) for e, g, _, _ in rows]
+    d_z = [abs(g["z"] - e["z"]) for e, g, _, _ in rows]
+    p_phi = [abs(p["phi"] - e["phi"]) for e, _, _, p in rows]
+    p_z = [abs(p["z"] - e["z"]) for e, _, _, p in rows]
+    same = all(sh["phi"] == e["phi"] and sh["z"] == e["z"] for e, _, sh, _ in rows)
     print(f"\nLargest |packing fraction difference| gated - exact {max(d_phi):.4f} (target 0.005); largest "
-          f"|coordination difference| {max(d_z):.3f} (target 0.1); audit misses (5 %) "
-          f"{sum(g['gate']['misses'] for _, g, _ in rows)}; every would-be miss (shadow runs, which "
-          f"{'equal' if same else 'DIFFER from'} the exact runs) {sum(sh['gate']['misses'] for _, _, sh in rows)}; "
-          f"narrow phase gated/exact {np.mean([g['narrow_ms'] / e['narrow_ms'] for e, g, _ in rows]):.3f}, whole "
-          f"step {np.mean([g['step_ms'] / e['step_ms'] for e, g, _ in rows]):.3f}")
+          f"|coordination difference| {max(d_z):.3f} (target 0.1); perturbed - exact: {max(p_phi):.4f} and "
+          f"{max(p_z):.3f}; audit misses (5 %) {sum(g['gate']['misses'] for _, g, _, _ in rows)}; every "
+          f"would-be miss (shadow runs, which {'equal' if same else 'DIFFER from'} the exact runs) "
+          f"{sum(sh['gate']['misses'] for _, _, sh, _ in rows)}; narrow phase gated/exact "
+          f"{np.mean([g['narrow_ms'] / e['narrow_ms'] for e, g, _, _ in rows]):.3f}, whole step "
+          f"{np.mean([g['step_ms'] / e['step_ms'] for e, g, _, _ in rows]):.3f}")
 
 
 if __name__ == "__main__":
