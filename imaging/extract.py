@@ -10,8 +10,10 @@ no such information and the label boundary is used.
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import warnings
+from collections import deque
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
@@ -128,7 +130,7 @@ def extract_library(volume, labels: np.ndarray, *, grid_spacing: float | None = 
     spacing = np.asarray(volume.spacing, dtype=np.float64)
     origin = np.asarray(volume.origin, dtype=np.float64)
 
-    jobs, skipped = [], []
+    grains, skipped = [], []
     counts = np.bincount(labels.ravel())
     for index, box in enumerate(ndi.find_objects(labels)):
         label = index + 1
@@ -141,25 +143,30 @@ def extract_library(volume, labels: np.ndarray, *, grid_spacing: float | None = 
         if cut and exclude_cut:
             skipped.append((label, "cut by the volume border"))
             continue
-        lo = [max(s.start - CROP_MARGIN, 0) for s in box]
-        hi = [min(s.stop + CROP_MARGIN, n) for s, n in zip(box, labels.shape)]
-        sl = tuple(slice(a, b) for a, b in zip(lo, hi))
-        mask = _partial_volume_mask(labels[sl], data[sl] if levels else None, label, levels)
-        # a grain at the border is closed by the padding: its cut face becomes a surface
-        pad = [(CROP_MARGIN - (s.start - a), CROP_MARGIN - (b - s.stop)) for s, a, b in zip(box, lo, hi)]
-        mask = np.pad(mask, pad)
-        crop_origin = origin + (np.array(lo) - np.array([p[0] for p in pad])) * spacing
-        jobs.append(_GrainJob(label, mask, crop_origin, cut))
-
-    if not jobs:
+        grains.append((label, box, cut))
+    if not grains:
         raise ShapeError(f"no grain has at least {min_voxels} voxels")
+
+    def jobs():
+        """The grains' crops, made one at a time as the workers need them (bounded memory)."""
+        for label, box, cut in grains:
+            lo = [max(s.start - CROP_MARGIN, 0) for s in box]
+            hi = [min(s.stop + CROP_MARGIN, n) for s, n in zip(box, labels.shape)]
+            sl = tuple(slice(a, b) for a, b in zip(lo, hi))
+            mask = _partial_volume_mask(labels[sl], data[sl] if levels else None, label, levels)
+            # a grain at the border is closed by the padding: its cut face becomes a surface
+            pad = [(CROP_MARGIN - (s.start - a), CROP_MARGIN - (b - s.stop)) for s, a, b in zip(box, lo, hi)]
+            mask = np.pad(mask, pad)
+            crop_origin = origin + (np.array(lo) - np.array([p[0] for p in pad])) * spacing
+            yield _GrainJob(label, mask, crop_origin, cut)
+
     workers = (os.cpu_count() or 1) if workers is None else max(int(workers), 1)
-    if len(jobs) < 8:
+    if len(grains) < 8:
         workers = 1
-    results = _run(jobs, workers, progress, spacing, grid_spacing, n_nodes, node_spacing, seed)
+    results = _run(jobs(), len(grains), workers, progress, spacing, grid_spacing, n_nodes, node_spacing, seed)
 
     shapes, columns = [], {"label_id": [], "voxel_count": [], "cut_by_border": []}
-    by_label = {job.label: job for job in jobs}
+    cut_of = {label: cut for label, _, cut in grains}
     for label, shape, error in results:
         if shape is None:
             skipped.append((label, error))
@@ -167,7 +174,7 @@ def extract_library(volume, labels: np.ndarray, *, grid_spacing: float | None = 
         shapes.append(shape)
         columns["label_id"].append(label)
         columns["voxel_count"].append(int(counts[label]))
-        columns["cut_by_border"].append(by_label[label].cut)
+        columns["cut_by_border"].append(cut_of[label])
     if not shapes:
         raise ShapeError(f"no grain could be turned into a shape; first reason: {skipped[0][1]}")
     provenance = {
@@ -183,23 +190,30 @@ def extract_library(volume, labels: np.ndarray, *, grid_spacing: float | None = 
     return lsdem.ParticleLibrary(tuple(shapes), provenance, {k: np.asarray(v) for k, v in columns.items()})
 
 
-def _run(jobs, workers, progress, *args):
+def _run(jobs, n_jobs, workers, progress, *args):
+    """``_build`` of every job, in job order; at most a few jobs per worker in flight, so the
+    crops never pile up in memory (``Executor.map`` would make and queue them all at once)."""
     from rich.progress import Progress
 
     def items():
         if workers == 1:
             for job in jobs:
                 yield _build(job, *args)
-        else:
-            with ProcessPoolExecutor(max_workers=workers) as pool:
-                yield from pool.map(_build, jobs, *[[a] * len(jobs) for a in args], chunksize=4)
+            return
+        in_flight = deque()
+        # forkserver: the workers do not inherit (and hold on to) the caller's scan and labels
+        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("forkserver")) as pool:
+            for job in jobs:
+                in_flight.append(pool.submit(_build, job, *args))
+                if len(in_flight) >= 4 * workers:
+                    yield in_flight.popleft().result()
+            while in_flight:
+                yield in_flight.popleft().result()
 
     out = []
     with Progress(disable=not progress, transient=True) as bar:
-        task = bar.add_task("extracting grains", total=len(jobs))
+        task = bar.add_task("extracting grains", total=n_jobs)
         for result in items():
             out.append(result)
             bar.advance(task)
-    order = {job.label: i for i, job in enumerate(jobs)}
-    out.sort(key=lambda r: order[r[0]])
     return out
