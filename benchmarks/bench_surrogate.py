@@ -47,7 +47,8 @@ import lsdem
 from lsdem import contact as C
 from lsdem.pair_gap import pair_gap
 from lsdem.surrogate import gate_arrays, gate_kernel, load_surrogate
-from ml.contact_data import COMPRESSED, SETTLING, DepositConfig, PairSet, concat, harvest_deposit, sample_pairs
+from ml.contact_data import (COMPRESSED, SETTLING, DepositConfig, PairSet, concat, harvest_deposit, random_poses,
+                             sample_pairs)
 from ml.surrogate import gap_ratio, gate_metrics, predict_contact, train_regressor
 from ml.train_surrogate import kernel_probability
 
@@ -275,14 +276,8 @@ def _collide(packed, sa, ra, sb, rb, u, forces, steps_per_tc=60, peak=0.01):
 
 def section_collision(args, packed, sur, model=None):
     rng = np.random.default_rng(11)
-    from scipy.spatial.transform import Rotation
     n = args.collisions
-    sa = rng.integers(0, packed.n_shapes, n)
-    sb = rng.integers(0, packed.n_shapes, n)
-    ra = Rotation.random(n, random_state=rng).as_matrix()
-    rb = Rotation.random(n, random_state=rng).as_matrix()
-    u = rng.normal(size=(n, 3))
-    u /= np.linalg.norm(u, axis=1)[:, None]
+    sa, sb, ra, rb, u = random_poses(packed, n, rng)
     zero = np.zeros((n, 3))
 
     def exact(x):

@@ -155,6 +155,18 @@ def pair_keys(pair_i, pair_j, n_bodies: int) -> np.ndarray:
     return pair_i.astype(np.int64) * np.int64(n_bodies) + pair_j.astype(np.int64)
 
 
+def carried(old_keys: np.ndarray, new_keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where the pairs of a rebuilt list stood in the old one (both lists sorted by key).
+
+    Returns ``(where, hit)``: pair ``p`` of the new list is pair ``where[p]`` of the old one when
+    ``hit[p]``, and new otherwise, so per-pair memory carries over as ``new[hit] = old[where[hit]]``.
+    """
+    if not len(old_keys):
+        return np.zeros(len(new_keys), np.int64), np.zeros(len(new_keys), np.bool_)
+    where = np.minimum(np.searchsorted(old_keys, new_keys), len(old_keys) - 1)
+    return where, old_keys[where] == new_keys
+
+
 class NeighbourList:
     """Verlet list with a skin, rebuilt only when something has moved more than ``skin / 2``.
 

@@ -93,15 +93,13 @@ class Coherence:
         self.last_gap = np.full(n_pairs, -np.inf)
         self.path_at_check = np.zeros(n_pairs)
 
-    def remap(self, old_keys: np.ndarray, new_keys: np.ndarray) -> None:
-        """Carry the memory of the pairs that stay in a rebuilt list (new pairs: never checked)."""
-        gap = np.full(len(new_keys), -np.inf)
-        at = np.zeros(len(new_keys))
-        if len(old_keys):
-            where = np.minimum(np.searchsorted(old_keys, new_keys), len(old_keys) - 1)
-            hit = old_keys[where] == new_keys
-            gap[hit] = self.last_gap[where[hit]]
-            at[hit] = self.path_at_check[where[hit]]
+    def remap(self, where: np.ndarray, hit: np.ndarray) -> None:
+        """Carry the memory of the pairs that stay in a rebuilt list (new pairs: never checked);
+        ``where, hit`` from :func:`lsdem.broadphase.carried`."""
+        gap = np.full(len(hit), -np.inf)
+        at = np.zeros(len(hit))
+        gap[hit] = self.last_gap[where[hit]]
+        at[hit] = self.path_at_check[where[hit]]
         self.last_gap, self.path_at_check = gap, at
 
     def advance(self, position, quaternion) -> None:

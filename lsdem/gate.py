@@ -133,15 +133,13 @@ class SurrogateGate:
         self.last_gap = np.full(n_pairs, -np.inf)
         self._buffers(n_pairs)
 
-    def remap(self, old_keys: np.ndarray, new_keys: np.ndarray) -> None:
-        """Carry the last exact gaps of the pairs that stay in a rebuilt list (new ones: -inf)."""
-        gap = np.full(len(new_keys), -np.inf)
-        if len(old_keys):
-            where = np.minimum(np.searchsorted(old_keys, new_keys), len(old_keys) - 1)
-            hit = old_keys[where] == new_keys
-            gap[hit] = self.last_gap[where[hit]]
+    def remap(self, where: np.ndarray, hit: np.ndarray) -> None:
+        """Carry the last exact gaps of the pairs that stay in a rebuilt list (new ones: -inf);
+        ``where, hit`` from :func:`lsdem.broadphase.carried`."""
+        gap = np.full(len(hit), -np.inf)
+        gap[hit] = self.last_gap[where[hit]]
         self.last_gap = gap
-        self._buffers(len(new_keys))
+        self._buffers(len(hit))
 
     def _buffers(self, n_pairs):
         self.code = np.zeros(n_pairs, np.int8)

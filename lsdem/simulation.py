@@ -17,7 +17,7 @@ import numba as nb
 import numpy as np
 
 from . import contact as C
-from .broadphase import NeighbourList, pair_keys
+from .broadphase import NeighbourList, carried, pair_keys
 from .coherence import Coherence
 from .energy import EnergyLedger, EnergyReport, gravitational_energy, kinetic_energy, rotational_energy
 from .errors import SceneError, SimulationError
@@ -437,20 +437,18 @@ class Simulation:
     # ------------------------------------------------------------------ neighbour list
     def _rebuild(self, initial=False):
         old_keys = None if initial else pair_keys(self.neighbours.pair_i, self.neighbours.pair_j, self.n_bodies)
-        new_keys = None
         self.neighbours.build(self.state.position, self.walls.normal if self.walls.n else None,
                               self.wall_offset if self.walls.n else None)
         self.pair_i, self.pair_j = self.neighbours.pair_i, self.neighbours.pair_j
         n_pairs = len(self.pair_i)
+        memories = [m for m in (self.coherence, self.gate) if m is not None]
+        if not initial and (self.n_slots or memories):
+            where, hit = carried(old_keys, pair_keys(self.pair_i, self.pair_j, self.n_bodies))
         if self.n_slots and not initial:
             # carry the springs of pairs that stay in the list
-            new_keys = pair_keys(self.pair_i, self.pair_j, self.n_bodies)
             key = np.full((n_pairs, self.n_slots), -1, np.int64)
             xi = np.zeros((n_pairs, self.n_slots, 3))
             pt = np.zeros((n_pairs, self.n_slots, 3))
-            where = np.searchsorted(old_keys, new_keys)
-            where = np.minimum(where, max(len(old_keys) - 1, 0))
-            hit = (old_keys[where] == new_keys) if len(old_keys) else np.zeros(n_pairs, bool)
             key[hit], xi[hit], pt[hit] = self.hist_key[where[hit]], self.hist_xi[where[hit]], self.hist_pt[where[hit]]
             self.hist_key, self.hist_xi, self.hist_pt = key, xi, pt
         else:
@@ -458,15 +456,11 @@ class Simulation:
             self.hist_xi = np.zeros((n_pairs, self.n_slots, 3))
             self.hist_pt = np.zeros((n_pairs, self.n_slots, 3))
         self._pair_buffers(n_pairs)
-        for memory in (self.coherence, self.gate):
-            if memory is None:
-                continue
+        for memory in memories:
             if initial:
                 memory.reset(n_pairs)
             else:
-                if new_keys is None:
-                    new_keys = pair_keys(self.pair_i, self.pair_j, self.n_bodies)
-                memory.remap(old_keys, new_keys)
+                memory.remap(where, hit)
         if not self._speed_warned:
             vmax = float(np.sqrt((self.state.velocity**2).sum(axis=1)).max())
             limit = 0.5 * float(self.geometry.node_spacing.min())

@@ -163,6 +163,18 @@ def _base_provenance(packed, source, **params):
             "source": source, **params}
 
 
+def random_poses(packed, n: int, rng):
+    """Shape ids of A and B (uniform over the library), orientations of A and B (rotation
+    matrices, uniform on SO(3)) and a unit direction from A to B (uniform), for ``n`` pairs."""
+    sa = rng.integers(0, packed.n_shapes, n)
+    sb = rng.integers(0, packed.n_shapes, n)
+    ra = Rotation.random(n, random_state=rng).as_matrix()
+    rb = Rotation.random(n, random_state=rng).as_matrix()
+    u = rng.normal(size=(n, 3))
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    return sa, sb, ra, rb, u
+
+
 def sample_pairs(packed, n: int, *, seed: int = 0, gap_scale: float = 0.03, gap_range=(-0.03, 0.6),
                  iterations: int = 16) -> PairSet:
     """``n`` pairs of library shapes at relative poses concentrated near contact.
@@ -189,12 +201,7 @@ def sample_pairs(packed, n: int, *, seed: int = 0, gap_scale: float = 0.03, gap_
     if n < 1:
         raise ModelError(f"sample_pairs: n must be >= 1; got {n}")
     rng = np.random.default_rng(seed)
-    sa = rng.integers(0, packed.n_shapes, n)
-    sb = rng.integers(0, packed.n_shapes, n)
-    ra = Rotation.random(n, random_state=rng).as_matrix()
-    rb = Rotation.random(n, random_state=rng).as_matrix()
-    u = rng.normal(size=(n, 3))
-    u /= np.linalg.norm(u, axis=1)[:, None]
+    sa, sb, ra, rb, u = random_poses(packed, n, rng)
     rmin = np.minimum(packed.bounding_radius[sa], packed.bounding_radius[sb])
     laplace = rng.random(n) < 0.5
     target = np.where(laplace, rng.laplace(0.0, gap_scale, n), rng.uniform(gap_range[0], gap_range[1], n)) * rmin
