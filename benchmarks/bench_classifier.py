@@ -113,11 +113,11 @@ def timing(sizes, blocks, clf):
                           noise=0.10, rings=0.10)
         data = ph.volume.data
         for block in blocks:
-            def features():
+            def features(data=data, block=block):
                 for item in feature_blocks(data.astype(np.float32), clf.config, block):
                     del item  # one block's features alive at a time, as in predict_proba
             t_feat, m_feat = _traced(features)
-            t_inf, m_inf = _traced(lambda: clf.predict_proba(ph.volume, block=block))
+            t_inf, m_inf = _traced(lambda ph=ph, block=block: clf.predict_proba(ph.volume, block=block))
             rows.append({"size": n, "block": block, "t_feat": t_feat, "m_feat": m_feat, "t_inf": t_inf, "m_inf": m_inf,
                          "out": 3 * 4 * n ** 3})
             print(f"  timed {n}^3 block {block}", file=sys.stderr, flush=True)

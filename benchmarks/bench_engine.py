@@ -45,14 +45,14 @@ from pathlib import Path
 
 import numba
 import numpy as np
-
 from _machine import machine
+
 from lsdem import LevelSet, Shape, pack
-from lsdem import contact as C
+from lsdem.engine import contact as C
+from lsdem.engine.scene import EngineOptions, Material, Particles, Scene, TimeStep, place_random
+from lsdem.engine.simulation import Simulation
+from lsdem.engine.walls import Wall
 from lsdem.errors import SceneError
-from lsdem.scene import EngineOptions, Material, Particles, Scene, TimeStep, place_random
-from lsdem.simulation import Simulation
-from lsdem.walls import Wall
 
 HERE = Path(__file__).resolve().parent
 CACHE = HERE / "out" / "cache"
@@ -157,7 +157,7 @@ def load():
 
 def section_target(args):
     threads = numba.config.NUMBA_NUM_THREADS
-    print("\n### Dense settling packing, N = %d, 1000 nodes, h = d/20\n" % args.sizes[0])
+    print(f"\n### Dense settling packing, N = {args.sizes[0]}, 1000 nodes, h = d/20\n")
     print("| grains | N | contacts/grain | pairs | neighbour builds / 100 steps | us/grain-step (1 thread) "
           f"| us/grain-step ({threads} threads) | speed-up | load before/after |")
     print("|---|---|---|---|---|---|---|---|---|")
@@ -222,21 +222,6 @@ def section_scaling(args):
             print(f"| {kind} | log-log slope | | {slope:.3f} | |")
 
 
-class _Kernel:
-    """Time a simulation with another compiled contact loop (restored on exit)."""
-
-    def __init__(self, kernel):
-        self.kernel = kernel
-
-    def __enter__(self):
-        self.saved = C.pair_forces_serial
-        if self.kernel is not None:
-            C.pair_forces_serial = self.kernel
-
-    def __exit__(self, *exc):
-        C.pair_forces_serial = self.saved
-
-
 def section_optional(args):
     n = args.sizes[0]
     kind = "sphere"
@@ -265,15 +250,14 @@ def section_optional(args):
         sim = Simulation(scene(pk, n, particles=parts, **kw), pk, parallel=False)
         for k, v in flags.items():
             setattr(sim, k, v)
-        kernel = C.specialised_pair_forces(**compiled) if compiled else None
-        with _Kernel(kernel):
-            sim.step(1)  # compile
+        sim.kernel_override = C.specialised_pair_forces(**compiled) if compiled else None
+        sim.step(1)  # compile
+        kernel = sim.kernel_override
         sims[label] = (sim, kernel)
     times = {k: np.inf for k in sims}
     for _ in range(2):
-        for label, (sim, kernel) in sims.items():
-            with _Kernel(kernel):
-                times[label] = min(times[label], timed(sim, args.steps))
+        for label, (sim, _) in sims.items():
+            times[label] = min(times[label], timed(sim, args.steps))
     print("| variant | us/grain-step | relative to its shipped loop |")
     print("|---|---|---|")
     for label, t in times.items():
@@ -309,7 +293,7 @@ def section_profile(args):
         sim.profiler = None
         acc = timer.acc
         # split the contact loop: pairs touching now against pairs culled by the proven rejections
-        touching = sim.out_e[:, C.E_PATCHES] > 0
+        touching = sim.pairs.out_e[:, C.E_PATCHES] > 0
         loop = acc["contact loop"] / steps
         t_touch = _loop_subset(sim, touching)
         t_cull = _loop_subset(sim, ~touching)
@@ -326,18 +310,18 @@ def section_profile(args):
 
 def _loop_subset(sim, sel, repeats=5):
     """Seconds of one contact-loop call on the pairs ``sel`` only (the others skipped)."""
-    saved = sim.pair_skip
+    saved = sim.pairs.pair_skip
     try:
-        sim.pair_skip = ~sel
-        sim._contact_loop(sim.dt)
+        sim.pairs.pair_skip = ~sel
+        sim.contact_loop(sim.dt)
         best = np.inf
         for _ in range(repeats):
             t = time.perf_counter()
-            sim._contact_loop(sim.dt)
+            sim.contact_loop(sim.dt)
             best = min(best, time.perf_counter() - t)
         return best
     finally:
-        sim.pair_skip = saved
+        sim.pairs.pair_skip = saved
 
 
 def export_yade(path, n):

@@ -20,9 +20,7 @@ for each phantom and for data_samples/sample_scan.tif.
 from __future__ import annotations
 
 import argparse
-import inspect
 import resource
-import sys
 import tempfile
 import time
 import tracemalloc
@@ -34,8 +32,6 @@ from imaging import extract_library, make_phantom, read_volume, segment, write_v
 from imaging.io import read_labels
 from imaging.metrics import compare_labels
 from imaging.preprocess import denoise
-
-_seg = sys.modules["imaging.segment"]  # the module (``imaging.segment`` is the function)
 
 
 def _proc_status(field: str) -> int | None:
@@ -66,8 +62,6 @@ def _rss_growth(fn):
 
 def segment_steps(volume) -> list[tuple[str, float, int]]:
     """(step, seconds, tracemalloc peak bytes since the start) of the classical segmentation."""
-    defaults = {k: p.default for k, p in inspect.signature(segment).parameters.items()
-                if p.default is not inspect.Parameter.empty}
     rows = []
     tracemalloc.start()
     t = [time.perf_counter()]
@@ -78,13 +72,7 @@ def segment_steps(volume) -> list[tuple[str, float, int]]:
         tracemalloc.reset_peak()
         t[0] = time.perf_counter()
 
-    data, spacing = _seg._scan(volume)
-    labels, _ = _seg._classical(
-        data, spacing, defaults["threshold"], defaults["smooth"], defaults["h"], defaults["min_size"],
-        defaults["hole_size"], defaults["merge"], defaults["interface_ratio"], defaults["max_groove"],
-        defaults["split"], defaults["split_solidity"], None, on_step=step)
-    _seg._finish(labels, defaults["remove_border"])
-    step("finish")
+    segment(volume, on_step=step)
     tracemalloc.stop()
     return rows
 

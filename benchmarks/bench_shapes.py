@@ -31,9 +31,10 @@ import numba
 import numpy as np
 
 import lsdem
-import lsdem.levelset
-import lsdem.shape
-from lsdem import LevelSet, Shape, _trilinear, pack
+import lsdem.shapes.levelset
+import lsdem.shapes.shape
+from lsdem import LevelSet, Shape, pack
+from lsdem.shapes import trilinear
 
 numba.set_num_threads(1)
 
@@ -144,7 +145,7 @@ def bench_evaluation(n_points: int, rng) -> list[tuple]:
         points = np.ascontiguousarray(points)
 
         def kernel(points=points):
-            _trilinear.evaluate_points(flat, 0, *ls.dims, *ls.origin, ls.spacing, points, out_phi, out_grad)
+            trilinear.evaluate_points(flat, 0, *ls.dims, *ls.origin, ls.spacing, points, out_phi, out_grad)
 
         def wrapper(points=points):
             ls.evaluate(points)
@@ -161,15 +162,15 @@ def bench_build(n_grains: int, n_memory: int, rng):
     Shape.from_level_set(LevelSet.from_mask(masks[0], 1.0))  # warm up (Numba caches, imports)
 
     timer = StageTimer()
-    timer.wrap(lsdem.levelset, "signed_distance_to_mesh", "from_mask: distance to the surface (open3d)")
+    timer.wrap(lsdem.shapes.levelset, "signed_distance_to_mesh", "from_mask: distance to the surface (open3d)")
     timer.wrap(LevelSet, "from_mask", "from_mask: smoothing + marching cubes")
-    timer.wrap(lsdem.shape, "level_set_mass_properties", "shape: mass properties (x2)")
-    timer.wrap(lsdem.shape, "_to_body_frame", "shape: principal frame (re-sampled grid)")
+    timer.wrap(lsdem.shapes.shape, "level_set_mass_properties", "shape: mass properties (x2)")
+    timer.wrap(lsdem.shapes.shape, "_to_body_frame", "shape: principal frame (re-sampled grid)")
     timer.wrap(LevelSet, "to_mesh", "shape: marching cubes")
-    timer.wrap(lsdem.shape, "level_set_surface_area", "shape: surface area")
-    timer.wrap(lsdem.shape, "surface_nodes", "shape: nodes (Poisson disk + Voronoi areas)")
-    timer.wrap(lsdem.shape, "compute_descriptors", "shape: descriptors")
-    timer.wrap(lsdem.shape, "mesh_mass_properties", "shape: mesh mass check")
+    timer.wrap(lsdem.shapes.shape, "level_set_surface_area", "shape: surface area")
+    timer.wrap(lsdem.shapes.shape, "surface_nodes", "shape: nodes (Poisson disk + Voronoi areas)")
+    timer.wrap(lsdem.shapes.shape, "compute_descriptors", "shape: descriptors")
+    timer.wrap(lsdem.shapes.shape, "mesh_mass_properties", "shape: mesh mass check")
     shapes, per_grain = [], []
     t_total = time.perf_counter()
     try:

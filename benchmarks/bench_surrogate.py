@@ -40,15 +40,22 @@ import time
 from pathlib import Path
 
 import numpy as np
-
 from _machine import machine
 
 import lsdem
-from lsdem import contact as C
-from lsdem.pair_gap import pair_gap
-from lsdem.surrogate import gate_arrays, gate_kernel, load_surrogate
-from ml.contact_data import (COMPRESSED, SETTLING, DepositConfig, PairSet, concat, harvest_deposit, random_poses,
-                             sample_pairs)
+from lsdem.engine import contact as C
+from lsdem.engine.pair_gap import pair_gap
+from lsdem.learned.surrogate import gate_arrays, gate_kernel, load_surrogate
+from ml.contact_data import (
+    COMPRESSED,
+    SETTLING,
+    DepositConfig,
+    PairSet,
+    concat,
+    harvest_deposit,
+    random_poses,
+    sample_pairs,
+)
 from ml.surrogate import gap_ratio, gate_metrics, predict_contact, train_regressor
 from ml.train_surrogate import kernel_probability
 
@@ -147,9 +154,9 @@ def section_timing(args, packed, sur):
     reach = sim.radius[pair_i] + np.where(particle, sim.radius[np.minimum(pair_j, n - 1)], 0.0)
     d = np.linalg.norm(st.position[pair_i] - st.position[np.minimum(pair_j, n - 1)], axis=1)
     cand = particle & (d < reach)
-    sim.pair_skip[:] = False
-    sim._contact_loop(sim.dt)  # current outputs: which pairs touch
-    touching = sim.out_e[:, C.E_PATCHES] > 0
+    sim.pairs.pair_skip[:] = False
+    sim.contact_loop(sim.dt)  # current outputs: which pairs touch
+    touching = sim.pairs.out_e[:, C.E_PATCHES] > 0
     arrays = gate_arrays(sur)
     exact = ~cand
     out = np.empty(len(pair_i))
@@ -160,14 +167,14 @@ def section_timing(args, packed, sur):
 
     def loop(k):
         def f():
-            sim.pair_skip[:] = masks[k]
-            sim._contact_loop(sim.dt)
+            sim.pairs.pair_skip[:] = masks[k]
+            sim.contact_loop(sim.dt)
         return f
 
     calls = {k: loop(k) for k in subsets}
     calls["gate"] = lambda: gate_kernel(*arrays, st.position, sim.rot, st.shape_id, pair_i, pair_j, exact, out)
     best = _interleaved(calls, args.repeats)
-    sim.pair_skip[:] = False
+    sim.pairs.pair_skip[:] = False
     count = {k: int(v.sum()) for k, v in subsets.items()}
     nc = count["all"]
     missed = int((skip & touching).sum())

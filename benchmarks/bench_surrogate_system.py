@@ -12,7 +12,7 @@ times:
 
 - *exact*: every candidate pair checked, with the engine's cheap exact filters (bounding
   spheres, phi of the partner at the centre, node clusters, and the temporal-coherence proof of
-  :mod:`lsdem.coherence`);
+  :mod:`lsdem.engine.coherence`);
 - *gated*: the trained surrogate as a gate after those filters (audit 5 %, budget 1e-3);
 - *shadow*: the gate with an audit of 100 %: every pair it calls safe is checked anyway, so the
   run is the exact one and the audit counts every contact the gate would have missed;
@@ -37,13 +37,12 @@ from pathlib import Path
 
 import numba
 import numpy as np
-
 from _machine import machine
 
 import lsdem
 from lsdem.analysis import measure
-from lsdem.simulation import Simulation
-from lsdem.surrogate import load_surrogate
+from lsdem.engine.simulation import Simulation
+from lsdem.learned.surrogate import load_surrogate
 from pipelines import builders as B
 from pipelines.scene_spec import load_scene_file
 
@@ -69,14 +68,14 @@ class Timed:
 
     def __init__(self, sim):
         self.sim, self.seconds = sim, 0.0
-        loop, gate = sim._contact_loop, sim.gate
+        loop, gate = sim.contact_loop, sim.gate
 
         def timed_loop(spring_dt):
             t = time.perf_counter()
             loop(spring_dt)
             self.seconds += time.perf_counter() - t
 
-        sim._contact_loop = timed_loop
+        sim.contact_loop = timed_loop
         if gate is not None:
             decide = gate.decide
 
@@ -118,19 +117,19 @@ def narrow_phase_now(sim_exact, sim_gate, repeats=5):
     g.state.quaternion[:] = st.quaternion
     g.state.velocity[:] = st.velocity
     g.state.angular_momentum[:] = st.angular_momentum
-    g._rebuild(initial=True)
-    g._forces(spring_dt=0.0)  # one exact check of every pair
-    sim_exact._rebuild(initial=True)
+    g.rebuild_neighbours(initial=True)
+    g.compute_forces(spring_dt=0.0)  # one exact check of every pair
+    sim_exact.rebuild_neighbours(initial=True)
     best = {"exact": np.inf, "gated": np.inf}
     for _ in range(repeats):
         for name, sim in (("exact", sim_exact), ("gated", g)):
             t = time.perf_counter()
             if sim.gate is not None:
                 sim.gate.decide(sim.state.position, sim.rot, sim.state.shape_id, sim.pair_i, sim.pair_j,
-                                sim.pair_skip)
-            sim._contact_loop(sim.dt)
+                                sim.pairs.pair_skip)
+            sim.contact_loop(sim.dt)
             best[name] = min(best[name], time.perf_counter() - t)
-    skipped = int(g.pair_skip.sum())
+    skipped = int(g.pairs.pair_skip.sum())
     return best, skipped, len(g.pair_i)
 
 

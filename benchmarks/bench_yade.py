@@ -34,11 +34,21 @@ import numpy
 # yade's start-up puts these names in the script's namespace; import them explicitly so the
 # script also reads as plain Python
 from yade import O, timing  # noqa: F401
-from yade.wrapper import (Bo1_LevelSet_Aabb, Bo1_Wall_Aabb, ForceResetter, FrictMat, Ig2_LevelSet_LevelSet_ScGeom,
-                          Ig2_Wall_LevelSet_ScGeom, InsertionSortCollider, InteractionLoop,
-                          Ip2_FrictMat_FrictMat_FrictPhys, Law2_ScGeom_FrictPhys_CundallStrack, MatchMaker,
-                          NewtonIntegrator)
 from yade.utils import levelSetBody, wall
+from yade.wrapper import (
+    Bo1_LevelSet_Aabb,
+    Bo1_Wall_Aabb,
+    ForceResetter,
+    FrictMat,
+    Ig2_LevelSet_LevelSet_ScGeom,
+    Ig2_Wall_LevelSet_ScGeom,
+    InsertionSortCollider,
+    InteractionLoop,
+    Ip2_FrictMat_FrictMat_FrictPhys,
+    Law2_ScGeom_FrictPhys_CundallStrack,
+    MatchMaker,
+    NewtonIntegrator,
+)
 
 
 def main(path, steps=50, warm=20):

@@ -7,13 +7,13 @@ Usage::
 
 Writes ``study.json`` (every measurement, atomically), ``pareto_<kind>.png`` (error of every
 quantity against run time, Pareto front marked), ``force_vs_nodes.png``, ``macro.png`` and
-``accuracy_model.json`` (the compact table :mod:`lsdem.accuracy` interpolates; copy it to
-``lsdem/data/`` to ship it) into the output folder, and prints the tables.
+``accuracy_model.json`` (the compact table :mod:`lsdem.engine.accuracy` interpolates; copy it to
+``lsdem/engine/data/`` to ship it) into the output folder, and prints the tables.
 
 Grains: a sphere, a 3:1 prolate ellipsoid (closed-form references for mass and distance) and
 ``--ct-grains`` grains drawn from ``data_samples/sample_library.h5`` (every reference at the
 finest resolution). Resolutions: ``D/h`` in 10, 20, 40; 100, 300, 1000, 3000 nodes; ``t_c/dt``
-in 10, 25, 50, 100, 200. The measurements are those of :mod:`pipelines.advise` (force and torque
+in 10, 25, 50, 100, 200. The measurements are those of :mod:`pipelines.resolution_study` (force and torque
 with the linear law, the engine's default, and the volumetric law; restitution with the linear
 law, eq. 1 damping, restitution 0.5).
 
@@ -49,14 +49,16 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-import lsdem  # noqa: E402
 from _machine import machine  # noqa: E402
+
+import lsdem  # noqa: E402
 from lsdem import Material, Scene, TimeStep, Wall, pack, place_random  # noqa: E402
-from lsdem._atomic import atomic_path  # noqa: E402
 from lsdem.analysis import bed_region, coordination, packing_fraction  # noqa: E402
-from lsdem.scene import EngineOptions  # noqa: E402
-from lsdem.simulation import Simulation  # noqa: E402
-from pipelines import advise as A  # noqa: E402
+from lsdem.atomic import atomic_path  # noqa: E402
+from lsdem.engine.scene import EngineOptions  # noqa: E402
+from lsdem.engine.simulation import Simulation  # noqa: E402
+from pipelines import resolution_study as S  # noqa: E402
+from pipelines.advise import format_table, plot_error_vs_time  # noqa: E402
 
 LIBRARY = HERE.parent / "data_samples" / "sample_library.h5"
 GEOMETRY = ("volume", "inertia", "distance", "force_plane", "torque_plane", "force_pair", "torque_pair")
@@ -104,13 +106,13 @@ def settle(models, n_grains, steps_per_tc, seed, duration_factor=2.0):
 def macroscopic(grains, combos, reference, n_grains, say):
     out = []
     for c, n in list(combos) + [tuple(reference)]:
-        models = [A.build_model(g, c, n, seed=0) for g in grains]
+        models = [S.build_model(g, c, n, seed=0) for g in grains]
         r = settle(models, n_grains, 25, seed=1)
         r.update({"cells": c, "n_nodes": n, "seed": 1})
         out.append(r)
         say(f"settle D/h={c} n={n}: phi {r['packing_fraction']:.4f} Z {r['coordination']:.3f} "
             f"E err {100 * r['energy_error']:.2f} % {r['us_per_step']:.1f} us/grain-step ({r['wall_s']:.0f} s)")
-    models = [A.build_model(g, reference[0], reference[1], seed=0) for g in grains]
+    models = [S.build_model(g, reference[0], reference[1], seed=0) for g in grains]
     r = settle(models, n_grains, 25, seed=2)
     r.update({"cells": reference[0], "n_nodes": reference[1], "seed": 2})
     out.append(r)
@@ -123,7 +125,7 @@ def macroscopic(grains, combos, reference, n_grains, say):
 
 
 def energy_vs_dt(grains, steps, n_grains, cells, nodes, say):
-    models = [A.build_model(g, cells, nodes, seed=0) for g in grains]
+    models = [S.build_model(g, cells, nodes, seed=0) for g in grains]
     out = []
     for s in steps:
         r = settle(models, n_grains, s, seed=3)
@@ -135,7 +137,7 @@ def energy_vs_dt(grains, steps, n_grains, cells, nodes, say):
 
 # ---------------------------------------------------------------------------------------- model
 def error_model(results: dict, macro: list) -> dict:
-    """The compact table :mod:`lsdem.accuracy` interpolates."""
+    """The compact table :mod:`lsdem.engine.accuracy` interpolates."""
     kinds = {}
     for kind, res in results.items():
         rows = res["rows"]
@@ -153,7 +155,7 @@ def error_model(results: dict, macro: list) -> dict:
                        "steps_per_tc": steps, **{q: table[q].tolist() for q in GEOMETRY},
                        "restitution": rest.tolist()}
     return {"version": 1, "date": datetime.date.today().isoformat(), "machine": machine(load=True),
-            "source": "benchmarks/study_resolution.py", "overlap": A.OVERLAP, "law": "linear", "kinds": kinds}
+            "source": "benchmarks/study_resolution.py", "overlap": S.OVERLAP, "law": "linear", "kinds": kinds}
 
 
 # ---------------------------------------------------------------------------------------- plots
@@ -222,12 +224,12 @@ def plot_macro(macro, energy, path):
 
 def study_grains(n_ct):
     lib = lsdem.ParticleLibrary.load(LIBRARY)
-    return {"sphere": [A.sphere_grain()], "ellipsoid": [A.ellipsoid_grain(3.0)],
-            "ct": A.library_grains(lib, n_ct, seed=0)}
+    return {"sphere": [S.sphere_grain()], "ellipsoid": [S.ellipsoid_grain(3.0)],
+            "ct": S.library_grains(lib, n_ct, seed=0)}
 
 
 def recost(out, say):
-    """Run time per grain-step of every (kind, D/h, nodes) again, as :func:`pipelines.advise.sweep`
+    """Run time per grain-step of every (kind, D/h, nodes) again, as :func:`pipelines.resolution_study.sweep`
     measures it (first grain of the kind, lattice from the reference's touching distances)."""
     path = out / "study.json"
     doc = json.loads(path.read_text())
@@ -235,14 +237,14 @@ def recost(out, say):
     for kind, res in doc["results"].items():
         grain = kinds[kind][0]
         ref = res["reference"]
-        ref_model = A.build_model(grain, ref[0], ref[1], seed=1)
-        conf = A.configurations(grain, ref_model, 8, seed=0)
+        ref_model = S.build_model(grain, ref[0], ref[1], seed=1)
+        conf = S.configurations(grain, ref_model, 8, seed=0)
         lattice = float(np.median(np.linalg.norm(conf.pair_x, axis=1)))
         cost = {}
         for r in res["rows"]:
             key = (r["cells"], r["n_nodes"])
             if key not in cost:
-                cost[key] = A.cluster_cost(A.build_model(grain, key[0], key[1], seed=0), lattice)
+                cost[key] = S.cluster_cost(S.build_model(grain, key[0], key[1], seed=0), lattice)
                 say(f"{kind} D/h={key[0]:g} n={key[1]}: {cost[key]:.2f} us/grain-step")
             r["us_per_step"] = cost[key]
             r["us_per_tc"] = cost[key] * r["steps_per_tc"]
@@ -255,14 +257,14 @@ def recost(out, say):
 
 def plots(results, macro, energy, out):
     for kind, res in results.items():
-        A.plot_error_vs_time(res["rows"], out / f"pareto_{kind}.png", title=f"{kind}: error against run time")
+        plot_error_vs_time(res["rows"], out / f"pareto_{kind}.png", title=f"{kind}: error against run time")
     plot_force_vs_nodes(results, out / "force_vs_nodes.png")
     if macro:
         plot_macro(macro, energy, out / "macro.png")
 
 
-def _row(d: dict) -> A.Row:
-    return A.Row(d["grain"], d["cells"], d["n_nodes"], d["steps_per_tc"], d["errors"], d["us_per_step"],
+def _row(d: dict) -> S.Row:
+    return S.Row(d["grain"], d["cells"], d["n_nodes"], d["steps_per_tc"], d["errors"], d["us_per_step"],
                  d["bytes_per_grain"])
 
 
@@ -282,7 +284,7 @@ def markdown(doc: dict, steps_per_tc: float = 25.0) -> str:
             if r["steps_per_tc"] != steps_per_tc:
                 continue
             e = r["errors"]
-            out.append(f"| {r['cells']:g} | {r['n_nodes']} | " + " | ".join(pct(e[q]) for q in A.QUANTITIES)
+            out.append(f"| {r['cells']:g} | {r['n_nodes']} | " + " | ".join(pct(e[q]) for q in S.QUANTITIES)
                        + f" | {r['us_per_step']:.0f} | {r['bytes_per_grain'] / 1024:.0f} |")
     out.append("\n**Restitution error (%) against t_c/dt** (D/h = 20)\n")
     steps = sorted({r["steps_per_tc"] for r in next(iter(doc["results"].values()))["rows"]})
@@ -359,7 +361,7 @@ def main(argv=None):
         settle_n, energy_n = min(args.settle_grains, 30), min(args.energy_grains, 20)
         combos, macro_ref = [(10, 100), (20, 300)], (30, 1000)
     else:
-        cells, nodes, steps, reference = A.CELLS, A.NODES, A.STEPS, None
+        cells, nodes, steps, reference = S.CELLS, S.NODES, S.STEPS, None
         orientations, collisions, n_ct = 8, 2, args.ct_grains
         settle_n, energy_n = args.settle_grains, args.energy_grains
         combos = [(10, 100), (10, 300), (20, 100), (20, 300), (20, 1000), (40, 300)]
@@ -368,10 +370,10 @@ def main(argv=None):
     ct = kinds["ct"]
     results = {}
     for kind, grains in kinds.items():
-        results[kind] = A.sweep(kind, grains, cells, nodes, steps, reference=reference, orientations=orientations,
+        results[kind] = S.sweep(kind, grains, cells, nodes, steps, reference=reference, orientations=orientations,
                                 collisions=collisions, progress=say)
         print(f"\n## {kind} (reference {results[kind]['reference']})\n")
-        print(A.format_table(results[kind]["rows"]))
+        print(format_table(results[kind]["rows"]))
     macro, energy = [], []
     if not args.skip_macro:
         macro = macroscopic(ct, combos, macro_ref, settle_n, say)

@@ -19,8 +19,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
-
 import imaging
 from imaging.extract import extract_library
 from pipelines.resolution import choose_resolution

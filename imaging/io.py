@@ -79,7 +79,7 @@ import h5py
 import numpy as np
 import tifffile
 
-from lsdem._atomic import atomic_path
+from lsdem.atomic import atomic_path
 from lsdem.axes import check_spacing
 from lsdem.errors import ShapeError
 

@@ -14,8 +14,9 @@ nearest-distance cut between touching grains need.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numba
 import numpy as np
@@ -73,7 +74,7 @@ class Sphere:
         """Half sizes (3,) of a body-frame box enclosing the shape."""
         return np.full(3, float(self.radius))
 
-    def scaled(self, factor: float) -> "Sphere":
+    def scaled(self, factor: float) -> Sphere:
         """The same shape enlarged by `factor` about the body origin."""
         return Sphere(self.radius * factor)
 
@@ -144,7 +145,7 @@ class Superellipsoid:
         its bounding box (every superellipsoid with exponents in (0, 2] lies in that box)."""
         return float(np.linalg.norm(self.semi_axes))
 
-    def scaled(self, factor: float) -> "Superellipsoid":
+    def scaled(self, factor: float) -> Superellipsoid:
         """The same shape enlarged by `factor` about the body origin."""
         return type(self)(tuple(np.asarray(self.semi_axes) * factor), self.e1, self.e2)
 
@@ -247,7 +248,7 @@ class Blocky:
         cuts and the smooth maximum only remove material)."""
         return self.body.bounding_radius
 
-    def scaled(self, factor: float) -> "Blocky":
+    def scaled(self, factor: float) -> Blocky:
         """The same shape enlarged by `factor` about the body origin."""
         return Blocky(self.body.scaled(factor), self.normals, self.offsets * factor, self.rounding * factor)
 

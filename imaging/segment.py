@@ -21,16 +21,16 @@ most likely class; the *cores* are where interior is more likely than boundary, 
 class has already cut touching grains apart; markers are the h-maxima of the distance transform
 of the cores, the watershed floods the inverted distance within the grain mask, and fragments
 are merged as on the classical path. When the classifier is not confident on the scan (mean
-normalised entropy above ``max_entropy``) the classical path runs instead, and the result says
-why.
+normalised entropy above ``max_entropy``, default :data:`MAX_ENTROPY`, judged by
+:func:`classifier_confident`) the classical path runs instead, and the result says why.
 
 Grains cut by the volume border are flagged (and removed on request).
 
 Memory: the classical path works in a few bytes per voxel (peak under 8 times a 16-bit scan, see
 BENCHMARKS.md). The distance transform is the ``edt`` package's (float32, no feature transform);
 the smoothed distance is then held as uint16 levels of a power-of-two quantum (1/256 voxel for
-distances up to 256 voxels, :func:`imaging._flood.quantum_for`), on which h-maxima and the
-watershed run as integer kernels (:mod:`imaging._flood`). The rounding moves the distance by at
+distances up to 256 voxels, :func:`imaging.flood.quantum_for`), on which h-maxima and the
+watershed run as integer kernels (:mod:`imaging.flood`). The rounding moves the distance by at
 most half a quantum, so a maximum's depth, compared with `h`, is off by at most one quantum, and
 the watershed breaks ties among distances closer than a quantum first in, first out.
 """
@@ -48,11 +48,17 @@ from skimage.filters import threshold_multiotsu, threshold_otsu
 from skimage.morphology import h_maxima
 from skimage.segmentation import watershed
 
-from . import _flood
+from . import flood
 from .errors import SegmentationError
 from .volume import Volume
 
-__all__ = ["Segmentation", "segment", "binarize", "solidity", "groove", "merge_fragments", "split_nonconvex"]
+__all__ = ["Segmentation", "segment", "binarize", "solidity", "groove", "merge_fragments", "split_nonconvex",
+           "MAX_ENTROPY", "classifier_entropy", "classifier_confident"]
+
+#: Largest mean normalised class entropy (:func:`classifier_entropy`) at which a classifier is
+#: trusted on a scan. The default model scores about 0.07 on scans like its training phantoms;
+#: 0.25 leaves room for real scans while catching scans it does not know.
+MAX_ENTROPY = 0.25
 
 
 @dataclass(frozen=True, eq=False)
@@ -200,13 +206,13 @@ def _clean(mask: np.ndarray, min_size: int, hole_size: int) -> np.ndarray:
     in place (one uint32 label buffer serves both steps)."""
     lab = np.empty(mask.shape, dtype=np.uint32)
     ndimage.label(mask, output=lab)
-    small = _flood.label_sizes(lab) <= min_size
+    small = flood.label_sizes(lab) <= min_size
     small[0] = False
-    _flood.clear_where(mask, lab, small, False)
+    flood.clear_where(mask, lab, small, False)
     ndimage.label(~mask, output=lab)
-    fill = _flood.label_sizes(lab) <= hole_size
+    fill = flood.label_sizes(lab) <= hole_size
     fill[0] = False
-    _flood.clear_where(mask, lab, fill, True)
+    flood.clear_where(mask, lab, fill, True)
     return mask
 
 
@@ -369,7 +375,7 @@ def merge_fragments(labels, spacing=(1.0, 1.0, 1.0), *, interface_ratio: float =
 def _sizes(labels: np.ndarray) -> np.ndarray:
     """Voxel count per label (no int64 copy of the volume, unlike ``np.bincount``)."""
     if labels.dtype == np.uint32 and labels.flags.c_contiguous:
-        return _flood.label_sizes(labels)
+        return flood.label_sizes(labels)
     return np.bincount(labels.ravel())
 
 
@@ -410,7 +416,7 @@ def split_nonconvex(labels, distance, spacing=(1.0, 1.0, 1.0), *, max_solidity: 
 
     A region with :func:`solidity` below `max_solidity` is re-flooded (watershed of the
     inverted `distance`) from the h-maxima of `distance` with h / 2, then h / 4 (both on the
-    distance rounded to uint16 levels of at most 1/256 voxel, :mod:`imaging._flood`); the split is
+    distance rounded to uint16 levels of at most 1/256 voxel, :mod:`imaging.flood`); the split is
     kept when every piece has more than `min_size` voxels and every pair of touching pieces
     meets in a groove (:func:`groove` at least `min_groove`), i.e. the pieces are separate grains
     by the same test that :func:`merge_fragments` uses.
@@ -454,13 +460,13 @@ def _split_inplace(labels, distance, scale, spacing, max_solidity, h, min_size, 
             levels, quantum = np.where(region, distance[box], 0).astype(np.uint16), scale
         else:
             d = np.where(region, distance[box] * scale, 0.0).astype(np.float32)
-            quantum = _flood.quantum_for(float(d.max()))
-            levels = _flood.quantise(d, region, quantum)
+            quantum = flood.quantum_for(float(d.max()))
+            levels = flood.quantise(d, region, quantum)
         for h_try in (h / 2.0, h / 4.0):
-            markers, n = _flood.h_maxima_markers(levels, _in_levels(h_try, quantum))
+            markers, n = flood.h_maxima_markers(levels, _in_levels(h_try, quantum))
             if n < 2:
                 continue
-            pieces = _flood.watershed(levels, markers)
+            pieces = flood.watershed(levels, markers)
             if np.any(np.bincount(pieces.ravel())[1:] <= min_size):
                 continue
             pa, pb, _ = _adjacency(pieces)
@@ -497,7 +503,7 @@ def _absorb_small(labels, min_size):
 def _relabel(labels, table):
     """``table[labels]`` in place for uint32 volumes (a new array otherwise)."""
     if labels.dtype == np.uint32 and labels.flags.c_contiguous:
-        return _flood.apply_table(labels, table)
+        return flood.apply_table(labels, table)
     return table[labels].astype(labels.dtype)
 
 
@@ -562,9 +568,9 @@ def _classical(grey, spacing, threshold, smooth, h, min_size, hole_size, merge, 
     del binary  # the grain mask is now levels > 0
     info["distance_quantum"] = quantum
     step("distance")
-    labels, info["n_markers"] = _flood.h_maxima_markers(levels, _in_levels(h, quantum))
+    labels, info["n_markers"] = flood.h_maxima_markers(levels, _in_levels(h, quantum))
     step("markers")
-    _flood.watershed(levels, labels)
+    flood.watershed(levels, labels)
     step("watershed")
     labels, info["n_absorbed"] = _absorb_small(labels, min_size)
     info["n_merged"] = 0
@@ -585,8 +591,8 @@ def _ridge_levels(binary, spacing):
     # A little smoothing removes the voxel-scale ripples of the distance along flat faces and
     # ridges, which would otherwise each become a marker. In place: one float32 volume.
     ndimage.gaussian_filter(distance, sigma=1.0 / spacing, output=distance)
-    quantum = _flood.quantum_for(float(distance.max()))
-    return _flood.quantise(distance, binary, quantum), quantum
+    quantum = flood.quantum_for(float(distance.max()))
+    return flood.quantise(distance, binary, quantum), quantum
 
 
 def _in_levels(h, quantum):
@@ -611,6 +617,16 @@ def classifier_entropy(proba: np.ndarray) -> float:
     0 when the classifier is certain everywhere, 1 when it cannot tell the classes apart."""
     p = np.clip(proba, 1e-7, 1.0)
     return float((-(p * np.log(p)).sum(axis=0)).mean() / np.log(p.shape[0]))
+
+
+def classifier_confident(entropy: float, max_entropy: float = MAX_ENTROPY) -> bool:
+    """Whether a classifier whose probabilities have the mean normalised ``entropy``
+    (:func:`classifier_entropy`, 0 to 1) is trusted: ``entropy <= max_entropy``.
+
+    The one judgement of a classifier's confidence: :func:`segment` falls back to the classical
+    path when it is False, and whoever probes a classifier before segmenting asks it too.
+    """
+    return float(entropy) <= float(max_entropy)
 
 
 def _classifier_probabilities(volume, classifier, shape):
@@ -661,9 +677,10 @@ def segment(
     max_groove: float = 0.15,
     split: bool = True,
     split_solidity: float = 0.9,
-    max_entropy: float = 0.25,
+    max_entropy: float = MAX_ENTROPY,
     remove_border: bool = False,
     mask=None,
+    on_step=None,
 ) -> Segmentation:
     """Segment a scan into grains.
 
@@ -703,13 +720,16 @@ def segment(
     max_entropy : float
         Confidence criterion of the classifier path: when the mean per-voxel entropy of its
         probabilities, normalised to [0, 1] (:func:`classifier_entropy`), exceeds this value the
-        classifier is taken as not confident on this scan and the classical path runs instead;
-        ``Segmentation.reason`` says so. The default model scores about 0.07 on scans like its
-        training phantoms; 0.25 leaves room for real scans while catching scans it does not know.
+        classifier is taken as not confident on this scan (:func:`classifier_confident`) and the
+        classical path runs instead; ``Segmentation.reason`` says so. Default
+        :data:`MAX_ENTROPY`.
     remove_border : bool
         Remove the grains that touch a face of the volume.
     mask : ndarray of bool, optional
         Region of interest (e.g. a cylindrical sample mask); voxels outside are background.
+    on_step : callable, optional
+        ``on_step(name)`` after each step of the classical path and after the final relabelling
+        ("finish"), e.g. to time them (benchmarks/bench_imaging.py).
 
     Returns
     -------
@@ -739,7 +759,7 @@ def segment(
         vol = volume if isinstance(volume, Volume) else Volume(np.asarray(volume))
         proba = _classifier_probabilities(vol, classifier, shape)
         entropy = classifier_entropy(proba)
-    if entropy is not None and entropy <= max_entropy:
+    if entropy is not None and classifier_confident(entropy, max_entropy):
         labels, info = _with_classifier(proba, rel_spacing, h, min_size, mask, merge, interface_ratio, max_groove)
         path = "classifier"
         reason = (f"classifier {type(classifier).__name__} is confident on this scan (mean normalised entropy "
@@ -749,7 +769,7 @@ def segment(
                    "max_groove": max_groove, "remove_border": remove_border, "max_entropy": max_entropy}
     else:
         labels, info = _classical(grey, rel_spacing, threshold, smooth, h, min_size, hole_size, merge,
-                                  interface_ratio, max_groove, split, split_solidity, mask)
+                                  interface_ratio, max_groove, split, split_solidity, mask, on_step)
         path = "classical"
         if entropy is None:
             reason = "no classifier given: threshold, distance transform, marker watershed"
@@ -760,6 +780,8 @@ def segment(
     if entropy is not None:
         info["classifier_entropy"] = entropy
     labels, flags, removed = _finish(labels, remove_border)
+    if on_step is not None:
+        on_step("finish")
     if labels.max() == 0:
         raise SegmentationError("no grain left after removing the grains cut by the border")
     info.update({"n_grains": int(labels.max()), "n_border": int(flags.sum()), "n_border_removed": removed,

@@ -100,7 +100,7 @@ class Volume:
         """Physical size of the grid along (z, y, x): shape times spacing, shape (3,)."""
         return np.asarray(self.data.shape, dtype=np.float64) * self.spacing
 
-    def replace(self, **changes) -> "Volume":
+    def replace(self, **changes) -> Volume:
         """A new Volume with some fields replaced (``data``, ``spacing``, ``origin``, ``meta``).
 
         ``meta`` given here replaces the old metadata entirely; use ``{**vol.meta, ...}`` to extend.

@@ -6,17 +6,16 @@ else of the project and never imports torch.
 
 __version__ = "0.1.0"
 
+from .engine.scene import EngineOptions, Material, MaterialPair, Output, Particles, Scene, TimeStep, Wall, place_random  # noqa: E402
+from .engine.simulation import RunResult, Simulation  # noqa: E402
+from .engine.state import State  # noqa: E402
 from .errors import LibraryFormatError, LsdemError, SceneError, ShapeError, SimulationError  # noqa: E402
-from .levelset import LevelSet  # noqa: E402
-from .library import ParticleLibrary  # noqa: E402
-from .packed import PackedLibrary, pack  # noqa: E402
-from .pose import Pose  # noqa: E402
-from .scene import (EngineOptions, Material, MaterialPair, Output, Particles, Scene, TimeStep,  # noqa: E402
-                    Wall, place_random)
-from .shape import Shape  # noqa: E402
-from .simulation import RunResult, Simulation  # noqa: E402
-from .state import State  # noqa: E402
-from .stats import compare_libraries, library_stats  # noqa: E402
+from .shapes.levelset import LevelSet  # noqa: E402
+from .shapes.library import ParticleLibrary  # noqa: E402
+from .shapes.packed import PackedLibrary, pack  # noqa: E402
+from .shapes.pose import Pose  # noqa: E402
+from .shapes.shape import Shape  # noqa: E402
+from .shapes.stats import compare_libraries, library_stats  # noqa: E402
 
 __all__ = [
     "LevelSet", "Shape", "ParticleLibrary", "PackedLibrary", "Pose", "pack",

@@ -21,7 +21,7 @@ from torch import nn
 import lsdem
 from imaging.features import TRUNCATE, FeatureConfig, feature_blocks
 from imaging.segment import classifier_entropy
-from lsdem._atomic import atomic_path
+from lsdem.atomic import atomic_path
 from lsdem.errors import LsdemError
 
 CLASSES = ("background", "interior", "boundary")
@@ -175,7 +175,7 @@ class VoxelClassifier:
         return path
 
     @classmethod
-    def load(cls, path) -> "VoxelClassifier":
+    def load(cls, path) -> VoxelClassifier:
         """Read a model written by :meth:`save`; ModelError names the file and the problem."""
         path = Path(path)
         if not path.is_file():
@@ -334,8 +334,9 @@ def train_classifier(volumes, annotations, config: FeatureConfig = FeatureConfig
     return VoxelClassifier(config, model, mean.astype(np.float32), std.astype(np.float32), meta)
 
 
-#: Mean per-voxel entropy of class probabilities normalised to [0, 1]: the confidence measure the
-#: segmentation's fallback uses, so the pipeline's probe and segment() agree by construction.
+#: Mean per-voxel entropy of class probabilities normalised to [0, 1]: the confidence measure of
+#: :func:`imaging.segment.classifier_confident`, whose threshold is
+#: :data:`imaging.segment.MAX_ENTROPY` (the segmentation's fallback and the pipeline's probe).
 mean_entropy = classifier_entropy
 
 

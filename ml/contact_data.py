@@ -1,6 +1,6 @@
 """Training data of the contact surrogate: pairs of library grains labelled by the exact oracle.
 
-Two sources, both labelled by :func:`lsdem.pair_gap.pair_gap` (minimum signed gap, node-based
+Two sources, both labelled by :func:`lsdem.engine.pair_gap.pair_gap` (minimum signed gap, node-based
 both ways, the engine's trilinear phi; overlap, normal and contact point of the pairs in
 contact):
 
@@ -30,9 +30,10 @@ from scipy.spatial.transform import Rotation
 
 import lsdem
 from lsdem import Material, Particles, Scene, TimeStep, Wall, place_random
-from lsdem._atomic import atomic_path
-from lsdem.pair_gap import pair_gap
-from lsdem.surrogate import library_fingerprint
+from lsdem.atomic import atomic_path
+from lsdem.engine.pair_gap import pair_gap
+from lsdem.learned.surrogate import library_fingerprint
+from lsdem.npz import READ_ERRORS, read_npz
 
 from .classifier import ModelError
 
@@ -92,7 +93,7 @@ class PairSet:
         """``gap < 0``, shape (P,)."""
         return self.gap < 0.0
 
-    def subset(self, index) -> "PairSet":
+    def subset(self, index) -> PairSet:
         """The pairs ``index`` (boolean mask or integer indices)."""
         return PairSet(**{f.name: getattr(self, f.name)[index] for f in fields(self) if f.name != "provenance"},
                        provenance=self.provenance)
@@ -104,21 +105,19 @@ class PairSet:
         arrays["format"] = np.str_(FORMAT_NAME)
         arrays["format_version"] = np.int64(FORMAT_VERSION)
         arrays["provenance"] = np.str_(json.dumps(self.provenance, sort_keys=True))
-        with atomic_path(path) as tmp:
-            with open(tmp, "wb") as fh:
-                np.savez_compressed(fh, **arrays)
+        with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
         return path
 
     @classmethod
-    def load(cls, path, packed=None) -> "PairSet":
+    def load(cls, path, packed=None) -> PairSet:
         """Read a file written by :meth:`save`; with ``packed``, check the library fingerprint."""
         path = Path(path)
         if not path.is_file():
             raise ModelError(f"{path}: no such pair data set")
         try:
-            with np.load(path, allow_pickle=False) as z:
-                data = {k: z[k] for k in z.files}
-        except Exception as exc:  # zipfile, OSError, ValueError for corrupt files
+            data = read_npz(path)
+        except READ_ERRORS as exc:
             raise ModelError(f"{path}: not a readable pair data set: {exc}") from exc
         if str(data.get("format", "")) != FORMAT_NAME:
             raise ModelError(f"{path}: not a contact pair data set (field 'format')")

@@ -3,7 +3,7 @@
 The gate (:class:`ContactGate`) gives the probability that the exact minimum signed gap of a
 candidate pair is below ``delta * min(R_A, R_B)``; its threshold is calibrated on held-out
 pairs harvested from simulation states so that no pair in contact there is called safe. It is
-exported to plain arrays (:func:`export_surrogate`) that :mod:`lsdem.surrogate` evaluates with a
+exported to plain arrays (:func:`export_surrogate`) that :mod:`lsdem.learned.surrogate` evaluates with a
 Numba kernel: the feature layout is defined there and reproduced by :func:`pose_features`.
 
 Symmetry in (A, B): both models evaluate the ordered pair both ways and average (the gate its
@@ -26,7 +26,7 @@ import torch
 from torch import nn
 
 import lsdem
-from lsdem.surrogate import N_POSE, Surrogate, library_fingerprint, save_surrogate, shape_support
+from lsdem.learned.surrogate import N_POSE, Surrogate, library_fingerprint, save_surrogate, shape_support
 
 from .classifier import ModelError
 from .contact_data import PairSet
@@ -42,14 +42,14 @@ LOGIT_MARGIN = 1.0
 
 
 def pose_features(radius, support, sa, xa, ra, sb, xb, rb) -> np.ndarray:
-    """Pose features of the ordered pairs (A, B), shape (P, 13) (layout of :mod:`lsdem.surrogate`).
+    """Pose features of the ordered pairs (A, B), shape (P, 13) (layout of :mod:`lsdem.learned.surrogate`).
 
     Parameters
     ----------
     radius : ndarray, shape (n_shapes,)
         Bounding radii (m).
     support : (ndarray (n_shapes + 1,), ndarray (M, 3))
-        :func:`lsdem.surrogate.shape_support`.
+        :func:`lsdem.learned.surrogate.shape_support`.
     sa, sb : ndarray, shape (P,), int
     xa, xb : ndarray, shape (P, 3)
     ra, rb : ndarray, shape (P, 3, 3)
@@ -366,7 +366,7 @@ def to_surrogate(trained: TrainedGate, packed, threshold: float, metadata: dict 
 
 
 def export_surrogate(trained: TrainedGate, packed, threshold: float, path, metadata: dict | None = None):
-    """Write the gate as npz for :func:`lsdem.surrogate.load_surrogate` (atomically)."""
+    """Write the gate as npz for :func:`lsdem.learned.surrogate.load_surrogate` (atomically)."""
     return save_surrogate(path, to_surrogate(trained, packed, threshold, metadata))
 
 

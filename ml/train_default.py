@@ -19,8 +19,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
-
 from imaging.phantom import make_phantom
 
 from .classifier import VoxelClassifier, boundary_annotations, class_iou, mean_entropy, train_classifier

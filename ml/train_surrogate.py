@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 import lsdem
-from lsdem.surrogate import gate_arrays, gate_kernel, save_surrogate
+from lsdem.learned.surrogate import gate_arrays, gate_kernel, save_surrogate
 
 from .contact_data import DepositConfig, PairSet, concat, harvest_deposit, sample_pairs
 from .surrogate import DELTA, calibrate, gate_metrics, to_surrogate, train_gate

@@ -7,6 +7,9 @@ Python entry points (the command line is a thin layer over them)::
     spec = load_scene_file("pipelines/scenes/deposit.toml", library="library.h5")
     summary = simulate(spec, "runs/deposit")                 # trajectories, surfaces, series
     write_report("runs/deposit")
+
+The stages alone: ``segment_scan`` and ``extract_scan`` (:mod:`pipelines.stages`); the scene
+kinds: :mod:`pipelines.scene_kinds`.
 """
 
 from .errors import PipelineError
@@ -14,6 +17,7 @@ from .pipeline import run_pipeline
 from .report import write_report
 from .scene_spec import SceneSpec, load_scene_file, template_path
 from .simulate import simulate
+from .stages import extract_scan, segment_scan
 
 __all__ = ["PipelineError", "run_pipeline", "write_report", "SceneSpec", "load_scene_file", "template_path",
-           "simulate"]
+           "simulate", "segment_scan", "extract_scan"]

@@ -14,6 +14,7 @@ folder and ``BENCHMARKS.md``.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import platform
 import time
@@ -94,9 +95,7 @@ def run_bench(quick: bool = False) -> dict:
         step = step_time(per_side=3 if quick else 5, steps=20 if quick else 100)
         extract = extraction_time(20 if quick else 30)
     cpu = platform.processor() or platform.machine()
-    try:
-        cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
+    with contextlib.suppress(OSError, StopIteration), open("/proc/cpuinfo") as fh:
+        cpu = next(line.split(":", 1)[1].strip() for line in fh if line.startswith("model name"))
     return {"machine": f"{cpu}, {os.cpu_count()} cores", "lookups_per_s": lookups, "step": step,
             "extract_s_per_grain": extract}

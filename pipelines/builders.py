@@ -33,7 +33,7 @@ import numpy as np
 
 import lsdem
 from lsdem import Material, Particles, Scene, TimeStep, Wall, place_random
-from lsdem.scene import EngineOptions
+from lsdem.engine.scene import EngineOptions
 
 from .errors import PipelineError
 
@@ -200,8 +200,9 @@ def _place(radius, order, width, height, seed):
     return parts
 
 
-def replay_layout(library, sc: Scales) -> Layout:
-    """Every grain at its scan pose, in the box enclosing their bounding spheres."""
+def replay_layout(library, spec, sc: Scales) -> Layout:
+    """Every grain at its scan pose, in the box enclosing their bounding spheres (``spec`` has no
+    option for it)."""
     packed = library.packed
     pos = np.array([s.pose.translation for s in library.shapes])
     quat = np.array([s.pose.quaternion for s in library.shapes])
@@ -229,3 +230,105 @@ def at_rest(sim) -> Particles:
     """The particles of ``sim`` where they are now, at rest."""
     st = sim.state
     return Particles.at(st.shape_id, st.position, orientation=st.quaternion, material=MATERIAL)
+
+
+def settle_caps(spec, drop_height: float, g: float) -> tuple[float, float, float]:
+    """``(max_time, frame_interval, fall_time)`` (s) of the settling phase: the ``[settle]``
+    values, or for "auto" four free-fall times from ``drop_height`` (m) plus 0.02 s and a
+    hundredth of that."""
+    st = spec.sections["settle"]
+    fall = math.sqrt(2.0 * max(drop_height, 1e-12) / max(g, 1e-12))
+    max_time = 4.0 * fall + 0.02 if st["max_time"] == "auto" else float(st["max_time"])
+    interval = max_time / 100.0 if st["frame_interval"] == "auto" else float(st["frame_interval"])
+    return max_time, interval, fall
+
+
+@dataclass
+class Setup:
+    """What the phases of a built-in scene start from.
+
+    Attributes
+    ----------
+    spec : SceneSpec
+    library : ParticleLibrary
+    scales : Scales
+    layout : Layout
+    material : Material
+        The ``[material]`` table with kn resolved.
+    kn_why : str
+        Why that kn.
+    safety : float
+        ``dt = safety t_c``.
+    settle_time, frame_interval, fall_time : float
+        Of :func:`settle_caps` (s).
+    chosen : dict
+        The choices made, for ``simulation.json`` (the phases add theirs).
+    """
+
+    spec: object
+    library: object
+    scales: Scales
+    layout: Layout
+    material: Material
+    kn_why: str
+    safety: float
+    settle_time: float
+    frame_interval: float
+    fall_time: float
+    chosen: dict
+
+    @property
+    def box(self) -> tuple[np.ndarray, np.ndarray]:
+        """The layout's box (lower, upper) (m)."""
+        return self.layout.lower, self.layout.upper
+
+    def scene(self, particles=None, material: Material | None = None, gravity=None, walls=(),
+              overlap_tolerance: float | None = None) -> Scene:
+        """A :func:`box_scene` of the layout: the scene's material, gravity and time step unless
+        given (``particles`` default: the layout's)."""
+        return box_scene(self.layout, self.material if material is None else material,
+                         self.spec.gravity if gravity is None else gravity, self.safety, particles=particles,
+                         walls=walls, overlap_tolerance=overlap_tolerance)
+
+
+def setup(spec, library, layout) -> Setup:
+    """Scales, layout, stiffness and settling caps of a built-in scene (the module rules).
+
+    Parameters
+    ----------
+    spec : SceneSpec
+    library : ParticleLibrary
+    layout : callable
+        ``layout(library, spec, scales) -> Layout`` (:func:`deposit_layout`, :func:`replay_layout`).
+    """
+    density = float(spec.material.get("density", 2650.0))
+    sc = scales(library, density, spec.gravity)
+    lay = layout(library, spec, sc)
+    settle_time, interval, fall = settle_caps(spec, lay.drop_height, sc.g)
+    if spec.material.get("kn", "auto") == "auto":
+        kn, kn_why = auto_stiffness(sc, lay.layers, math.sqrt(2.0 * sc.g * lay.drop_height))
+    else:
+        kn, kn_why = float(spec.material["kn"]), "given"
+    chosen = {"kn": {"value": kn, "why": kn_why}, "d50": sc.d50, "layout": lay.notes,
+              "settle_max_time": settle_time, "frame_interval": interval}
+    return Setup(spec, library, sc, lay, material(spec, kn), kn_why, float(spec.sections["time_step"]["safety"]),
+                 settle_time, interval, fall, chosen)
+
+
+def custom_scene(spec, packed) -> Scene:
+    """The :class:`lsdem.Scene` of a custom scene file's ``[scene]`` table (its ``output`` entry,
+    which the phases write themselves, left out)."""
+    table = {k: v for k, v in spec.scene.items() if k != "output"}
+    try:
+        return Scene.from_dict(table, bounding_radius=packed.bounding_radius)
+    except lsdem.SceneError as exc:
+        raise PipelineError(f"{spec.source}: scene: {exc}") from None
+
+
+def scene_box(scene) -> tuple[np.ndarray, np.ndarray] | None:
+    """Corners (m) of the last box wall of ``scene``, or None if it has none."""
+    box = None
+    for w in scene.walls:
+        if w.kind == "box":
+            box = (np.asarray(w.lower, float), np.asarray(w.upper, float))
+    return box

@@ -12,7 +12,7 @@ import json
 import sys
 import warnings
 from pathlib import Path
-from typing import Optional
+from typing import Annotated
 
 import typer
 
@@ -28,8 +28,21 @@ library_app = typer.Typer(no_args_is_help=True, rich_markup_mode="markdown",
                           help="Study a particle library: statistics, comparison, mesh export.")
 app.add_typer(library_app, name="library")
 
-QUIET = typer.Option(False, "--quiet", "-q", help="Print only errors and the final result.")
-VERBOSE = typer.Option(False, "--verbose", "-v", help="Print every choice and stage in detail.")
+# Options shared between commands, each defined once (the default stands in each signature).
+Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="Print only errors and the final result.")]
+Verbose = Annotated[bool, typer.Option("--verbose", "-v", help="Print every choice and stage in detail.")]
+VoxelSize = Annotated[float | None, typer.Option(
+    help="Voxel size in metres (default: from the file, else 10 um).")]
+Crop = Annotated[str | None, typer.Option(help="Region z0:z1,y0:y1,x0:x1 in voxels.")]
+Model = Annotated[str | None, typer.Option("--model", help="Classifier model file (default: the shipped model).")]
+Classical = Annotated[bool, typer.Option("--classical", help="Use the classical segmentation path (no classifier).")]
+Classifier = Annotated[bool, typer.Option("--classifier", help="Use the classifier whatever its confidence.")]
+ClassifierBudget = Annotated[float, typer.Option(help="Seconds the classifier may take in automatic mode.")]
+Threshold = Annotated[str | None, typer.Option(
+    help="Classical threshold: iso50 (default), otsu, multiotsu or a grey value.")]
+GridSpacing = Annotated[float | None, typer.Option(help="Level-set grid spacing in metres (default: chosen).")]
+Nodes = Annotated[int | None, typer.Option(help="Surface nodes per grain (default: chosen).")]
+Workers = Annotated[int | None, typer.Option(help="Processes for the grain extraction (default: all cores).")]
 
 
 def _reporter(quiet: bool, verbose: bool):
@@ -64,20 +77,22 @@ def _out(message: str, quiet: bool) -> None:
     typer.echo(message)
 
 
+def _segmentation_mode(classical: bool, classifier: bool) -> str:
+    """The segmentation mode of ``--classical`` / ``--classifier``."""
+    if classical and classifier:
+        _fail("--classical and --classifier exclude each other")
+    return "classical" if classical else "classifier" if classifier else "auto"
+
+
 # ------------------------------------------------------------------------------------------ segment
 @app.command()
 @guarded
 def segment(
     scan: Path = typer.Argument(..., help="Scan file or folder of TIFF slices (TIFF, RAW+JSON, HDF5, NPY)."),
     output: Path = typer.Option(..., "--output", "-o", help="Label file: .npy, .tif or .h5 (dataset `labels`)."),
-    model: Optional[str] = typer.Option(None, "--model", help="Classifier model file (default: the shipped model)."),
-    classical: bool = typer.Option(False, "--classical", help="Use the classical path (no classifier)."),
-    classifier: bool = typer.Option(False, "--classifier", help="Use the classifier whatever its confidence."),
-    classifier_budget: float = typer.Option(30.0, help="Seconds the classifier may take in automatic mode."),
-    threshold: Optional[str] = typer.Option(None, help="Classical threshold: iso50 (default), otsu, multiotsu or a grey value."),
-    crop: Optional[str] = typer.Option(None, help="Region z0:z1,y0:y1,x0:x1 in voxels."),
-    voxel_size: Optional[float] = typer.Option(None, help="Voxel size in metres (default: from the file)."),
-    quiet: bool = QUIET, verbose: bool = VERBOSE,
+    model: Model = None, classical: Classical = False, classifier: Classifier = False,
+    classifier_budget: ClassifierBudget = 30.0, threshold: Threshold = None, crop: Crop = None,
+    voxel_size: VoxelSize = None, quiet: Quiet = False, verbose: Verbose = False,
 ):
     """Segment a scan into grains and write the label volume.
 
@@ -89,22 +104,13 @@ def segment(
 
         lsdem segment scan.h5 -o labels.tif --model my_model.pt --crop 0:100,0:100,0:100
     """
-    import imaging
-
-    from .scan import load_scan, parse_crop
-    from .segmentation import choose_segmentation, parse_threshold, run_segmentation
-    rep = _reporter(quiet, verbose)
-    if classical and classifier:
-        _fail("--classical and --classifier exclude each other")
-    mode = "classical" if classical else "classifier" if classifier else "auto"
-    volume, note = load_scan(scan, voxel_size, parse_crop(crop))
-    rep.choice("voxel size", f"{float(volume.spacing.min()) * 1e6:g} um", note)
-    with rep.progress("choosing the segmentation path"):
-        choice = choose_segmentation(volume, mode, model, classifier_budget)
-    rep.choice("segmentation", "classifier" if choice.classifier is not None else "classical", choice.reason)
-    with rep.progress("segmenting"):
-        seg = run_segmentation(volume, choice, parse_threshold(threshold))
-    imaging.write_labels(output, seg.labels, spacing=volume.spacing)
+    from .scan import parse_crop
+    from .segmentation import parse_threshold
+    from .stages import segment_scan
+    mode = _segmentation_mode(classical, classifier)
+    seg = segment_scan(scan, output, voxel_size=voxel_size, crop=parse_crop(crop), segmentation=mode, model=model,
+                       classifier_budget=classifier_budget, threshold=parse_threshold(threshold),
+                       reporter=_reporter(quiet, verbose))
     _out(f"{seg.n_grains} grains ({seg.path_used}) written to {output}", quiet)
 
 
@@ -115,14 +121,12 @@ def extract(
     scan: Path = typer.Argument(..., help="The scan the labels belong to."),
     labels: Path = typer.Argument(..., help="Label file (.npy, .tif, .h5)."),
     output: Path = typer.Option(..., "--output", "-o", help="Particle-library file (.h5)."),
-    voxel_size: Optional[float] = typer.Option(None, help="Voxel size in metres (default: from the file)."),
-    crop: Optional[str] = typer.Option(None, help="Region z0:z1,y0:y1,x0:x1 the labels were made on."),
-    grid_spacing: Optional[float] = typer.Option(None, help="Level-set grid spacing in metres (default: chosen)."),
-    nodes: Optional[int] = typer.Option(None, help="Surface nodes per grain (default: chosen)."),
-    workers: Optional[int] = typer.Option(None, help="Processes (default: all cores)."),
-    quiet: bool = QUIET, verbose: bool = VERBOSE,
+    voxel_size: VoxelSize = None, crop: Crop = None, grid_spacing: GridSpacing = None, nodes: Nodes = None,
+    workers: Workers = None, quiet: Quiet = False, verbose: Verbose = False,
 ):
     """Turn every labelled grain into a level-set shape and write the particle library.
+
+    With --crop, the labels are those of that region of the scan.
 
     Examples:
 
@@ -130,23 +134,10 @@ def extract(
 
         lsdem extract scan.tif labels.h5 -o library.h5 --nodes 500 --grid-spacing 1e-5
     """
-    import imaging
-    from imaging.extract import extract_library
-
-    from .resolution import choose_resolution
-    from .scan import load_scan, parse_crop
-    rep = _reporter(quiet, verbose)
-    volume, note = load_scan(scan, voxel_size, parse_crop(crop))
-    lab = imaging.read_labels(labels)
-    if lab.shape != volume.shape:
-        _fail(f"{labels}: labels of shape {lab.shape} do not match the scan {scan} of shape {volume.shape}")
-    res = choose_resolution(lab, float(volume.spacing.min()), grid_spacing, nodes)
-    rep.choice("voxel size", f"{float(volume.spacing.min()) * 1e6:g} um", note)
-    rep.choice("grid spacing", f"{res.grid_spacing * 1e6:.3g} um", res.reasons["grid_spacing"])
-    rep.choice("surface nodes", f"{res.n_nodes} per grain", res.reasons["n_nodes"])
-    lib = extract_library(volume, lab, grid_spacing=res.grid_spacing, n_nodes=res.n_nodes, workers=workers,
-                          progress=not rep.quiet)
-    lib.save(output)
+    from .scan import parse_crop
+    from .stages import extract_scan
+    lib = extract_scan(scan, labels, output, voxel_size=voxel_size, crop=parse_crop(crop), grid_spacing=grid_spacing,
+                       n_nodes=nodes, workers=workers, reporter=_reporter(quiet, verbose))
     _out(f"{len(lib)} shapes written to {output}", quiet)
 
 
@@ -171,18 +162,20 @@ def library_stats(
         lsdem library stats library.h5 --json > stats.json
     """
     stats = _load_library(library).stats()
-    if as_json:
-        typer.echo(json.dumps(stats, indent=2, default=float))
-        return
+    typer.echo(json.dumps(stats, indent=2, default=float) if as_json else _stats_text(stats))
+
+
+def _stats_text(stats: dict) -> str:
     sd = stats["size_distribution"]
-    typer.echo(f"grains: {stats['count']}")
-    typer.echo(f"D10 / D50 / D60: {sd['D10']:.4g} / {sd['D50']:.4g} / {sd['D60']:.4g}  Cu {sd['Cu']:.3g}  Cc {sd['Cc']:.3g}")
-    typer.echo(f"shape polydispersity: {stats['shape_polydispersity']:.4f}  size polydispersity: "
-               f"{stats['size_polydispersity']:.4f}")
+    lines = [f"grains: {stats['count']}",
+             f"D10 / D50 / D60: {sd['D10']:.4g} / {sd['D50']:.4g} / {sd['D60']:.4g}  Cu {sd['Cu']:.3g}  Cc {sd['Cc']:.3g}",
+             f"shape polydispersity: {stats['shape_polydispersity']:.4f}  size polydispersity: "
+             f"{stats['size_polydispersity']:.4f}"]
     for name in ("sphericity", "elongation", "flatness", "convexity", "roundness"):
         d = stats["descriptors"][name]
-        typer.echo(f"{name:>11}: mean {d['mean']:.4f}  std {d['std']:.4f}  q05-q95 {d['q05']:.3f}-{d['q95']:.3f}")
-    typer.echo("Zingg: " + ", ".join(f"{k} {v}" for k, v in stats["zingg_counts"].items()))
+        lines.append(f"{name:>11}: mean {d['mean']:.4f}  std {d['std']:.4f}  q05-q95 {d['q05']:.3f}-{d['q95']:.3f}")
+    lines.append("Zingg: " + ", ".join(f"{k} {v}" for k, v in stats["zingg_counts"].items()))
+    return "\n".join(lines)
 
 
 @library_app.command("compare")
@@ -239,8 +232,8 @@ def library_export(
 def simulate(
     scene: Path = typer.Argument(..., help="Scene file (TOML): kind, library, material, phases."),
     output: Path = typer.Option(..., "--output", "-o", help="Run folder."),
-    library: Optional[Path] = typer.Option(None, help="Library to use instead of the scene's."),
-    quiet: bool = QUIET, verbose: bool = VERBOSE,
+    library: Path | None = typer.Option(None, help="Library to use instead of the scene's."),
+    quiet: Quiet = False, verbose: Verbose = False,
 ):
     """Run a scene on a particle library; writes trajectories, surfaces and series to the run folder.
 
@@ -253,18 +246,9 @@ def simulate(
 
         lsdem simulate my_scene.toml -o runs/mine --library other_library.h5
     """
-    import time
-
-    from .manifest import Manifest
-    from .scene_spec import load_scene_file
-    from .simulate import simulate as run_scene
-    rep = _reporter(quiet, verbose)
-    spec = load_scene_file(scene, library=library)
-    manifest = Manifest(output, {"scene": str(scene.resolve()), "library": str(spec.library.resolve())}, restart=True)
-    t0 = time.perf_counter()
-    summary = run_scene(spec, output, rep)
-    manifest.record("simulate", ["simulation.json", "series.json", "final.vtk"], time.perf_counter() - t0)
-    _out(f"simulated {summary['n_particles']} grains ({spec.kind}); energy balance error "
+    from .simulate import simulate_file
+    summary = simulate_file(scene, output, library=library, reporter=_reporter(quiet, verbose))
+    _out(f"simulated {summary['n_particles']} grains ({summary['kind']}); energy balance error "
          f"{100 * summary['energy_relative_error']:.2f} %; outputs in {output}", quiet)
 
 
@@ -275,19 +259,12 @@ def pipeline(
     scan: Path = typer.Argument(..., help="Scan file or folder of TIFF slices."),
     output: Path = typer.Option(..., "--output", "-o", help="Run folder (resumed if it holds an earlier run)."),
     scene: str = typer.Option("deposit", help="deposit, replay, oedometer, or a scene file."),
-    voxel_size: Optional[float] = typer.Option(None, help="Voxel size in metres (default: from the file, else 10 um)."),
-    classical: bool = typer.Option(False, "--classical", help="Use the classical segmentation path."),
-    classifier: bool = typer.Option(False, "--classifier", help="Use the classifier whatever its confidence."),
-    model: Optional[str] = typer.Option(None, "--model", help="Classifier model file (default: the shipped model)."),
-    classifier_budget: float = typer.Option(30.0, help="Seconds the classifier may take in automatic mode."),
-    threshold: Optional[str] = typer.Option(None, help="Classical threshold: iso50, otsu, multiotsu or a grey value."),
-    crop: Optional[str] = typer.Option(None, help="Region z0:z1,y0:y1,x0:x1 in voxels."),
-    truth: Optional[Path] = typer.Option(None, help="Ground-truth labels, to score the segmentation."),
-    grid_spacing: Optional[float] = typer.Option(None, help="Level-set grid spacing in metres (default: chosen)."),
-    nodes: Optional[int] = typer.Option(None, help="Surface nodes per grain (default: chosen)."),
-    workers: Optional[int] = typer.Option(None, help="Processes for the grain extraction (default: all cores)."),
+    voxel_size: VoxelSize = None, classical: Classical = False, classifier: Classifier = False, model: Model = None,
+    classifier_budget: ClassifierBudget = 30.0, threshold: Threshold = None, crop: Crop = None,
+    truth: Path | None = typer.Option(None, help="Ground-truth labels, to score the segmentation."),
+    grid_spacing: GridSpacing = None, nodes: Nodes = None, workers: Workers = None,
     restart: bool = typer.Option(False, "--restart", help="Ignore the finished stages of an earlier run."),
-    quiet: bool = QUIET, verbose: bool = VERBOSE,
+    quiet: Quiet = False, verbose: Verbose = False,
 ):
     """Scan to report in one command: segment, extract, simulate, report.
 
@@ -306,9 +283,7 @@ def pipeline(
     from .pipeline import run_pipeline
     from .scan import parse_crop
     from .segmentation import parse_threshold
-    if classical and classifier:
-        _fail("--classical and --classifier exclude each other")
-    mode = "classical" if classical else "classifier" if classifier else "auto"
+    mode = _segmentation_mode(classical, classifier)
     result = run_pipeline(scan, output, scene=scene, voxel_size=voxel_size, segmentation=mode, model=model,
                           classifier_budget=classifier_budget, threshold=parse_threshold(threshold),
                           crop=parse_crop(crop), truth=truth, grid_spacing=grid_spacing, n_nodes=nodes,
@@ -321,7 +296,7 @@ def pipeline(
 @guarded
 def report(
     run: Path = typer.Argument(..., help="Run folder written by `lsdem pipeline` or `lsdem simulate`."),
-    quiet: bool = QUIET, verbose: bool = VERBOSE,
+    quiet: Quiet = False, verbose: Verbose = False,
 ):
     """Write (or rewrite) the HTML report of a run folder.
 
@@ -354,15 +329,17 @@ def bench(
     from .bench import run_bench
 
     result = run_bench(quick=quick)
-    if as_json:
-        typer.echo(json.dumps(result))
-        return
+    typer.echo(json.dumps(result) if as_json else _bench_text(result))
+
+
+def _bench_text(result: dict) -> str:
     step = result["step"]
-    typer.echo(f"machine: {result['machine']}")
-    typer.echo(f"level-set lookups (phi + grad, 1 core): {result['lookups_per_s'] / 1e6:.1f} M points/s")
-    typer.echo(f"DEM step ({step['grains']} touching spheres, {step['nodes']} nodes, {step['contacts']} contacts): "
-               f"{step['us_per_grain_step']:.1f} us per grain-step")
-    typer.echo(f"grain extraction (mask to shape): {result['extract_s_per_grain']:.2f} s per grain")
+    return "\n".join([
+        f"machine: {result['machine']}",
+        f"level-set lookups (phi + grad, 1 core): {result['lookups_per_s'] / 1e6:.1f} M points/s",
+        f"DEM step ({step['grains']} touching spheres, {step['nodes']} nodes, {step['contacts']} contacts): "
+        f"{step['us_per_grain_step']:.1f} us per grain-step",
+        f"grain extraction (mask to shape): {result['extract_s_per_grain']:.2f} s per grain"])
 
 
 # ------------------------------------------------------------------------------------------ advise
@@ -372,10 +349,10 @@ def advise(
     library: Path = typer.Argument(..., help="Particle-library file (.h5)."),
     grains: int = typer.Option(3, "--grains", "-k", help="Grains of the library to study (drawn at random)."),
     target_error: float = typer.Option(0.05, "--target-error", help="Largest acceptable error (fraction, 0.05 = 5 %)."),
-    plot: Optional[Path] = typer.Option(None, "--plot", help="PNG of error against run time."),
-    as_json: Optional[Path] = typer.Option(None, "--json", help="Write the measured table as JSON."),
+    plot: Path | None = typer.Option(None, "--plot", help="PNG of error against run time."),
+    as_json: Path | None = typer.Option(None, "--json", help="Write the measured table as JSON."),
     seed: int = typer.Option(0, help="Seed of the grain sample."),
-    quiet: bool = QUIET,
+    quiet: Quiet = False,
 ):
     """Measure error against run time of candidate resolutions on a sample of a library's grains,
     and suggest the cheapest that meets a target error.
@@ -389,9 +366,8 @@ def advise(
 
         lsdem advise library.h5 --grains 5 --target-error 0.1 --plot advice.png
     """
-    from lsdem._atomic import atomic_path
-
-    from .advise import QUANTITIES, advise as run_advise, format_table, plot_error_vs_time, worst_error
+    from .advise import QUANTITIES, format_table, plot_error_vs_time, save_table, worst_error
+    from .advise import advise as run_advise
     rep = _reporter(quiet, False)
     with rep.progress("measuring candidate resolutions"):
         result = run_advise(library, grains=grains, target=target_error, seed=seed)
@@ -412,11 +388,7 @@ def advise(
         plot_error_vs_time(result["rows"], plot, title=f"{library.name}: error against run time", suggestion=best)
         typer.echo(f"plot: {plot}")
     if as_json is not None:
-        doc = {k: v for k, v in result.items() if k not in ("rows", "suggestion")}
-        doc["rows"] = [r.as_dict() for r in result["rows"]]
-        doc["suggestion"] = best.as_dict() if best is not None else None
-        with atomic_path(as_json) as tmp:
-            tmp.write_text(json.dumps(doc, indent=1, default=float))
+        save_table(result, as_json)
         typer.echo(f"table: {as_json}")
 
 
@@ -425,7 +397,7 @@ def advise(
 @guarded
 def check(
     scene: Path = typer.Argument(..., help="Scene file: a pipeline scene (with `kind`) or a plain lsdem scene."),
-    library: Optional[Path] = typer.Option(None, help="Library (needed by a plain scene; else replaces the scene's)."),
+    library: Path | None = typer.Option(None, help="Library (needed by a plain scene; else replaces the scene's)."),
 ):
     """Pre-flight checks of a scene without running it: time step against the collision time,
     tunnelling, mass and stiffness ratios; each finding names the field at fault and its fix.
@@ -437,17 +409,12 @@ def check(
 
         lsdem check my_scene.toml --library library.h5
     """
-    from lsdem.accuracy import expected_errors, library_resolution
-    from lsdem.preflight import preflight
-
-    from .advise import scene_for_check
-    sc, packed = scene_for_check(scene, library)
-    findings = preflight(sc, packed)
-    cells, nodes = library_resolution(packed, sc.particles.shape_id)
+    from .simulate import check_scene
+    checked = check_scene(scene, library)
+    sc, findings = checked["scene"], checked["findings"]
     typer.echo(f"{scene}: {sc.particles.n} particles, {len(sc.materials)} materials, {len(sc.walls)} walls")
-    ts = sc.time_step
-    if ts.dt is None:
-        typer.echo("  " + expected_errors(cells, nodes, 1.0 / ts.safety).summary())
+    if checked["expected"] is not None:
+        typer.echo("  " + checked["expected"].summary())
     for f in findings:
         typer.echo(f"  {f}")
     if not findings:

@@ -11,7 +11,7 @@ import json
 import time
 from pathlib import Path
 
-from lsdem._atomic import atomic_path
+from lsdem.atomic import atomic_path
 
 from .errors import PipelineError
 

@@ -2,7 +2,7 @@
 
 A phase advances a :class:`lsdem.Simulation` frame by frame (``frame_interval`` of simulated
 time each). After every frame it appends the state to an HDF5 trajectory
-(:class:`lsdem.output.TrajectoryWriter`, written atomically: the file appears under its name only
+(:class:`lsdem.engine.output.TrajectoryWriter`, written atomically: the file appears under its name only
 when the phase ends) and the bulk measures to a time series, then asks the stopping rule. It ends
 when the rule says so, at ``max_time`` of simulated time, or past ``max_wall_seconds`` of wall
 clock, and records which.
@@ -24,9 +24,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from lsdem.output import TrajectoryWriter
+from lsdem.engine.output import TrajectoryWriter
 
-from .measures import coordination_number, packing_fraction
+from .bulk_measures import bulk_measures
 
 #: Frames between two timings of the serial and the multi-threaded contact loop.
 RETIME_FRAMES = 16
@@ -127,9 +127,7 @@ def frame_measures(sim, box) -> dict:
     row = e.as_dict()
     row["kinetic_total"] = e.kinetic + e.rotational
     row["time"] = sim.time
-    row["packing_fraction"] = packing_fraction(sim.state.position, sim.packed.volume[sim.state.shape_id],
-                                               box[0], box[1]) if box is not None else float("nan")
-    row["coordination"] = coordination_number(sim.contacts(), sim.state.n)
+    row.update(bulk_measures(sim, box))
     row["max_depth"] = sim.max_depth()
     return row
 
@@ -153,7 +151,7 @@ def run_phase(sim, name: str, trajectory_path, *, max_time: float, frame_interva
     extra : callable, optional
         ``extra(sim) -> dict`` of further measures recorded per frame.
     box : (lower, upper), optional
-        Box for the packing fraction.
+        The container, for the packing fraction (:func:`pipelines.bulk_measures.bulk_measures`).
     max_wall_seconds : float
     reporter : pipelines.console.Reporter, optional
     """

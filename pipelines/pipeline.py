@@ -11,6 +11,9 @@ extract        ``library.h5``, ``resolution.json``
 simulate       ``sim/`` (see :mod:`pipelines.simulate`)
 report         ``report.html``
 =============  ===========================================================
+
+The segment and extract stages are :func:`pipelines.stages.segment_stage` and
+:func:`pipelines.stages.extract_stage`, which ``lsdem segment`` and ``lsdem extract`` run alone.
 """
 
 from __future__ import annotations
@@ -22,14 +25,12 @@ import numpy as np
 
 import imaging
 import lsdem
-from imaging.extract import extract_library
 
 from .console import Reporter
 from .manifest import Manifest, write_json
-from .resolution import choose_resolution
 from .scan import load_scan
 from .scene_spec import load_scene_file, resolve_scene_argument
-from .segmentation import choose_segmentation, run_segmentation
+from .stages import extract_stage, report_voxel_size, segment_stage
 
 STAGES = ("segment", "extract", "simulate", "report")
 
@@ -97,18 +98,14 @@ def run_pipeline(scan, out_dir, *, scene: str = "deposit", voxel_size: float | N
     out.mkdir(parents=True, exist_ok=True)
     manifest = Manifest(out, options, restart=restart)
     reporter.info(f"scan {scan}: {volume.shape[0]} x {volume.shape[1]} x {volume.shape[2]} voxels, {volume.dtype}")
-    reporter.choice("voxel size", f"{float(volume.spacing.min()) * 1e6:g} um", note)
+    report_voxel_size(reporter, volume, note)
 
     if manifest.done("segment"):
         reporter.info("segment: done before, skipped")
         labels = imaging.read_labels(out / "labels.h5")
     else:
         t0 = time.perf_counter()
-        with reporter.progress("choosing the segmentation path"):
-            choice = choose_segmentation(volume, segmentation, model, classifier_budget)
-        reporter.choice("segmentation", "classifier" if choice.classifier is not None else "classical", choice.reason)
-        with reporter.progress("segmenting"):
-            seg = run_segmentation(volume, choice, threshold)
+        seg = segment_stage(volume, segmentation, model, classifier_budget, threshold, reporter)
         labels = seg.labels
         true_labels = imaging.read_labels(truth) if truth else None
         summary = segmentation_summary(seg, volume, note, true_labels)
@@ -123,11 +120,7 @@ def run_pipeline(scan, out_dir, *, scene: str = "deposit", voxel_size: float | N
         library = lsdem.ParticleLibrary.load(out / "library.h5")
     else:
         t0 = time.perf_counter()
-        res = choose_resolution(labels, float(volume.spacing.min()), grid_spacing, n_nodes)
-        reporter.choice("grid spacing", f"{res.grid_spacing * 1e6:.3g} um", res.reasons["grid_spacing"])
-        reporter.choice("surface nodes", f"{res.n_nodes} per grain", res.reasons["n_nodes"])
-        library = extract_library(volume, labels, grid_spacing=res.grid_spacing, n_nodes=res.n_nodes,
-                                  workers=workers, progress=not reporter.quiet)
+        library, res = extract_stage(volume, labels, grid_spacing, n_nodes, workers, reporter)
         library.save(out / "library.h5")
         write_json(out / "resolution.json", res.to_dict())
         manifest.record("extract", ["library.h5", "resolution.json"], time.perf_counter() - t0,

@@ -6,7 +6,8 @@ shape polydispersity), simulation (energy ledger and its balance error, packing 
 coordination over time, the final state from two views, stress-strain for the oedometer, run time
 per stage), resolution (grid spacing, nodes, time step, and the error each is known to cost),
 and the paths of the trajectory and surface files. Sections whose inputs the run folder lacks
-say so.
+say so. The figures are those of :mod:`lsdem.analysis.plots`, and of :mod:`pipelines.plots`
+for what only the report draws.
 """
 
 from __future__ import annotations
@@ -20,9 +21,11 @@ import numpy as np
 
 import imaging
 import lsdem
-from lsdem._atomic import atomic_path
+from lsdem.analysis import plots as analysis_plots
+from lsdem.atomic import atomic_path
 
 from . import plots
+from .bulk_measures import CUT_FRACTION
 from .errors import PipelineError
 from .manifest import read_manifest
 from .resolution import known_errors
@@ -34,8 +37,10 @@ table{border-collapse:collapse;margin:0.5em 0}td,th{border:1px solid #ccc;paddin
 text-align:left}h2{border-bottom:2px solid #48c;padding-bottom:3px}img{max-width:100%}.note{color:#666}"""
 
 
-def _img(png: bytes, alt: str) -> str:
-    return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{base64.b64encode(png).decode()}">'
+def _img(fig, alt: str) -> str:
+    """A figure embedded as a base64 PNG."""
+    data = base64.b64encode(plots.png(fig)).decode()
+    return f'<img alt="{html.escape(alt)}" src="data:image/png;base64,{data}">'
 
 
 def _table(rows, header=None) -> str:
@@ -103,7 +108,6 @@ def _segmentation_section(run: Path, manifest: dict) -> str:
 def _library_section(library) -> str:
     if library is None:
         return "<p class='note'>No particle library found.</p>"
-    table = library.table()
     stats = library.stats()
     sd = stats["size_distribution"]
     rows = [("grains", stats["count"]), ("D10 / D50 / D60 (mm)", f"{sd['D10'] * 1e3:.4g} / {sd['D50'] * 1e3:.4g} / "
@@ -113,14 +117,14 @@ def _library_section(library) -> str:
             ("size polydispersity (cv of D)", stats["size_polydispersity"]),
             ("Zingg classes", ", ".join(f"{k}: {v}" for k, v in stats["zingg_counts"].items()))]
     return "".join([_table(rows),
-                    _img(plots.size_distribution(table["equivalent_diameter"], table["volume"]), "size distribution"),
-                    _img(plots.descriptor_histograms(table), "descriptor histograms"),
-                    _img(plots.zingg_diagram(table), "Zingg diagram")])
+                    _img(analysis_plots.size_distribution(library), "size distribution"),
+                    _img(analysis_plots.descriptor_histograms(library), "descriptor histograms"),
+                    _img(analysis_plots.zingg_diagram(library), "Zingg diagram")])
 
 
 def _final_meshes(library, state) -> list:
-    from skimage.measure import marching_cubes
     from scipy.spatial.transform import Rotation
+    from skimage.measure import marching_cubes
     meshes = {}
     out = []
     q = np.asarray(state["quaternion"])
@@ -167,15 +171,18 @@ def _simulation_section(run: Path, manifest: dict, library) -> tuple[str, dict |
              "magnitude of the phase; for phases starting at rest (relax, compress) that scale is small, and "
              "the absolute error in J is the figure to read.</p>"]
     for name, s in series.items():
-        parts.append(f"<h3>Energy ledger: {html.escape(name)}</h3>" + _img(plots.energy_ledger(s), f"energy {name}"))
+        parts.append(f"<h3>Energy ledger: {html.escape(name)}</h3>"
+                     + _img(analysis_plots.energy_ledger(s), f"energy {name}"))
     if series:
         parts.append("<h3>Packing fraction and coordination</h3>"
                      + _img(plots.packing_and_coordination(series), "packing and coordination")
-                     + "<p class='note'>Packing fraction below 80 % of the bed height, grains counted by their "
-                       "volume-equivalent spheres (pipelines.measures).</p>")
+                     + f"<p class='note'>Packing fraction below {100 * CUT_FRACTION:g} % of the bed height, cut "
+                       "grains counted by the part of their level set inside (pipelines.bulk_measures, "
+                       "lsdem.analysis.packing_fraction).</p>")
     if "compress" in series:
-        parts.append("<h3>Oedometer: stress against strain</h3>" + _img(plots.stress_strain(series["compress"]),
-                                                                         "stress strain"))
+        compress = series["compress"]
+        parts.append("<h3>Oedometer: stress against strain</h3>"
+                     + _img(analysis_plots.stress_strain(compress["strain"], compress["stress"]), "stress strain"))
     state_path = sim_dir / "final_state.npz"
     if library is not None and state_path.is_file():
         with np.load(state_path) as state:

@@ -15,7 +15,7 @@ Both follow the recommended defaults of the accuracy-cost study (docs/resolution
 not finer than the voxel, and 300 nodes per grain.
 
 The errors each choice is known to cost are the figures of docs/shapes.md, measured by the tests,
-and the contact errors of the accuracy-cost study (docs/resolution.md, :mod:`lsdem.accuracy`).
+and the contact errors of the accuracy-cost study (docs/resolution.md, :mod:`lsdem.engine.accuracy`).
 """
 
 from __future__ import annotations
@@ -122,7 +122,7 @@ def known_errors(resolution: dict, dt_over_tc: float | None = None) -> list[dict
          "source": "docs/shapes.md section 3"},
     ]
     if math.isfinite(cells) and cells > 0:
-        from lsdem.accuracy import expected_errors
+        from lsdem.engine.accuracy import expected_errors
         model = expected_errors(cells, resolution["n_nodes"], 1.0 / dt_over_tc if dt_over_tc else 25.0)
         e = model.errors
         rows.append({"quantity": "contact force, torque, restitution (accuracy model)",
@@ -131,12 +131,12 @@ def known_errors(resolution: dict, dt_over_tc: float | None = None) -> list[dict
                                     f"(plane); torque {100 * e['torque_pair']:.2g} %; restitution "
                                     f"{100 * e['restitution']:.2g} %, against the finest resolution studied"
                                     + (" (outside the study: clamped)" if model.clamped else ""),
-                     "source": "docs/resolution.md (lsdem.accuracy)"})
+                     "source": "docs/resolution.md (lsdem.engine.accuracy)"})
     if dt_over_tc is not None:
         rows.append({"quantity": "time step", "choice": f"dt = t_c / {1.0 / dt_over_tc:.0f}",
                      "known_error": "energy balance error of a settling run 12 % at t_c/10, 1.6 % at t_c/25, "
                                     "0.5 % at t_c/50 and finer; the restitution error depends on the nodes more "
                                     "than on the step; the energy balance error of this run is reported with the "
                                     "simulation",
-                     "source": "docs/resolution.md, lsdem.simulation (time-step check)"})
+                     "source": "docs/resolution.md, lsdem.engine.simulation (time-step check)"})
     return rows

@@ -3,17 +3,19 @@
 A scene file is TOML. Top level:
 
 ``kind``
-    "deposit", "replay", "oedometer" (templates in ``pipelines/scenes/``) or "custom".
+    A kind of the registry :mod:`pipelines.scene_kinds`: "deposit", "replay", "oedometer"
+    (templates in ``pipelines/scenes/``) or "custom".
 ``library``
     Particle-library file, relative to the scene file.
 ``gravity``
     m/s^2, default (0, 0, -9.81).
 ``[material]``
-    One :class:`lsdem.Material` (without ``name``); ``kn = "auto"`` is allowed.
+    The fields of one :class:`lsdem.Material` (without ``name``); ``kn = "auto"`` is allowed.
 ``[time_step]``
     ``safety`` (dt = safety t_c).
 ``[deposit]``, ``[replay]``, ``[settle]``, ``[oedometer]``
-    Options of each phase; see the templates for every key and its meaning.
+    Options of each phase (the sections of the registry, with their defaults); see the templates
+    for every key and its meaning.
 ``[scene]``
     For ``kind = "custom"``: a complete :class:`lsdem.Scene` table in the format of
     :meth:`lsdem.Scene.from_toml` (particles, materials, walls...), run for its ``duration``, or
@@ -26,27 +28,19 @@ file and the field.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from lsdem import Material
+
 from .errors import PipelineError
+from .scene_kinds import KINDS, all_sections, builtin_scenes
 
 SCENES_DIR = Path(__file__).with_name("scenes")
-KINDS = ("deposit", "replay", "oedometer", "custom")
 
-_MATERIAL_KEYS = {"density", "kn", "kt_ratio", "restitution", "damping_ratio", "friction", "rolling_friction",
-                  "damping", "normal_law", "tangential", "tangential_viscosity", "tangential_damping_ratio"}
-_SECTIONS = {
-    "deposit": {"count": "auto", "box_width": "auto", "seed": 0},
-    "replay": {"overlap_tolerance": 0.5, "relax_damping_ratio": 0.9, "relax_kn_factor": 0.25,
-               "relax_depth": 0.005, "relax_max_time": "auto"},
-    "settle": {"kinetic_ratio": 1e-3, "max_time": "auto", "frame_interval": "auto", "max_wall_seconds": 150.0},
-    "oedometer": {"strain": 0.05, "duration": 0.05, "frames": 50},
-    "time_step": {"safety": 0.04},
-}
-_NEEDS = {"deposit": ("deposit", "settle"), "replay": ("replay", "settle"),
-          "oedometer": ("deposit", "settle", "oedometer"), "custom": ()}
+_MATERIAL_KEYS = {f.name for f in dataclasses.fields(Material)} - {"name"}
 
 
 @dataclass
@@ -63,7 +57,8 @@ class SceneSpec:
     gravity : tuple of 3 floats
     material : dict
     sections : dict of str -> dict
-        ``deposit``, ``replay``, ``settle``, ``oedometer``, ``time_step`` with defaults filled in.
+        Every section of the registry (:func:`pipelines.scene_kinds.all_sections`: ``deposit``,
+        ``settle``, ``replay``, ``oedometer``, ``time_step``) with defaults filled in.
     scene : dict
         The raw ``[scene]`` table of a custom scene.
     given : tuple of str
@@ -86,21 +81,42 @@ class SceneSpec:
 
 def template_path(name: str) -> Path:
     """Path of a built-in scene template."""
-    path = SCENES_DIR / f"{name}.toml"
-    if name not in KINDS[:3] or not path.is_file():
-        raise PipelineError(f"unknown scene {name!r}: built-in scenes are {', '.join(KINDS[:3])}, "
+    builtin = builtin_scenes()
+    path = SCENES_DIR / KINDS[name].template if name in builtin else None
+    if path is None or not path.is_file():
+        raise PipelineError(f"unknown scene {name!r}: built-in scenes are {', '.join(builtin)}, "
                             "or give the path of a scene file")
     return path
 
 
 def resolve_scene_argument(scene: str) -> Path:
     """A ``--scene`` value: a built-in name or a file."""
-    if scene in KINDS[:3]:
+    if scene in builtin_scenes():
         return template_path(scene)
     path = Path(scene)
     if not path.is_file():
-        raise PipelineError(f"--scene {scene!r}: neither a built-in scene ({', '.join(KINDS[:3])}) nor a file")
+        raise PipelineError(f"--scene {scene!r}: neither a built-in scene ({', '.join(builtin_scenes())}) "
+                            "nor a file")
     return path
+
+
+def read_scene_table(path) -> dict:
+    """The parsed TOML of a scene file.
+
+    Raises
+    ------
+    PipelineError
+        No such file, unreadable, or invalid TOML, naming the file.
+    """
+    path = Path(path)
+    try:
+        return tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise PipelineError(f"{path}: no such scene file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise PipelineError(f"{path}: cannot read scene file: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise PipelineError(f"{path}: invalid TOML: {exc}") from None
 
 
 def load_scene_file(path, library=None) -> SceneSpec:
@@ -117,16 +133,7 @@ def load_scene_file(path, library=None) -> SceneSpec:
     PipelineError
         Unreadable or invalid TOML, unknown kind or key, bad value, missing library file.
     """
-    path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise PipelineError(f"{path}: no such scene file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise PipelineError(f"{path}: cannot read scene file: {exc}") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise PipelineError(f"{path}: invalid TOML: {exc}") from None
-    return spec_from_dict(data, path, library)
+    return spec_from_dict(read_scene_table(path), path, library)
 
 
 def spec_from_dict(data: dict, path, library=None) -> SceneSpec:
@@ -135,12 +142,13 @@ def spec_from_dict(data: dict, path, library=None) -> SceneSpec:
     path = Path(path)
     where = str(path)
     data = copy.deepcopy(data)
-    allowed = {"kind", "library", "gravity", "material", "scene", *_SECTIONS}
+    registry_sections = all_sections()
+    allowed = {"kind", "library", "gravity", "material", "scene", *registry_sections}
     unknown = sorted(set(data) - allowed)
     if unknown:
         raise PipelineError(f"{where}: unknown keys {unknown} (allowed: {sorted(allowed)})")
     kind = data.get("kind")
-    if kind not in KINDS:
+    if not isinstance(kind, str) or kind not in KINDS:
         raise PipelineError(f"{where}: kind must be one of {list(KINDS)}; got {kind!r}")
     if library is None:
         if "library" not in data:
@@ -161,7 +169,7 @@ def spec_from_dict(data: dict, path, library=None) -> SceneSpec:
     if "kn" in material and material["kn"] != "auto" and not isinstance(material["kn"], (int, float)):
         raise PipelineError(f"{where}: material.kn must be a number or \"auto\"; got {material['kn']!r}")
     sections = {}
-    for name, defaults in _SECTIONS.items():
+    for name, defaults in registry_sections.items():
         given = data.get(name, {})
         if not isinstance(given, dict):
             raise PipelineError(f"{where}: [{name}] must be a table")
@@ -186,4 +194,4 @@ def spec_from_dict(data: dict, path, library=None) -> SceneSpec:
     if kind != "custom" and scene:
         raise PipelineError(f"{where}: [scene] is only read for kind = \"custom\"")
     return SceneSpec(kind, library, where, tuple(float(g) for g in gravity), material, sections, scene,
-                     tuple(k for k in _SECTIONS if k in data))
+                     tuple(k for k in registry_sections if k in data))

@@ -4,27 +4,32 @@ The pipelines use the default voxel classifier (``ml.train_default``) when it is
 confident and affordable, and the classical path (threshold, distance transform, marker
 watershed) otherwise. Whether it is confident and affordable is measured on a probe: a central
 block of :data:`PROBE_EDGE` voxels is classified, its mean normalised class entropy
-(``ml.classifier.mean_entropy``, 0 = certain, 1 = uniform) compared with
-:data:`MAX_ENTROPY`, and the time it took scaled to the whole volume compared with the time
-budget. The choice and its reason travel with the result.
+(:func:`imaging.segment.classifier_entropy`, 0 = certain, 1 = uniform) judged by
+:func:`imaging.segment.classifier_confident` (threshold :data:`imaging.segment.MAX_ENTROPY`, the
+one :func:`imaging.segment` falls back by), and the time it took scaled to the whole volume
+compared with the time budget.
+
+The path a segmentation took is the one :func:`imaging.segment` reports (``path_used``): a
+classifier confident on the probe but not on the whole scan falls back there, and the reason
+recorded with the result says so. A classifier requested explicitly ("classifier" mode) is used
+whatever its confidence. The choice and its reason travel with the result.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
 import numpy as np
 
 import imaging
+from imaging.segment import MAX_ENTROPY, classifier_confident, classifier_entropy
 
 from .errors import PipelineError
 
 #: Edge (voxels) of the central block on which the classifier is probed.
 PROBE_EDGE = 32
-
-#: Largest mean normalised class entropy on the probe at which the classifier is trusted.
-MAX_ENTROPY = 0.3
 
 #: Default budget (s) for classifying the whole volume.
 CLASSIFIER_BUDGET_S = 30.0
@@ -41,11 +46,15 @@ class SegmentationChoice:
     reason : str
     probe : dict
         ``entropy``, ``probe_seconds``, ``estimated_seconds`` when a probe ran.
+    max_entropy : float
+        Confidence threshold :func:`imaging.segment` applies to the whole scan: the one the
+        probe was judged by, or infinity for a classifier requested whatever its confidence.
     """
 
     classifier: object
     reason: str
     probe: dict
+    max_entropy: float = MAX_ENTROPY
 
 
 def _probe_block(volume):
@@ -58,13 +67,12 @@ def _probe_block(volume):
 
 def probe_classifier(volume, classifier) -> dict:
     """Classify a central block; returns its mean entropy, time and the whole-volume estimate."""
-    from ml.classifier import mean_entropy
     block, n_block = _probe_block(volume)
     t0 = time.perf_counter()
     proba = classifier.predict_proba(block)
     seconds = time.perf_counter() - t0
     total = float(np.prod(volume.shape))
-    return {"entropy": float(mean_entropy(proba)), "probe_seconds": seconds,
+    return {"entropy": classifier_entropy(proba), "probe_seconds": seconds,
             "estimated_seconds": seconds * total / n_block}
 
 
@@ -108,9 +116,9 @@ def choose_segmentation(volume, mode: str = "auto", model: str | None = None,
             raise PipelineError(f"--classifier requested but {note}")
         return SegmentationChoice(None, f"{note}: classical path", {})
     if mode == "classifier":
-        return SegmentationChoice(classifier, f"classifier requested ({note})", {})
+        return SegmentationChoice(classifier, f"classifier requested ({note})", {}, math.inf)
     probe = probe_classifier(volume, classifier)
-    if probe["entropy"] > MAX_ENTROPY:
+    if not classifier_confident(probe["entropy"]):
         return SegmentationChoice(None, f"{note} is not confident on this scan (mean class entropy "
                                   f"{probe['entropy']:.2f} > {MAX_ENTROPY} on a {PROBE_EDGE}^3 probe): "
                                   "classical path", probe)
@@ -123,9 +131,19 @@ def choose_segmentation(volume, mode: str = "auto", model: str | None = None,
 
 
 def run_segmentation(volume, choice: SegmentationChoice, threshold="iso50"):
-    """Segment with the chosen path; the result's ``info["choice"]`` holds the reason."""
-    seg = imaging.segment(volume, classifier=choice.classifier, threshold=threshold)
-    seg.info["choice"] = {"reason": choice.reason, **choice.probe}
+    """Segment with the chosen path; the result's ``info["choice"]`` holds the reason.
+
+    The reason agrees with ``path_used``: where the classifier, confident on the probe, is not on
+    the whole scan (so :func:`imaging.segment` took the classical path), it says so.
+    """
+    seg = imaging.segment(volume, classifier=choice.classifier, threshold=threshold,
+                          max_entropy=choice.max_entropy)
+    reason = choice.reason
+    if choice.classifier is not None and seg.path_used != "classifier":
+        reason = (f"the classifier is confident on the {PROBE_EDGE}^3 probe (mean class entropy "
+                  f"{choice.probe.get('entropy', float('nan')):.2f}) but not on the whole scan "
+                  f"({seg.info['classifier_entropy']:.2f} > {choice.max_entropy}): classical path")
+    seg.info["choice"] = {"reason": reason, **choice.probe}
     return seg
 
 

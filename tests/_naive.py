@@ -43,12 +43,10 @@ def _central(packed, s, R, x, point):
     return R @ (g / np.linalg.norm(g))
 
 
-def naive_forces(packed, pos, quat, shape_id, kn, law, link=2.5):
-    """Frictionless, undamped contact forces and torques (N, 3) of every particle pair."""
+def _naive_patches(packed, pos, rot, shape_id, link):
+    """Every contact patch of every particle pair: (i, j, x, depth, normal on i, |grad|, area,
+    side) of its penetrating nodes, patches linked within ``link`` node spacings (no culling)."""
     n = len(pos)
-    rot = [rotation(q) for q in quat]
-    force = np.zeros((n, 3))
-    torque = np.zeros((n, 3))
     ell = [np.sqrt(packed.node_areas[packed.node_start[s]:packed.node_start[s + 1]].mean())
            for s in range(packed.n_shapes)]
     for i in range(n):
@@ -69,30 +67,56 @@ def naive_forces(packed, pos, quat, shape_id, kn, law, link=2.5):
             _, label = connected_components(adj, directed=False)
             for lab in np.unique(label):
                 m = label == lab
-                if law == "volumetric":
-                    f = (0.5 * kn * area[m] * d[m] * gn[m])[:, None] * nrm[m]
-                    force[i] += f.sum(0)
-                    force[j] -= f.sum(0)
-                    torque[i] += np.cross(x[m] - pos[i], f).sum(0)
-                    torque[j] -= np.cross(x[m] - pos[j], f).sum(0)
-                    continue
-                normal, point = np.zeros(3), []
-                for s in (0, 1):
-                    ms = m & (side == s)
-                    if not ms.any():
-                        continue
-                    k = np.flatnonzero(ms)[np.argmax(d[ms])]
-                    g = (_central(packed, sj, rot[j], pos[j], x[k]) if s == 0
-                         else -_central(packed, si, rot[i], pos[i], x[k]))
-                    normal += g
-                    point.append(x[k] + (0.5 if s == 0 else -0.5) * d[k] * g)
-                normal /= np.linalg.norm(normal)
-                p = np.mean(point, axis=0)
-                f = kn * d[m].max() * normal
-                force[i] += f
-                force[j] -= f
-                torque[i] += np.cross(p - pos[i], f)
-                torque[j] -= np.cross(p - pos[j], f)
+                yield i, j, x[m], d[m], nrm[m], gn[m], area[m], side[m]
+
+
+def _linear_geometry(packed, shape_id, rot, pos, i, j, x, d, side):
+    """Point and unit normal of a per-patch law: the partners' central normals at the deepest
+    node of each side, the middle of the overlap there."""
+    normal, point = np.zeros(3), []
+    for s in (0, 1):
+        ms = side == s
+        if not ms.any():
+            continue
+        k = np.flatnonzero(ms)[np.argmax(d[ms])]
+        g = (_central(packed, shape_id[j], rot[j], pos[j], x[k]) if s == 0
+             else -_central(packed, shape_id[i], rot[i], pos[i], x[k]))
+        normal += g
+        point.append(x[k] + (0.5 if s == 0 else -0.5) * d[k] * g)
+    return np.mean(point, axis=0), normal / np.linalg.norm(normal)
+
+
+def naive_patches(packed, pos, quat, shape_id, link=2.5):
+    """Contact patches of every particle pair with the per-patch laws' geometry: a list of
+    (i, j, point (3,), normal on i (3,), depth)."""
+    rot = [rotation(q) for q in quat]
+    out = []
+    for i, j, x, d, _, _, _, side in _naive_patches(packed, pos, rot, shape_id, link):
+        point, normal = _linear_geometry(packed, shape_id, rot, pos, i, j, x, d, side)
+        out.append((i, j, point, normal, float(d.max())))
+    return out
+
+
+def naive_forces(packed, pos, quat, shape_id, kn, law, link=2.5):
+    """Frictionless, undamped contact forces and torques (N, 3) of every particle pair."""
+    n = len(pos)
+    rot = [rotation(q) for q in quat]
+    force = np.zeros((n, 3))
+    torque = np.zeros((n, 3))
+    for i, j, x, d, nrm, gn, area, side in _naive_patches(packed, pos, rot, shape_id, link):
+        if law == "volumetric":
+            f = (0.5 * kn * area * d * gn)[:, None] * nrm
+            force[i] += f.sum(0)
+            force[j] -= f.sum(0)
+            torque[i] += np.cross(x - pos[i], f).sum(0)
+            torque[j] -= np.cross(x - pos[j], f).sum(0)
+            continue
+        p, normal = _linear_geometry(packed, shape_id, rot, pos, i, j, x, d, side)
+        f = kn * d.max() * normal
+        force[i] += f
+        force[j] -= f
+        torque[i] += np.cross(p - pos[i], f)
+        torque[j] -= np.cross(p - pos[j], f)
     return force, torque
 
 

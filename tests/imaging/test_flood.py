@@ -10,7 +10,7 @@ from skimage.morphology import h_maxima as sk_h_maxima
 from skimage.morphology import reconstruction as sk_reconstruction
 from skimage.segmentation import watershed as sk_watershed
 
-from imaging import _flood
+from imaging import flood
 from imaging.errors import SegmentationError
 
 
@@ -50,7 +50,7 @@ def _blobs(shape, seed, sigma=2.0, scale=400):
 def test_h_maxima_equals_skimage_on_integer_levels(seed, h):
     levels = _blobs((24, 30, 28), seed)
     levels[:, :, :4] = 0  # a background slab, as outside grains
-    ours = _flood.h_maxima(levels, h)
+    ours = flood.h_maxima(levels, h)
     ref = sk_h_maxima(levels, np.uint16(h)).astype(bool)
     assert ref.any()
     assert np.array_equal(ours, ref)
@@ -64,9 +64,9 @@ def test_h_maxima_of_two_peaks_keeps_the_lower_one_only_when_deep_enough():
     levels = np.clip(np.maximum(np.maximum(a, b), 25 * (np.abs(y - 4) + np.abs(z - 4) == 0)), 0, None)
     levels = np.rint(levels).astype(np.uint16)
     for h, expected in ((15, 2), (16, 1)):
-        _, n = ndimage.label(_flood.h_maxima(levels, h), structure=np.ones((3, 3, 3)))
+        _, n = ndimage.label(flood.h_maxima(levels, h), structure=np.ones((3, 3, 3)))
         assert n == expected
-    assert not _flood.h_maxima(levels, 60).any()  # h above the range: none, as skimage
+    assert not flood.h_maxima(levels, 60).any()  # h above the range: none, as skimage
 
 
 def naive_markers(levels, h):
@@ -94,11 +94,11 @@ def _same_partition(a, b):
 @pytest.mark.parametrize("seed, h", [(0, 1), (1, 2), (2, 3), (3, 2)])
 def test_markers_join_equal_maxima_within_their_depth(seed, h):
     levels = _blobs((20, 22, 24), seed, sigma=1.0, scale=30)  # coarse: many equal maxima
-    markers, n = _flood.h_maxima_markers(levels, h)
+    markers, n = flood.h_maxima_markers(levels, h)
     expected = naive_markers(levels, h)
     _, n_plain = ndimage.label(sk_h_maxima(levels, np.uint16(h)), structure=np.ones((3, 3, 3)))
     assert n == len(np.unique(expected)) - 1 == markers.max() < n_plain  # some maxima joined
-    assert np.array_equal(markers > 0, _flood.h_maxima(levels, h))
+    assert np.array_equal(markers > 0, flood.h_maxima(levels, h))
     assert _same_partition(markers, expected)
 
 
@@ -107,7 +107,7 @@ def test_markers_without_ties_are_the_labelled_h_maxima():
     f = ndimage.gaussian_filter(rng.random((24, 30, 28)), 1.5)
     levels = (np.argsort(np.argsort(f.ravel())) + 1).reshape(f.shape).astype(np.uint16)  # all distinct
     for h in (50, 400, 3000):
-        markers, n = _flood.h_maxima_markers(levels, h)
+        markers, n = flood.h_maxima_markers(levels, h)
         ref, n_ref = ndimage.label(sk_h_maxima(levels, np.uint16(h)), structure=np.ones((3, 3, 3)))
         assert n == n_ref >= 2 and _same_partition(markers, ref)
 
@@ -116,9 +116,9 @@ def test_markers_without_ties_are_the_labelled_h_maxima():
 def test_watershed_equals_the_plain_priority_flood(seed):
     levels = _blobs((14, 16, 18), seed, scale=30)  # coarse levels: many ties
     levels[levels < 5] = 0  # holes in the flood region
-    markers, _ = _flood.h_maxima_markers(levels, 3)
+    markers, _ = flood.h_maxima_markers(levels, 3)
     expected = naive_watershed(levels, markers)
-    got = _flood.watershed(levels, markers.copy())
+    got = flood.watershed(levels, markers.copy())
     assert np.array_equal(got, expected)
     assert np.array_equal(got > 0, expected > 0) and len(np.unique(got)) > 3
 
@@ -128,13 +128,13 @@ def test_watershed_matches_skimage_without_ties():
     levels = rng.permutation(np.arange(1, 20 * 22 * 24 + 1)).reshape(20, 22, 24) % 65000 + 1
     levels = ndimage.grey_dilation(levels, size=2).astype(np.uint16)  # plateau-free enough
     levels = np.rint(ndimage.gaussian_filter(levels.astype(float), 2.0)).astype(np.uint16)
-    flood = ndimage.binary_opening(levels > np.percentile(levels, 30), iterations=1)
-    levels = np.where(flood, levels, 0).astype(np.uint16)
+    region = ndimage.binary_opening(levels > np.percentile(levels, 30), iterations=1)
+    levels = np.where(region, levels, 0).astype(np.uint16)
     markers = np.zeros(levels.shape, np.uint32)
     for k, idx in enumerate([(3, 3, 3), (15, 18, 20), (10, 4, 17), (17, 10, 5)], start=1):
         markers[idx] = k
     markers[levels == 0] = 0
-    ours = _flood.watershed(levels, markers.copy())
+    ours = flood.watershed(levels, markers.copy())
     ref = sk_watershed(-levels.astype(np.float64), markers, mask=levels > 0)
     # identical up to the tie order among equal levels, which both break first in, first out
     assert (ours == ref).mean() > 0.995
@@ -144,29 +144,29 @@ def test_quantise_rounds_within_half_a_quantum_and_keeps_the_mask():
     rng = np.random.default_rng(0)
     field = (rng.random((10, 12, 14)) * 30).astype(np.float32)
     mask = rng.random(field.shape) > 0.3
-    q = _flood.quantum_for(float(field.max()))
+    q = flood.quantum_for(float(field.max()))
     assert q == 1 / 256
-    levels = _flood.quantise(field, mask, q)
+    levels = flood.quantise(field, mask, q)
     assert np.all(levels[~mask] == 0) and np.all(levels[mask] >= 1)
     big = mask & (field > q)
     assert np.abs(levels[big] * q - field[big]).max() <= q / 2 + 1e-6
-    assert _flood.quantum_for(1000.0) == 1 / 64  # 1000 voxels need a coarser step
+    assert flood.quantum_for(1000.0) == 1 / 64  # 1000 voxels need a coarser step
 
 
 def test_label_tables_count_and_relabel_in_place():
     rng = np.random.default_rng(1)
     labels = rng.integers(0, 7, size=(9, 8, 7)).astype(np.uint32)
-    assert np.array_equal(_flood.label_sizes(labels), np.bincount(labels.ravel()))
+    assert np.array_equal(flood.label_sizes(labels), np.bincount(labels.ravel()))
     table = np.array([0, 3, 3, 1, 0, 2, 4], np.uint32)
     expected = table[labels]
-    assert _flood.apply_table(labels, table) is labels and np.array_equal(labels, expected)
+    assert flood.apply_table(labels, table) is labels and np.array_equal(labels, expected)
     mask = np.ones(labels.shape, bool)
-    _flood.clear_where(mask, labels, np.array([False, True, False, True, False]))
+    flood.clear_where(mask, labels, np.array([False, True, False, True, False]))
     assert np.array_equal(mask, ~np.isin(expected, [1, 3]))
 
 
 def test_kernels_reject_wrong_types():
     with pytest.raises(SegmentationError, match="uint16"):
-        _flood.watershed(np.zeros((4, 4, 4), np.float32), np.zeros((4, 4, 4), np.uint32))
+        flood.watershed(np.zeros((4, 4, 4), np.float32), np.zeros((4, 4, 4), np.uint32))
     with pytest.raises(SegmentationError, match="h must be"):
-        _flood.h_maxima(np.zeros((4, 4, 4), np.uint16), 0)
+        flood.h_maxima(np.zeros((4, 4, 4), np.uint16), 0)

@@ -63,7 +63,7 @@ def test_supersampled_partial_volume_sum_equals_analytic_volumes():
     grains, shapes = _separate_grains()
     fraction, labels = render_grains(grains, (50, 50, 50), spacing=1.0, supersample=3)
     assert fraction.sum() == pytest.approx(sum(s.volume for s in shapes), rel=2e-3)
-    assert 0.0 <= fraction.min() and fraction.max() <= 1.0
+    assert fraction.min() >= 0.0 and fraction.max() <= 1.0
     # Labels: each grain's voxel count (centre inside) is its volume, within the staircase error.
     counts = np.bincount(labels.ravel(), minlength=5)[1:]
     assert counts == pytest.approx([s.volume for s in shapes], rel=0.03)
@@ -129,7 +129,7 @@ def test_packing_of_touching_irregular_grains(packed):
     assert ids.tolist() == list(range(len(grains) + 1))
     # Sizes: thickness and length of each grain's voxel set, along its own principal axes.
     elongated = 0
-    for i, box in enumerate(ndimage.find_objects(labels), start=1):
+    for i, _ in enumerate(ndimage.find_objects(labels), start=1):
         g = grains[i - 1]
         semi = np.asarray(g.half_extents)  # voxels (spacing 1)
         assert 2 * semi.min() >= 12.0 - 1e-9

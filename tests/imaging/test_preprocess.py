@@ -3,8 +3,16 @@
 import numpy as np
 import pytest
 
-from imaging.preprocess import (apply_mask, clahe, crop, crop_to_cylinder, cylinder_mask, denoise,
-                                normalize_intensity, resample_isotropic)
+from imaging.preprocess import (
+    apply_mask,
+    clahe,
+    crop,
+    crop_to_cylinder,
+    cylinder_mask,
+    denoise,
+    normalize_intensity,
+    resample_isotropic,
+)
 from imaging.volume import Volume
 from lsdem.errors import ShapeError
 

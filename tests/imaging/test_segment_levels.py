@@ -9,7 +9,7 @@ from scipy import ndimage
 from skimage.morphology import h_maxima
 from skimage.segmentation import watershed
 
-from imaging import _flood
+from imaging import flood
 from imaging.metrics import compare_labels
 from imaging.phantom import make_phantom
 
@@ -37,8 +37,8 @@ def test_markers_and_watershed_match_the_float_reference(grains):
     ph, binary = grains
     ones = np.ones(3)
     levels, q = seg._ridge_levels(binary, ones)
-    markers, n = _flood.h_maxima_markers(levels, seg._in_levels(1.0, q))
-    ours = _flood.watershed(levels, markers)
+    markers, n = flood.h_maxima_markers(levels, seg._in_levels(1.0, q))
+    ours = flood.watershed(levels, markers)
 
     ridge = ndimage.gaussian_filter(ndimage.distance_transform_edt(binary), 1.0) * binary
     ref_markers, n_ref = ndimage.label(h_maxima(ridge, 1.0) & binary, structure=np.ones((3, 3, 3)))

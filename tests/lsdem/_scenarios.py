@@ -2,11 +2,11 @@
 
 import math
 
-
 from _shapes import packed_of, ring_sphere
-from lsdem.scene import Material, Particles, Scene, TimeStep
-from lsdem.simulation import Simulation
-from lsdem.walls import Wall
+
+from lsdem.engine.scene import Material, Particles, Scene, TimeStep
+from lsdem.engine.simulation import Simulation
+from lsdem.engine.walls import Wall
 
 R = 0.01
 RHO = 2500.0

@@ -7,8 +7,7 @@ import torch
 from imaging.features import FeatureConfig
 from imaging.phantom import make_phantom
 from imaging.volume import Volume
-from ml.classifier import (ModelError, VoxelClassifier, boundary_annotations, class_iou, mean_entropy,
-                           train_classifier)
+from ml.classifier import ModelError, VoxelClassifier, boundary_annotations, class_iou, mean_entropy, train_classifier
 
 CONFIG = FeatureConfig(scales=(0.7, 1.6, 3.5))
 

@@ -11,10 +11,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "lsdem"))
 from _shapes import fibonacci_sphere, packed_of  # noqa: E402
 
 import lsdem  # noqa: E402
-from lsdem.pair_gap import pair_gap  # noqa: E402
+from lsdem.engine.pair_gap import pair_gap  # noqa: E402
 from ml.classifier import ModelError  # noqa: E402
-from ml.contact_data import (COMPRESSED, SAMPLED, SETTLING, DepositConfig, PairSet, concat,  # noqa: E402
-                             harvest_deposit, sample_pairs)
+from ml.contact_data import COMPRESSED, SAMPLED, SETTLING, DepositConfig, PairSet, concat, harvest_deposit, sample_pairs  # noqa: E402
 
 SAMPLE = Path(__file__).resolve().parents[2] / "data_samples" / "sample_library.h5"
 R1, R2 = 0.01, 0.006
@@ -70,7 +69,7 @@ def test_save_load_and_provenance(spheres, sampled, tmp_path):
     np.testing.assert_array_equal(back.rot_b, sampled.rot_b)
     prov = back.provenance
     assert prov["seed"] == 4 and prov["n"] == 3000 and prov["lsdem_version"] == lsdem.__version__
-    assert prov["library_fingerprint"] == lsdem.surrogate.library_fingerprint(spheres)
+    assert prov["library_fingerprint"] == lsdem.learned.surrogate.library_fingerprint(spheres)
     other = packed_of(fibonacci_sphere(R1, n=800, spacing=R1 / 10))
     with pytest.raises(ModelError, match="pairs.npz: .*another library"):
         PairSet.load(path, other)

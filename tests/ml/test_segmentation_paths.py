@@ -13,7 +13,7 @@ import torch
 from imaging.features import FeatureConfig
 from imaging.metrics import compare_labels
 from imaging.phantom import make_phantom
-from imaging.segment import segment
+from imaging.segment import MAX_ENTROPY, classifier_confident, classifier_entropy, segment
 from ml.classifier import ModelError, VoxelClassifier, boundary_annotations, class_iou, train_classifier
 from ml.train_default import TRAINING_PHANTOMS, load_default_model
 from ml.train_matched import train_matched_classifier
@@ -55,6 +55,29 @@ def hard():
     classical = segment(ph.volume)
     return {"phantom": ph, "classical": _scores(classical.labels, ph.labels),
             "proba": clf.predict_proba(ph.volume)}
+
+
+def _blended(labels, weight):
+    """Probabilities of the true classes mixed with the uniform distribution: ``(1 - weight)`` on
+    the true class of every voxel plus ``weight / 3`` on each class."""
+    classes = boundary_annotations(labels) - 1
+    onehot = np.stack([classes == c for c in range(3)]).astype(np.float32)
+    return ((1.0 - weight) * onehot + weight / 3.0).astype(np.float32)
+
+
+def test_the_classifier_path_is_taken_up_to_max_entropy_and_no_further():
+    ph = make_phantom((48, 48, 48), n_grains=25, size_range=(8, 14), noise=0.05, seed=HELD_OUT_SEED)
+    entropies = []
+    for weight in (0.05, 0.08, 0.1, 0.12):  # entropies about 0.15, 0.22, 0.27, 0.30
+        proba = _blended(ph.labels, weight)
+        entropy = classifier_entropy(proba)
+        seg = segment(ph.volume, _Fixed(proba))
+        assert seg.info["classifier_entropy"] == pytest.approx(entropy)
+        assert seg.path_used == ("classifier" if entropy <= MAX_ENTROPY else "classical"), entropy
+        assert classifier_confident(entropy) == (seg.path_used == "classifier")
+        entropies.append(entropy)
+    # the blends straddle the threshold, so both paths were taken
+    assert min(entropies) < MAX_ENTROPY < max(entropies)
 
 
 def test_hard_condition_defeats_the_classical_path(hard):

@@ -13,11 +13,21 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "lsdem"))
 from _shapes import fibonacci_sphere, packed_of  # noqa: E402
 
 from lsdem import LevelSet, Shape  # noqa: E402
-from lsdem.surrogate import gate_probabilities, load_surrogate  # noqa: E402
+from lsdem.learned.surrogate import gate_probabilities, load_surrogate  # noqa: E402
 from ml.classifier import ModelError  # noqa: E402
 from ml.contact_data import sample_pairs  # noqa: E402
-from ml.surrogate import (calibrate, export_surrogate, gate_metrics, gate_probability, pair_inputs,  # noqa: E402
-                          predict_contact, shape_descriptors, to_surrogate, train_gate, train_regressor)
+from ml.surrogate import (  # noqa: E402
+    calibrate,
+    export_surrogate,
+    gate_metrics,
+    gate_probability,
+    pair_inputs,
+    predict_contact,
+    shape_descriptors,
+    to_surrogate,
+    train_gate,
+    train_regressor,
+)
 from ml.train_surrogate import kernel_probability  # noqa: E402
 
 R = (0.01, 0.006, 0.008)
@@ -157,8 +167,8 @@ def test_regressor_learns_sphere_contact_geometry(packed, data):
 
 def test_train_surrogate_command_end_to_end(tmp_path):
     """Data, training, calibration and export on a tiny budget; the file loads for its library."""
-    from ml.train_surrogate import build, main
     import lsdem
+    from ml.train_surrogate import build, main
     lib_path = Path(__file__).resolve().parents[2] / "data_samples" / "sample_library.h5"
     out = tmp_path / "gate.npz"
     meta = build(lib_path, out, samples=400, grains=16, epochs=3, data_dir=tmp_path / "data", progress=False,

@@ -1,5 +1,6 @@
-"""``lsdem advise``: the short accuracy-cost study on grains of the sample library, and
-``lsdem check``: pre-flight findings of a scene file without running it."""
+"""``lsdem advise``: the short resolution study (pipelines.resolution_study) on grains of the
+sample library and the advice drawn from it, and ``lsdem check``: pre-flight findings of a scene
+file without running it."""
 
 import json
 import math
@@ -10,8 +11,9 @@ import pytest
 from typer.testing import CliRunner
 
 from lsdem import LevelSet
-from lsdem.mass import level_set_mass_properties
+from lsdem.shapes.mass import level_set_mass_properties
 from pipelines import advise as A
+from pipelines import resolution_study as S
 from pipelines.cli import app
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -31,7 +33,7 @@ def test_structure_of_the_short_study(short):
     assert {(r.cells, r.n_nodes, r.steps_per_tc) for r in rows} == {
         (c, n, s) for c in (10.0, 20.0) for n in (100, 300) for s in (10.0, 50.0)}
     for r in rows:
-        assert set(r.errors) == set(A.QUANTITIES)
+        assert set(r.errors) == set(S.QUANTITIES)
         assert all(np.isfinite(v) and v >= 0 for v in r.errors.values())
         assert r.us_per_step > 0 and r.us_per_tc == pytest.approx(r.us_per_step * r.steps_per_tc)
         assert r.bytes_per_grain > 0
@@ -68,7 +70,7 @@ def test_resampled_grain_keeps_its_volume():
     ls = LevelSet.sphere(r, r / 10)
     exact = 4 / 3 * math.pi * r**3
     for h in (r / 5, r / 20):
-        v = level_set_mass_properties(A.resample_level_set(ls, h)).volume
+        v = level_set_mass_properties(S.resample_level_set(ls, h)).volume
         assert abs(v / exact - 1) < 2e-3, h
 
 

@@ -1,5 +1,5 @@
 """Choices the pipeline makes on its own: segmentation path, resolution, voxel size; and the
-bulk measures, scene files and manifest they rest on."""
+scene files and manifest they rest on (the bulk measures: test_measures.py)."""
 
 import math
 import time
@@ -8,13 +8,14 @@ import numpy as np
 import pytest
 
 import imaging
+from imaging.phantom import make_phantom
+from imaging.segment import MAX_ENTROPY, classifier_entropy
 from pipelines.errors import PipelineError
 from pipelines.manifest import Manifest
-from pipelines.measures import coordination_number, packing_fraction
 from pipelines.resolution import NODES_PER_GRAIN, TARGET_CELLS_PER_D50, choose_resolution
 from pipelines.scan import DEFAULT_VOXEL_SIZE, load_scan
 from pipelines.scene_spec import load_scene_file, template_path
-from pipelines.segmentation import choose_segmentation
+from pipelines.segmentation import PROBE_EDGE, choose_segmentation, run_segmentation
 
 
 class FakeClassifier:
@@ -64,6 +65,90 @@ def test_slow_classifier_falls_back_to_classical(volume, monkeypatch):
     assert choose_segmentation(volume, "classical").classifier is None
 
 
+def _entropy3(p):
+    """Normalised Shannon entropy of one voxel's three class probabilities."""
+    return -sum(x * math.log(x) for x in p) / math.log(3)
+
+
+class BrightIsGrain:
+    """Background where the grey value is below ``threshold``, interior above, each with
+    probability ``certainty`` and the rest shared by the two other classes: every voxel has the
+    same entropy, so the probe block and the whole scan have the same mean entropy."""
+
+    def __init__(self, threshold, certainty):
+        self.threshold, self.certainty = threshold, certainty
+
+    def predict_proba(self, volume):
+        grain = np.asarray(volume.data) > self.threshold
+        rest = (1.0 - self.certainty) / 2.0
+        p = np.full((3,) + grain.shape, rest, np.float32)
+        p[0][~grain] = self.certainty
+        p[1][grain] = self.certainty
+        return p
+
+
+def _certainty_for(entropy):
+    """The certainty whose (c, (1-c)/2, (1-c)/2) entropy is ``entropy`` (bisection)."""
+    lo, hi = 1.0 / 3.0, 1.0 - 1e-9
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _entropy3([mid, (1 - mid) / 2, (1 - mid) / 2]) > entropy else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+@pytest.fixture(scope="module")
+def phantom():
+    ph = make_phantom((48, 48, 48), n_grains=25, size_range=(8, 14), noise=0.05, seed=3)
+    meta = ph.volume.meta["phantom"]
+    return ph.volume, 0.5 * (meta["pore_value"] + meta["grain_value"])
+
+
+@pytest.mark.parametrize("entropy", [0.20, 0.24, 0.26, 0.28, 0.29, 0.35])
+def test_probe_and_segmentation_judge_the_classifier_alike(phantom, monkeypatch, entropy):
+    """One threshold, one judgement: between the two thresholds of old (0.25 in imaging, 0.3 on
+    the probe) the pipeline used to report the classifier while segment() took the classical path."""
+    volume, grey = phantom
+    clf = BrightIsGrain(grey, _certainty_for(entropy))
+    _use(monkeypatch, clf)
+    choice = choose_segmentation(volume, "auto", budget_s=600.0)
+    assert choice.probe["entropy"] == pytest.approx(entropy, abs=1e-4)
+    assert (choice.classifier is not None) == (entropy <= MAX_ENTROPY)
+    seg = run_segmentation(volume, choice)
+    assert seg.path_used == ("classifier" if entropy <= MAX_ENTROPY else "classical")
+    direct = imaging.segment(volume, classifier=clf)  # the library's own fallback, on the whole scan
+    assert direct.path_used == seg.path_used
+    assert direct.info["classifier_entropy"] == pytest.approx(entropy, abs=1e-4)
+
+
+def test_classifier_confident_on_the_probe_only_is_reported_as_classical(phantom, monkeypatch):
+    """A classifier certain in the central probe block and unsure elsewhere: segment() falls back
+    on the whole scan, and the recorded reason says so instead of claiming the classifier."""
+    volume, grey = phantom
+    sure, unsure = BrightIsGrain(grey, 0.999), BrightIsGrain(grey, 0.4)
+
+    class CentreOnly:
+        def predict_proba(self, vol):
+            return (sure if vol.shape == (PROBE_EDGE,) * 3 else unsure).predict_proba(vol)
+
+    _use(monkeypatch, CentreOnly())
+    choice = choose_segmentation(volume, "auto", budget_s=600.0)
+    assert choice.classifier is not None
+    seg = run_segmentation(volume, choice)
+    assert seg.path_used == "classical"
+    whole = classifier_entropy(unsure.predict_proba(volume))
+    assert seg.info["classifier_entropy"] == pytest.approx(whole)
+    assert "not on the whole scan" in seg.info["choice"]["reason"]
+    assert f"{whole:.2f} > {MAX_ENTROPY}" in seg.info["choice"]["reason"]
+
+
+def test_a_requested_classifier_is_used_whatever_its_confidence(phantom, monkeypatch):
+    volume, grey = phantom
+    _use(monkeypatch, BrightIsGrain(grey, _certainty_for(0.5)))
+    seg = run_segmentation(volume, choose_segmentation(volume, "classifier"))
+    assert seg.path_used == "classifier"
+    assert seg.info["classifier_entropy"] == pytest.approx(0.5, abs=1e-4)
+
+
 def _balls(radius, spacing=3):
     n = int(2 * radius * spacing)
     z, y, x = np.mgrid[:n, :n, :n]
@@ -97,22 +182,6 @@ def test_missing_voxel_size_is_assumed_and_said(tmp_path):
     assert vol.meta["spacing_source"] == "assumed" and "assuming 10 um" in note
     vol, note = load_scan(path, voxel_size=2e-5)
     assert np.all(vol.spacing == 2e-5)
-
-
-def test_packing_fraction_of_a_cubic_lattice():
-    r, n = 1.0, 6
-    grid = (np.arange(n) * 2 * r + r)
-    pos = np.array([(x, y, z) for x in grid for y in grid for z in grid])
-    vol = np.full(len(pos), 4 / 3 * math.pi * r**3)
-    phi = packing_fraction(pos, vol, [0, 0, 0], [2 * r * n] * 3)
-    # the cut at 0.8 x 12 = 9.6 lies in the fifth layer (centre 9): 4 full layers plus a cap of depth 1.6
-    cap = 1.6**2 * (3 - 1.6) / 4
-    assert phi == pytest.approx(n * n * (4 + cap) * 4 / 3 * math.pi / (144 * 9.6), rel=1e-12)
-
-
-def test_coordination_counts_grain_pairs_once_and_skips_walls():
-    contacts = {"pair_i": np.array([0, 0, 1, 2, 0]), "pair_j": np.array([1, 1, 2, 7, 5])}
-    assert coordination_number(contacts, 4) == pytest.approx(2 * 2 / 4)
 
 
 def test_scene_file_errors_name_the_field(tmp_path):

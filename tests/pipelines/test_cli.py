@@ -5,11 +5,10 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import ROOT, TINY_SCAN
 from typer.testing import CliRunner
 
 from pipelines.cli import app
-
-from conftest import ROOT, TINY_SCAN
 
 runner = CliRunner()
 
@@ -124,10 +123,63 @@ def test_segment_and_extract_commands(tmp_path):
     assert result.exit_code == 0, result.output
     lab = np.load(labels)
     assert lab.shape == (64, 64, 64) and lab.dtype == np.uint32
+    n_grains = len(np.unique(lab)) - 1
+    assert result.output.strip() == f"{n_grains} grains (classical) written to {labels}"
     crop_result = runner.invoke(app, ["extract", str(TINY_SCAN), str(labels), "-o", str(tmp_path / "lib.h5"),
                                       "--crop", "0:32,0:64,0:64", "-q"])
     line = _one_line_error(crop_result)
     assert "do not match" in line
+    lib_path = tmp_path / "lib.h5"
+    result = runner.invoke(app, ["extract", str(TINY_SCAN), str(labels), "-o", str(lib_path), "--nodes", "60",
+                                 "--workers", "1"])
+    assert result.exit_code == 0, result.output
+    import lsdem
+    lib = lsdem.ParticleLibrary.load(lib_path)
+    assert len(lib) == n_grains and all(len(s.nodes) == 60 for s in lib.shapes)
+    assert f"{n_grains} shapes written to {lib_path}" in result.output
+    assert "surface nodes: 60 per grain  (given)" in result.output  # the extract stage's report
+
+
+@pytest.mark.filterwarnings("ignore:.*spacing .* given, file says")
+def test_segment_command_is_the_pipeline_stage(tmp_path):
+    from pipelines.console import Reporter
+    from pipelines.stages import segment_scan
+
+    labels = tmp_path / "labels.h5"
+    result = runner.invoke(app, ["segment", str(TINY_SCAN), "-o", str(labels), "--classical", "--crop",
+                                 "0:48,0:64,0:64", "--voxel-size", "2e-5"])
+    assert result.exit_code == 0, result.output
+    assert "voxel size: 20 um  (voxel size 20 um as given)" in result.output
+    assert "segmentation: classical  (classical path requested (--classical))" in result.output
+    import imaging
+    seg = segment_scan(TINY_SCAN, tmp_path / "api.h5", voxel_size=2e-5, crop=((0, 48), (0, 64), (0, 64)),
+                       segmentation="classical", reporter=Reporter(quiet=True))
+    np.testing.assert_array_equal(imaging.read_labels(labels), seg.labels)
+
+
+@pytest.mark.parametrize("command", [["segment", "-o", "labels.npy"], ["pipeline", "-o", "run"]], ids=lambda c: c[0])
+def test_classical_and_classifier_exclude_each_other(tmp_path, command):
+    name, *rest = command
+    args = [name, str(TINY_SCAN), *rest[:-1], str(tmp_path / rest[-1]), "--classical", "--classifier"]
+    line = _one_line_error(runner.invoke(app, args))
+    assert line == "error: --classical and --classifier exclude each other"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_shared_options_read_alike_in_every_command():
+    import typer
+
+    commands = typer.main.get_command(app).commands
+
+    def option(command, name):
+        (param,) = [p for p in commands[command].params if name in p.opts]
+        return tuple(param.opts), param.help, param.default
+
+    for name in ("--voxel-size", "--crop", "--quiet", "--verbose", "--grid-spacing", "--nodes", "--workers"):
+        assert len({option(c, name) for c in ("extract", "pipeline")}) == 1, name
+    for name in ("--voxel-size", "--crop", "--quiet", "--model", "--threshold", "--classifier-budget", "--classical",
+                 "--classifier"):
+        assert len({option(c, name) for c in ("segment", "pipeline")}) == 1, name
 
 
 def test_bench_measures_a_stack_whose_contacts_are_counted_by_hand():

@@ -4,12 +4,11 @@ import json
 
 import h5py
 import numpy as np
+from conftest import TINY_TRUTH
 
 import imaging
 import lsdem
-from lsdem.output import read_trajectory
-
-from conftest import TINY_TRUTH
+from lsdem.engine.output import read_trajectory
 
 
 def test_outputs_exist_and_are_readable(tiny_run):

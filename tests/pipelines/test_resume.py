@@ -3,12 +3,11 @@
 import json
 
 import pytest
+from conftest import TINY_SCAN
 
 import pipelines.pipeline as P
 from pipelines.console import Reporter
 from pipelines.errors import PipelineError
-
-from conftest import TINY_SCAN
 
 
 class Reached(Exception):
@@ -36,8 +35,8 @@ def test_interrupted_pipeline_resumes_after_its_last_finished_stage(tmp_path, mo
         assert len(library) == n_shapes
         raise Reached
 
-    monkeypatch.setattr(P, "run_segmentation", must_not_run)
-    monkeypatch.setattr(P, "extract_library", must_not_run)
+    monkeypatch.setattr(P, "segment_stage", must_not_run)
+    monkeypatch.setattr(P, "extract_stage", must_not_run)
     monkeypatch.setattr(P, "simulate_stage", reached)
     with pytest.raises(Reached):
         P.run_pipeline(TINY_SCAN, tmp_path, segmentation="classical", n_nodes=60, reporter=Reporter(quiet=True))

@@ -1,0 +1,829 @@
+"""Narrow phase: node-to-surface contact between level-set particles and with walls.
+
+One loop over candidate pairs (from :mod:`lsdem.engine.broadphase`) computes, for every pair, the force
+on the first particle, the torques on both, and the energy terms of the pair, into per-pair
+buffers; :func:`reduce_pairs` then adds them to the particles in pair order. The per-pair work is
+independent, so the pair loop runs in parallel, and the fixed-order reduction makes the result
+identical for any number of threads.
+
+Geometry of one pair (i, j):
+
+1. Bounding spheres apart by more than ``margin``: no contact.
+2. Nodes of i are moved into j's body frame with one rigid transform and tested against j's grid
+   with :func:`lsdem.shapes.trilinear.phi_grad_at`, and vice versa ("both ways"). Proven rejections
+   first: phi is a distance to within its interpolation error (covered by one grid spacing), so
+   ``phi_j(centre_i) > R_i + h_j`` proves that no node of i is inside j. Nodes are grouped in
+   compact clusters (:func:`build_geometry`); a cluster of radius r whose centre is outside j's
+   bounding sphere by more than r, or where ``phi_j > r + h_j``, is skipped whole, and in a
+   cluster that is not, a node closer to the centre than ``phi_j(centre) - h_j`` is skipped
+   without evaluation (a third fewer evaluations on CT-like grains), so the work per pair scales
+   with the nodes near the contact. All rejections are proofs: the forces are the same as with
+   every node evaluated. Widened by ``margin``, they also give each pair's node gap wherever it
+   is below the margin (``out_gap``, used by the surrogate gate, :mod:`lsdem.learned.gate`).
+3. The penetrating nodes (depth ``-phi``, normal the partner's gradient) are split into patches:
+   connected sets of nodes, linked when closer than ``link`` node spacings. Each patch is one
+   contact. For a wall (a plane) the nodes of i are tested against the plane.
+
+Laws (functions from :mod:`lsdem.engine.laws`, selected per material pair by the codes of the
+pair table, :mod:`lsdem.engine.pair_table`; friction and rolling are skipped entirely when the
+scene has none):
+
+- a per-patch normal law (linear, Hertz, any registered :class:`~lsdem.engine.laws.normal.NormalLaw`
+  with ``per_node=False``): elastic force of the depth of the deepest node, along the mean of the
+  partner normals (central differences of phi over one grid spacing) at the deepest node on each
+  side, applied at the middle of the overlap;
+- a per-node law (volumetric): every node adds ``f(d, s k a) |grad phi|`` along its normal at
+  the node (a = area weight, d = depth = -phi of the partner; s = 1/2 between particles because
+  both surfaces are counted, 1 against a wall); for the linear ``f`` the exact negative gradient
+  of the potential ``sum s k a d^2 / 2`` of the interpolated field, and in the limit of fine
+  nodes k times the overlap volume (for a sphere on a plane ``k pi R d^2 = k V (1 + d/3R + ...)``);
+  the patch's direction is that of its summed node forces, its point their force-weighted centre;
+- damping (eq. 1, 3 or 5) at the patch centre with ``c = 2 alpha sqrt(K m*)``, K the patch
+  stiffness (the law's ``df/dd`` per patch; ``s k sum(a)`` per node);
+- friction per patch or per node (per-node laws), with its spring carried from the previous
+  step (matched by node for nodes, by nearest contact point for patches);
+- rolling resistance per patch.
+
+On request (a record buffer with room, :func:`lsdem.engine.records.patch_records`,
+:meth:`lsdem.Simulation.contact_records`) every patch also writes a record: point, normal,
+depth, normal force and its total force on the first particle. The normal laws reach the loop
+through one jitted dispatcher (:func:`lsdem.engine.laws.normal.dispatcher`); the loop is compiled
+once per set of registered laws (:func:`contact_kernel`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from ..jit import variant
+from ..shapes.packed import PackedLibrary
+from ..shapes.trilinear import phi_grad_at, phi_grad_central_at
+from .laws import damping_select, rolling_constant, tangential_select
+from .laws.normal import dispatcher, registry_key
+from .pair_table import P_ALPHA, P_ALPHA_T, P_DAMPING, P_ETA_T, P_KN, P_KT_RATIO, P_LAW, P_MU, P_MU_ROLL, P_PER_NODE
+
+#: Columns of the per-pair energy buffer.
+E_UN, E_UT, E_PDAMP, E_PTAN, E_PROLL, E_PWALL, E_DEPTH, E_PATCHES = range(8)
+N_ENERGY = 8
+#: History key of a patch contact (matched by position rather than by key).
+PATCH_KEY = np.int64(1) << np.int64(62)
+#: Compile-time switches of the optional parts of the contact loop. The shipped kernels keep every
+#: part and skip unused ones by the scene's flags; :func:`specialised_pair_forces` compiles a copy
+#: with parts removed, which measures what an unused part costs (benchmarks/bench_engine.py).
+COMPILE_FRICTION = True
+COMPILE_ROLLING = True
+COMPILE_WALLS = True
+#: Columns of a patch record (``records``): contact point (3), unit normal along the force on i
+#: (3), depth of the deepest node, normal force (damping included), total force of the patch on i
+#: (3, normal and tangential).
+R_POINT, R_NORMAL, R_DEPTH, R_FN, R_FORCE = 0, 3, 6, 7, 8
+N_RECORD = 11
+#: The normal laws of the registry (:func:`lsdem.engine.laws.normal.dispatcher`); the loop is
+#: compiled with the dispatcher of the laws registered when it is first asked for
+#: (:func:`contact_kernel`).
+normal_force = dispatcher()
+#: Scratch columns (float): x(3), unit normal n(3), depth, area, |grad phi|.
+_SX, _SN, _SD, _SA, _SG = 0, 3, 6, 7, 8
+N_SCRATCH = 9
+
+
+@dataclass(frozen=True, eq=False)
+class ContactGeometry:
+    """Per-shape node clusters and node spacings used by the narrow phase.
+
+    Attributes
+    ----------
+    cluster_start : ndarray, shape (n_shapes + 1,), int64
+        CSR pointer: clusters of shape s are ``cluster_start[s]:cluster_start[s + 1]``.
+    cluster_centre : ndarray, shape (n_clusters, 3)
+        Body-frame centre of each cluster's bounding sphere.
+    cluster_radius : ndarray, shape (n_clusters,)
+        Radius of the sphere around the centre holding every node of the cluster.
+    cluster_node_start : ndarray, shape (n_clusters + 1,), int64
+        CSR pointer into ``cluster_nodes``.
+    cluster_nodes : ndarray, shape (total_nodes,), int64
+        Indices into the packed node arrays, grouped by cluster.
+    node_spacing : ndarray, shape (n_shapes,)
+        Typical distance between neighbouring nodes, ``sqrt(mean node area)``.
+    max_nodes : int
+        Largest node count of a shape.
+    """
+
+    cluster_start: np.ndarray
+    cluster_centre: np.ndarray
+    cluster_radius: np.ndarray
+    cluster_node_start: np.ndarray
+    cluster_nodes: np.ndarray
+    node_spacing: np.ndarray
+    max_nodes: int
+
+
+def build_geometry(packed: PackedLibrary, leaf_size: int = 24) -> ContactGeometry:
+    """Group every shape's nodes into compact clusters by recursive bisection.
+
+    Parameters
+    ----------
+    packed : PackedLibrary
+    leaf_size : int
+        Largest number of nodes in a cluster.
+    """
+    starts, centres, radii, node_starts, members, spacing = [0], [], [], [0], [], []
+    for s in range(packed.n_shapes):
+        lo, hi = int(packed.node_start[s]), int(packed.node_start[s + 1])
+        pts = packed.nodes[lo:hi]
+        stack = [np.arange(hi - lo)]
+        leaves = []
+        while stack:
+            idx = stack.pop()
+            if len(idx) <= leaf_size:
+                leaves.append(idx)
+                continue
+            p = pts[idx]
+            axis = int(np.argmax(p.max(axis=0) - p.min(axis=0)))
+            order = idx[np.argsort(p[:, axis], kind="stable")]
+            half = len(order) // 2
+            stack.extend([order[half:], order[:half]])
+        for idx in leaves:
+            p = pts[idx]
+            c = 0.5 * (p.min(axis=0) + p.max(axis=0))
+            centres.append(c)
+            radii.append(float(np.sqrt(((p - c) ** 2).sum(axis=1)).max()))
+            members.append(idx + lo)
+            node_starts.append(node_starts[-1] + len(idx))
+        starts.append(starts[-1] + len(leaves))
+        spacing.append(float(np.sqrt(packed.node_areas[lo:hi].mean())))
+    return ContactGeometry(
+        cluster_start=np.asarray(starts, dtype=np.int64),
+        cluster_centre=np.asarray(centres, dtype=np.float64).reshape(-1, 3),
+        cluster_radius=np.asarray(radii, dtype=np.float64),
+        cluster_node_start=np.asarray(node_starts, dtype=np.int64),
+        cluster_nodes=np.concatenate(members).astype(np.int64),
+        node_spacing=np.asarray(spacing, dtype=np.float64),
+        max_nodes=int(np.diff(packed.node_start).max()),
+    )
+
+
+# ---------------------------------------------------------------------------- geometry kernels
+
+
+@nb.njit(cache=True, inline="always")
+def _phi(phi, off, dims, origin, h, s, x, y, z):
+    return phi_grad_at(phi, off[s], dims[s, 0], dims[s, 1], dims[s, 2],
+                       origin[s, 0], origin[s, 1], origin[s, 2], h[s], x, y, z)
+
+
+@nb.njit(cache=True)
+def _collect_grid(side, src, dst, ps, pd, Rs, Rd, xs, q, t, sign, margin,
+                  phi, off, dims, origin, h, nodes, areas, brad,
+                  c_start, c_centre, c_rad, cn_start, cn_nodes, si, sf, m):
+    """Record the nodes of particle ``ps`` (shape ``src``) inside particle ``pd`` (shape ``dst``).
+
+    ``q`` (9 entries, row-major) and ``t`` map src body coordinates to dst body coordinates.
+    Normals are stored as the direction of the force on the pair's first particle: ``sign``
+    is +1 when ``ps`` is that particle and -1 otherwise.
+
+    Returns the new record count and a lower bound of ``min phi_dst`` over the nodes of src
+    (the node gap; exact for the nodes evaluated, a bound for the rest, up to the interpolation
+    error). Rejections are widened by ``margin``, so a bound below ``margin`` always comes from
+    an evaluated node: with ``margin > 0`` the gap is known wherever it is below the margin.
+    """
+    hd = h[dst]
+    rd = brad[dst]
+    # proven rejection of every node of src at once
+    value, _, _, _ = _phi(phi, off, dims, origin, h, dst, t[0], t[1], t[2])
+    if value > brad[src] + hd + margin:
+        return m, value - brad[src] - hd
+    gap = np.inf
+    far2 = np.inf  # smallest squared distance of a node outside dst's bounding sphere
+    for cl in range(c_start[src], c_start[src + 1]):
+        cx, cy, cz = c_centre[cl, 0], c_centre[cl, 1], c_centre[cl, 2]
+        yx = q[0] * cx + q[1] * cy + q[2] * cz + t[0]
+        yy = q[3] * cx + q[4] * cy + q[5] * cz + t[1]
+        yz = q[6] * cx + q[7] * cy + q[8] * cz + t[2]
+        rc = c_rad[cl]
+        reach = rd + rc + margin
+        r2 = yx * yx + yy * yy + yz * yz
+        if r2 > reach * reach:
+            # outside dst's bounding sphere, where phi >= the distance to that sphere
+            gap = min(gap, math.sqrt(r2) - rc - rd)
+            continue
+        value, _, _, _ = _phi(phi, off, dims, origin, h, dst, yx, yy, yz)
+        if value > rc + hd + margin:
+            gap = min(gap, value - rc - hd)
+            continue
+        for kk in range(cn_start[cl], cn_start[cl + 1]):
+            k = cn_nodes[kk]
+            px, py, pz = nodes[k, 0], nodes[k, 1], nodes[k, 2]
+            yx = q[0] * px + q[1] * py + q[2] * pz + t[0]
+            yy = q[3] * px + q[4] * py + q[5] * pz + t[1]
+            yz = q[6] * px + q[7] * py + q[8] * pz + t[2]
+            r2 = yx * yx + yy * yy + yz * yz
+            if r2 > (rd + margin) * (rd + margin):
+                far2 = min(far2, r2)
+                continue
+            value, gx, gy, gz = _phi(phi, off, dims, origin, h, dst, yx, yy, yz)
+            gap = min(gap, value)
+            if value >= 0.0:
+                continue
+            gn = math.sqrt(gx * gx + gy * gy + gz * gz)
+            if gn <= 0.0:
+                continue
+            gx *= sign / gn
+            gy *= sign / gn
+            gz *= sign / gn
+            si[m, 0] = k
+            si[m, 1] = side
+            for a in range(3):
+                sf[m, _SX + a] = Rs[ps, a, 0] * px + Rs[ps, a, 1] * py + Rs[ps, a, 2] * pz + xs[ps, a]
+                sf[m, _SN + a] = Rd[pd, a, 0] * gx + Rd[pd, a, 1] * gy + Rd[pd, a, 2] * gz
+            sf[m, _SD] = -value
+            sf[m, _SA] = areas[k]
+            sf[m, _SG] = gn
+            m += 1
+    if far2 < np.inf:
+        gap = min(gap, math.sqrt(far2) - rd)
+    return m, gap
+
+
+@nb.njit(cache=True)
+def _collect_wall(i, s, rot, pos, nx, ny, nz, offset, nodes, areas, brad,
+                  c_start, c_centre, c_rad, cn_start, cn_nodes, si, sf, m):
+    """Record the nodes of particle ``i`` below the plane ``n . x = offset``."""
+    s0 = nx * pos[i, 0] + ny * pos[i, 1] + nz * pos[i, 2] - offset
+    if s0 > brad[s]:
+        return m
+    bx = rot[i, 0, 0] * nx + rot[i, 1, 0] * ny + rot[i, 2, 0] * nz
+    by = rot[i, 0, 1] * nx + rot[i, 1, 1] * ny + rot[i, 2, 1] * nz
+    bz = rot[i, 0, 2] * nx + rot[i, 1, 2] * ny + rot[i, 2, 2] * nz
+    for cl in range(c_start[s], c_start[s + 1]):
+        if bx * c_centre[cl, 0] + by * c_centre[cl, 1] + bz * c_centre[cl, 2] + s0 > c_rad[cl]:
+            continue
+        for kk in range(cn_start[cl], cn_start[cl + 1]):
+            k = cn_nodes[kk]
+            px, py, pz = nodes[k, 0], nodes[k, 1], nodes[k, 2]
+            d = bx * px + by * py + bz * pz + s0
+            if d >= 0.0:
+                continue
+            si[m, 0] = k
+            si[m, 1] = 2
+            for a in range(3):
+                sf[m, _SX + a] = rot[i, a, 0] * px + rot[i, a, 1] * py + rot[i, a, 2] * pz + pos[i, a]
+            sf[m, _SN + 0] = nx
+            sf[m, _SN + 1] = ny
+            sf[m, _SN + 2] = nz
+            sf[m, _SD] = -d
+            sf[m, _SA] = areas[k]
+            sf[m, _SG] = 1.0
+            m += 1
+    return m
+
+
+@nb.njit(cache=True)
+def _central_normal(phi, off, dims, origin, h, s, b, rot, pos, x, y, z, sign):
+    """Unit gradient of body ``b``'s phi at world point (x, y, z), by central differences of the
+    interpolant over one grid spacing, times ``sign``, in the world frame.
+
+    The trilinear gradient is one-sided inside a cell (biased by about h / 2R next to grid
+    lines); a single contact normal per patch is worth the six extra evaluations
+    (:func:`lsdem.shapes.trilinear.phi_grad_central_at`).
+    """
+    dx, dy, dz = x - pos[b, 0], y - pos[b, 1], z - pos[b, 2]
+    bx = rot[b, 0, 0] * dx + rot[b, 1, 0] * dy + rot[b, 2, 0] * dz
+    by = rot[b, 0, 1] * dx + rot[b, 1, 1] * dy + rot[b, 2, 1] * dz
+    bz = rot[b, 0, 2] * dx + rot[b, 1, 2] * dy + rot[b, 2, 2] * dz
+    gx, gy, gz = phi_grad_central_at(phi, off[s], dims[s, 0], dims[s, 1], dims[s, 2],
+                                     origin[s, 0], origin[s, 1], origin[s, 2], h[s], bx, by, bz)
+    n = math.sqrt(gx * gx + gy * gy + gz * gz)
+    if n <= 0.0:
+        return 0.0, 0.0, 0.0
+    gx, gy, gz = sign * gx / n, sign * gy / n, sign * gz / n
+    return (rot[b, 0, 0] * gx + rot[b, 0, 1] * gy + rot[b, 0, 2] * gz,
+            rot[b, 1, 0] * gx + rot[b, 1, 1] * gy + rot[b, 1, 2] * gz,
+            rot[b, 2, 0] * gx + rot[b, 2, 1] * gy + rot[b, 2, 2] * gz)
+
+
+@nb.njit(cache=True, inline="always")
+def _find(parent, a):
+    while parent[a] != a:
+        parent[a] = parent[parent[a]]
+        a = parent[a]
+    return a
+
+
+@nb.njit(cache=True, inline="always")
+def _point_velocity(vel, omega, b, x, y, z, px, py, pz):
+    rx, ry, rz = x - px, y - py, z - pz
+    return (vel[b, 0] + omega[b, 1] * rz - omega[b, 2] * ry,
+            vel[b, 1] + omega[b, 2] * rx - omega[b, 0] * rz,
+            vel[b, 2] + omega[b, 0] * ry - omega[b, 1] * rx)
+
+
+@nb.njit(cache=True, inline="always")
+def _relative_velocity(i, j, wall, w_vel, w, vel, omega, pos, x, y, z):
+    ax, ay, az = _point_velocity(vel, omega, i, x, y, z, pos[i, 0], pos[i, 1], pos[i, 2])
+    if wall:
+        return ax - w_vel[w, 0], ay - w_vel[w, 1], az - w_vel[w, 2]
+    bx, by, bz = _point_velocity(vel, omega, j, x, y, z, pos[j, 0], pos[j, 1], pos[j, 2])
+    return ax - bx, ay - by, az - bz
+
+
+@nb.njit(cache=True, inline="always")
+def _apply(p, i, j, wall, pos, fx, fy, fz, x, y, z, out_f, out_ti, out_tj):
+    """Force (fx, fy, fz) on i at point (x, y, z); its reaction on j."""
+    out_f[p, 0] += fx
+    out_f[p, 1] += fy
+    out_f[p, 2] += fz
+    rx, ry, rz = x - pos[i, 0], y - pos[i, 1], z - pos[i, 2]
+    out_ti[p, 0] += ry * fz - rz * fy
+    out_ti[p, 1] += rz * fx - rx * fz
+    out_ti[p, 2] += rx * fy - ry * fx
+    if not wall:
+        rx, ry, rz = x - pos[j, 0], y - pos[j, 1], z - pos[j, 2]
+        out_tj[p, 0] -= ry * fz - rz * fy
+        out_tj[p, 1] -= rz * fx - rx * fz
+        out_tj[p, 2] -= rx * fy - ry * fx
+
+
+@nb.njit(cache=True)
+def _history_lookup(p, key, bx, by, bz, reach2, hk_in, hx_in, hp_in, claimed, hint):
+    """Slot of the previous step's spring for this contact, or -1.
+
+    Node contacts are found by key, searching from ``hint`` (node contacts keep their order from
+    step to step, so the search usually stops at once); patches by the nearest unclaimed point.
+    """
+    best = -1
+    k = hk_in.shape[1]
+    if key != PATCH_KEY:
+        for s in range(min(hint, k), k):
+            v = hk_in[p, s]
+            if v == key:
+                return s
+            if v == -1:  # slots are filled from 0 without gaps
+                break
+        for s in range(min(hint, k)):
+            if hk_in[p, s] == key:
+                return s
+        return -1
+    bd = reach2
+    for s in range(hk_in.shape[1]):
+        if hk_in[p, s] == PATCH_KEY and claimed[s] == 0:
+            d2 = (bx - hp_in[p, s, 0]) ** 2 + (by - hp_in[p, s, 1]) ** 2 + (bz - hp_in[p, s, 2]) ** 2
+            if d2 < bd:
+                bd = d2
+                best = s
+    if best >= 0:
+        claimed[best] = 1
+    return best
+
+
+@nb.njit(cache=True)
+def _friction_prepare(p, i, j, wall, w, key, x, y, z, nx, ny, nz, pos, rot, vel_h, omega_h, vel_p, omega_p,
+                      w_vel, brad_i, hk_in, hx_in, hp_in, claimed, hint):
+    """Relative velocities, body-frame point and previous spring of one tangential element."""
+    ux, uy, uz = _relative_velocity(i, j, wall, w_vel, w, vel_p, omega_p, pos, x, y, z)
+    un = ux * nx + uy * ny + uz * nz
+    ux -= un * nx
+    uy -= un * ny
+    uz -= un * nz
+    hx, hy, hz = _relative_velocity(i, j, wall, w_vel, w, vel_h, omega_h, pos, x, y, z)
+    # body-frame point of i, to match patches between steps
+    rx, ry, rz = x - pos[i, 0], y - pos[i, 1], z - pos[i, 2]
+    bx = rot[i, 0, 0] * rx + rot[i, 1, 0] * ry + rot[i, 2, 0] * rz
+    by = rot[i, 0, 1] * rx + rot[i, 1, 1] * ry + rot[i, 2, 1] * rz
+    bz = rot[i, 0, 2] * rx + rot[i, 1, 2] * ry + rot[i, 2, 2] * rz
+    slot = -1
+    if hk_in.shape[1] > 0:
+        slot = _history_lookup(p, key, bx, by, bz, brad_i * brad_i, hk_in, hx_in, hp_in, claimed, hint)
+    xx = xy = xz = 0.0
+    if slot >= 0:
+        xx, xy, xz = hx_in[p, slot, 0], hx_in[p, slot, 1], hx_in[p, slot, 2]
+        hint = slot + 1
+    return ux, uy, uz, hx, hy, hz, bx, by, bz, xx, xy, xz, hint
+
+
+@nb.njit(cache=True)
+def _friction_commit(p, i, j, wall, w, key, x, y, z, fx, fy, fz, xx, xy, xz, energy, ux, uy, uz, bx, by, bz,
+                     pos, w_vel, hk_out, hx_out, hp_out, n_out, out_f, out_ti, out_tj, out_e, out_status):
+    """Apply a tangential force and store its spring for the next step."""
+    _apply(p, i, j, wall, pos, fx, fy, fz, x, y, z, out_f, out_ti, out_tj)
+    out_e[p, E_UT] += energy
+    out_e[p, E_PTAN] += fx * ux + fy * uy + fz * uz
+    if hk_out.shape[1] > 0:
+        if n_out < hk_out.shape[1]:
+            hk_out[p, n_out] = key
+            hx_out[p, n_out, 0] = xx
+            hx_out[p, n_out, 1] = xy
+            hx_out[p, n_out, 2] = xz
+            hp_out[p, n_out, 0] = bx
+            hp_out[p, n_out, 1] = by
+            hp_out[p, n_out, 2] = bz
+        else:
+            out_status[p] = 1
+        n_out += 1
+    if wall:
+        out_e[p, E_PWALL] += fx * w_vel[w, 0] + fy * w_vel[w, 1] + fz * w_vel[w, 2]
+    return n_out
+
+
+def _pair_forces(tangential_code, friction, rolling,
+                phi, off, dims, origin, h, nodes, areas, brad,
+                c_start, c_centre, c_rad, cn_start, cn_nodes, ell,
+                pos, rot, vel_h, omega_h, vel_p, omega_p, shape, mat, mass,
+                w_normal, w_offset, w_vel, w_mat, pair_i, pair_j, pair_skip, params,
+                hk_in, hx_in, hp_in, hk_out, hx_out, hp_out,
+                out_f, out_ti, out_tj, out_e, out_gap, out_status, scratch_i, scratch_f, scratch_claim,
+                records, n_records, dt, margin, link, w_reg):
+    """Forces, torques and energy terms of every candidate pair (the contact loop).
+
+    Pairs are split into ``scratch_i.shape[0]`` contiguous chunks processed in parallel; each
+    chunk owns one slice of the preallocated scratch. Every output row ``p`` depends only on pair
+    ``p``, so the result does not depend on the number of threads.
+
+    Parameters (array shapes; P pairs, N particles, W walls, K history slots per pair)
+    ----------
+    friction, rolling : bool
+        Whether tangential and rolling laws are evaluated at all.
+    phi .. brad : packed library arrays; c_start .. ell : :class:`ContactGeometry` arrays.
+    pos (N, 3), rot (N, 3, 3), vel_h, omega_h (N, 3) half-step velocities (spring increments),
+    vel_p, omega_p (N, 3) predicted end-of-step velocities (damping, friction rate).
+    shape, mat (N,) int64; mass (N,).
+    w_normal (W, 3) unit normals into the domain, w_offset (W,) with plane ``n . x = offset``,
+    w_vel (W, 3), w_mat (W,) int64.
+    pair_i, pair_j (P,) int64: j >= N means wall j - N.
+    pair_skip (P,) bool: pairs not checked at all (their outputs are zero, ``out_gap`` is left
+        as it was): the gate of a contact surrogate.
+    params (M, M, N_PARAMS): law parameters per material pair.
+    hk_in, hx_in, hp_in (P, K), (P, K, 3), (P, K, 3): springs of the previous step (K may be 0).
+    hk_out, hx_out, hp_out: same shapes, written.
+    out_f, out_ti, out_tj (P, 3): force on i, torques on i and j. out_e (P, N_ENERGY).
+    out_gap (P,): lower bound of the pair's node gap (min over the nodes of either particle of
+        the partner's phi; negative in contact), up to the interpolation error.
+    out_status (P,) int64: 1 when a pair has more friction contacts than K.
+    scratch_i (C, S, 3) int64, scratch_f (C, S, 8), scratch_claim (C, K) int64, S >= 2 max nodes.
+    records (P, Kr, N_RECORD): one row per contact patch (columns ``R_*``), written only when
+        Kr > 0; n_records (P,) int64: patches of each pair, which may exceed Kr (then the rows
+        past Kr are missing: the overflow the caller checks).
+    dt, margin, link, w_reg : float
+    """
+    friction = friction and COMPILE_FRICTION
+    rolling = rolling and COMPILE_ROLLING
+    n_pairs = pair_i.shape[0]
+    n_chunks = scratch_i.shape[0]
+    n_total_nodes = nodes.shape[0]
+    for c in nb.prange(n_chunks):
+        lo = (n_pairs * c) // n_chunks
+        hi = (n_pairs * (c + 1)) // n_chunks
+        si = scratch_i[c]
+        sf = scratch_f[c]
+        claimed = scratch_claim[c]
+        for p in range(lo, hi):
+            n_part = pos.shape[0]
+            i = pair_i[p]
+            j = pair_j[p]
+            wall = COMPILE_WALLS and j >= n_part
+            w = j - n_part if wall else 0
+            for a in range(3):
+                out_f[p, a] = 0.0
+                out_ti[p, a] = 0.0
+                out_tj[p, a] = 0.0
+            for a in range(out_e.shape[1]):
+                out_e[p, a] = 0.0
+            out_status[p] = 0
+            n_records[p] = 0
+            for s in range(hk_out.shape[1]):
+                hk_out[p, s] = -1
+            if pair_skip[p]:
+                continue
+            s_i = shape[i]
+            m = 0
+            if wall:
+                out_gap[p] = (w_normal[w, 0] * pos[i, 0] + w_normal[w, 1] * pos[i, 1] + w_normal[w, 2] * pos[i, 2]
+                              - w_offset[w] - brad[s_i])
+                m = _collect_wall(i, s_i, rot, pos, w_normal[w, 0], w_normal[w, 1], w_normal[w, 2], w_offset[w],
+                                  nodes, areas, brad, c_start, c_centre, c_rad, cn_start, cn_nodes, si, sf, 0)
+                mat_j = w_mat[w]
+                mstar = mass[i]
+                spacing = ell[s_i]
+                scale = 1.0
+            else:
+                s_j = shape[j]
+                dx = pos[i, 0] - pos[j, 0]
+                dy = pos[i, 1] - pos[j, 1]
+                dz = pos[i, 2] - pos[j, 2]
+                reach = brad[s_i] + brad[s_j] + margin
+                r2 = dx * dx + dy * dy + dz * dz
+                if r2 > reach * reach:
+                    out_gap[p] = math.sqrt(r2) - brad[s_i] - brad[s_j]
+                    continue
+                # q = Rj^T Ri maps i-body to j-body; t = Rj^T (xi - xj)
+                q = (rot[j, 0, 0] * rot[i, 0, 0] + rot[j, 1, 0] * rot[i, 1, 0] + rot[j, 2, 0] * rot[i, 2, 0],
+                     rot[j, 0, 0] * rot[i, 0, 1] + rot[j, 1, 0] * rot[i, 1, 1] + rot[j, 2, 0] * rot[i, 2, 1],
+                     rot[j, 0, 0] * rot[i, 0, 2] + rot[j, 1, 0] * rot[i, 1, 2] + rot[j, 2, 0] * rot[i, 2, 2],
+                     rot[j, 0, 1] * rot[i, 0, 0] + rot[j, 1, 1] * rot[i, 1, 0] + rot[j, 2, 1] * rot[i, 2, 0],
+                     rot[j, 0, 1] * rot[i, 0, 1] + rot[j, 1, 1] * rot[i, 1, 1] + rot[j, 2, 1] * rot[i, 2, 1],
+                     rot[j, 0, 1] * rot[i, 0, 2] + rot[j, 1, 1] * rot[i, 1, 2] + rot[j, 2, 1] * rot[i, 2, 2],
+                     rot[j, 0, 2] * rot[i, 0, 0] + rot[j, 1, 2] * rot[i, 1, 0] + rot[j, 2, 2] * rot[i, 2, 0],
+                     rot[j, 0, 2] * rot[i, 0, 1] + rot[j, 1, 2] * rot[i, 1, 1] + rot[j, 2, 2] * rot[i, 2, 1],
+                     rot[j, 0, 2] * rot[i, 0, 2] + rot[j, 1, 2] * rot[i, 1, 2] + rot[j, 2, 2] * rot[i, 2, 2])
+                t = (rot[j, 0, 0] * dx + rot[j, 1, 0] * dy + rot[j, 2, 0] * dz,
+                     rot[j, 0, 1] * dx + rot[j, 1, 1] * dy + rot[j, 2, 1] * dz,
+                     rot[j, 0, 2] * dx + rot[j, 1, 2] * dy + rot[j, 2, 2] * dz)
+                m, gap_i = _collect_grid(0, s_i, s_j, i, j, rot, rot, pos, q, t, 1.0, margin,
+                                         phi, off, dims, origin, h, nodes, areas, brad,
+                                         c_start, c_centre, c_rad, cn_start, cn_nodes, si, sf, 0)
+                qt = (q[0], q[3], q[6], q[1], q[4], q[7], q[2], q[5], q[8])
+                tt = (-(q[0] * t[0] + q[3] * t[1] + q[6] * t[2]),
+                      -(q[1] * t[0] + q[4] * t[1] + q[7] * t[2]),
+                      -(q[2] * t[0] + q[5] * t[1] + q[8] * t[2]))
+                m, gap_j = _collect_grid(1, s_j, s_i, j, i, rot, rot, pos, qt, tt, -1.0, margin,
+                                         phi, off, dims, origin, h, nodes, areas, brad,
+                                         c_start, c_centre, c_rad, cn_start, cn_nodes, si, sf, m)
+                out_gap[p] = min(gap_i, gap_j)
+                mat_j = mat[j]
+                mstar = mass[i] * mass[j] / (mass[i] + mass[j])
+                spacing = max(ell[s_i], ell[s_j])
+                scale = 0.5
+            if m == 0:
+                continue
+            mat_i = mat[i]
+            kn = params[mat_i, mat_j, P_KN]
+            kt_ratio = params[mat_i, mat_j, P_KT_RATIO]
+            alpha = params[mat_i, mat_j, P_ALPHA]
+            mu = params[mat_i, mat_j, P_MU]
+            mu_r = params[mat_i, mat_j, P_MU_ROLL]
+            eta_v = params[mat_i, mat_j, P_ETA_T]
+            alpha_t = params[mat_i, mat_j, P_ALPHA_T]
+            dcode = int(params[mat_i, mat_j, P_DAMPING])
+            lcode = int(params[mat_i, mat_j, P_LAW])
+            per_node = params[mat_i, mat_j, P_PER_NODE] != 0.0
+
+            # connected patches by union-find on node distance
+            for a in range(m):
+                si[a, 2] = a
+            lk2 = (link * spacing) ** 2
+            for a in range(m):
+                for b in range(a + 1, m):
+                    d2 = ((sf[a, 0] - sf[b, 0]) ** 2 + (sf[a, 1] - sf[b, 1]) ** 2 + (sf[a, 2] - sf[b, 2]) ** 2)
+                    if d2 < lk2:
+                        ra = _find(si[:, 2], a)
+                        rb = _find(si[:, 2], b)
+                        if ra != rb:
+                            if ra < rb:
+                                si[rb, 2] = ra
+                            else:
+                                si[ra, 2] = rb
+            for a in range(m):
+                si[a, 2] = _find(si[:, 2], a)
+            for s in range(claimed.shape[0]):
+                claimed[s] = 0
+
+            n_out = 0
+            hint = 0
+            n_patches = 0
+            max_depth = 0.0
+            for root in range(m):
+                if si[root, 2] != root:
+                    continue
+                n_patches += 1
+                # ---- aggregate the patch
+                dA = -1.0
+                kA = -1
+                dB = -1.0
+                kB = -1
+                fex = fey = fez = 0.0
+                pcx = pcy = pcz = 0.0
+                fsum = 0.0
+                asum = 0.0
+                ue = 0.0
+                for a in range(root, m):
+                    if si[a, 2] != root:
+                        continue
+                    d = sf[a, _SD]
+                    if si[a, 1] == 1:
+                        if d > dB:
+                            dB = d
+                            kB = a
+                    elif d > dA:
+                        dA = d
+                        kA = a
+                    if per_node:
+                        kk = scale * kn * sf[a, _SA]
+                        fk, _, uk = normal_force(d, kk, lcode)
+                        fk *= sf[a, _SG]  # exact -grad of s k a d^2 / 2 with d = -phi
+                        fex += fk * sf[a, _SN]
+                        fey += fk * sf[a, _SN + 1]
+                        fez += fk * sf[a, _SN + 2]
+                        pcx += fk * sf[a, _SX]
+                        pcy += fk * sf[a, _SX + 1]
+                        pcz += fk * sf[a, _SX + 2]
+                        fsum += fk
+                        asum += sf[a, _SA]
+                        ue += uk
+                depth = max(dA, dB)
+                max_depth = max(max_depth, depth)
+                if per_node:
+                    fe = math.sqrt(fex * fex + fey * fey + fez * fez)
+                    if fe <= 0.0 or fsum <= 0.0:
+                        continue
+                    nx, ny, nz = fex / fe, fey / fe, fez / fe
+                    px, py, pz = pcx / fsum, pcy / fsum, pcz / fsum
+                    stiff = scale * kn * asum
+                else:
+                    nx = ny = nz = 0.0
+                    px = py = pz = 0.0
+                    cnt = 0.0
+                    if kA >= 0:
+                        if wall:
+                            gx, gy, gz = sf[kA, _SN], sf[kA, _SN + 1], sf[kA, _SN + 2]
+                        else:
+                            gx, gy, gz = _central_normal(phi, off, dims, origin, h, shape[j], j, rot, pos,
+                                                         sf[kA, _SX], sf[kA, _SX + 1], sf[kA, _SX + 2], 1.0)
+                        nx += gx
+                        ny += gy
+                        nz += gz
+                        px += sf[kA, _SX] + 0.5 * dA * gx
+                        py += sf[kA, _SX + 1] + 0.5 * dA * gy
+                        pz += sf[kA, _SX + 2] + 0.5 * dA * gz
+                        cnt += 1.0
+                    if kB >= 0:
+                        gx, gy, gz = _central_normal(phi, off, dims, origin, h, s_i, i, rot, pos,
+                                                     sf[kB, _SX], sf[kB, _SX + 1], sf[kB, _SX + 2], -1.0)
+                        nx += gx
+                        ny += gy
+                        nz += gz
+                        px += sf[kB, _SX] - 0.5 * dB * gx
+                        py += sf[kB, _SX + 1] - 0.5 * dB * gy
+                        pz += sf[kB, _SX + 2] - 0.5 * dB * gz
+                        cnt += 1.0
+                    nn = math.sqrt(nx * nx + ny * ny + nz * nz)
+                    if nn <= 0.0:
+                        continue
+                    nx, ny, nz = nx / nn, ny / nn, nz / nn
+                    px, py, pz = px / cnt, py / cnt, pz / cnt
+                    fe, stiff, ue = normal_force(depth, kn, lcode)
+                # ---- normal damping at the patch centre
+                ux, uy, uz = _relative_velocity(i, j, wall, w_vel, w, vel_p, omega_p, pos, px, py, pz)
+                un = ux * nx + uy * ny + uz * nz
+                c = 2.0 * alpha * math.sqrt(stiff * mstar)
+                fn = damping_select(fe, un, c, dcode)
+                f0x, f0y, f0z = out_f[p, 0], out_f[p, 1], out_f[p, 2]
+                out_e[p, E_UN] += ue
+                out_e[p, E_PDAMP] -= (fn - fe) * un
+                if per_node:
+                    for a in range(root, m):
+                        if si[a, 2] != root:
+                            continue
+                        fk, _, _ = normal_force(sf[a, _SD], scale * kn * sf[a, _SA], lcode)
+                        fk *= sf[a, _SG]  # exact -grad of s k a d^2 / 2 with d = -phi
+                        _apply(p, i, j, wall, pos, fk * sf[a, _SN], fk * sf[a, _SN + 1], fk * sf[a, _SN + 2],
+                               sf[a, _SX], sf[a, _SX + 1], sf[a, _SX + 2], out_f, out_ti, out_tj)
+                    fd = fn - fe
+                    _apply(p, i, j, wall, pos, fd * nx, fd * ny, fd * nz, px, py, pz, out_f, out_ti, out_tj)
+                else:
+                    _apply(p, i, j, wall, pos, fn * nx, fn * ny, fn * nz, px, py, pz, out_f, out_ti, out_tj)
+                if wall:
+                    out_e[p, E_PWALL] += fn * (nx * w_vel[w, 0] + ny * w_vel[w, 1] + nz * w_vel[w, 2])
+                # ---- friction: per node (per-node laws) or per patch
+                if friction:
+                    if per_node:
+                        share = fn / fe
+                        for a in range(root, m):
+                            if si[a, 2] != root:
+                                continue
+                            kk = scale * kn * sf[a, _SA]
+                            fk, _, _ = normal_force(sf[a, _SD], kk, lcode)
+                            fk *= sf[a, _SG]  # exact -grad of s k a d^2 / 2 with d = -phi
+                            kt = kt_ratio * kk
+                            eta = eta_v * sf[a, _SA] / asum + 2.0 * alpha_t * math.sqrt(kt * mstar)
+                            key = si[a, 1] * n_total_nodes + si[a, 0]
+                            ex, ey, ez = sf[a, _SX], sf[a, _SX + 1], sf[a, _SX + 2]
+                            enx, eny, enz = sf[a, _SN], sf[a, _SN + 1], sf[a, _SN + 2]
+                            ux, uy, uz, hx, hy, hz, bx, by, bz, xx, xy, xz, hint = _friction_prepare(
+                                p, i, j, wall, w, key, ex, ey, ez, enx, eny, enz, pos, rot, vel_h, omega_h,
+                                vel_p, omega_p, w_vel, brad[s_i], hk_in, hx_in, hp_in, claimed, hint)
+                            fx, fy, fz, xx, xy, xz, energy = tangential_select(
+                            tangential_code,                                 xx, xy, xz, enx, eny, enz, ux, uy, uz, hx, hy, hz, fk * share, kt, mu, eta, dt)
+                            n_out = _friction_commit(p, i, j, wall, w, key, ex, ey, ez, fx, fy, fz, xx, xy, xz,
+                                                     energy, ux, uy, uz, bx, by, bz, pos, w_vel, hk_out, hx_out,
+                                                     hp_out, n_out, out_f, out_ti, out_tj, out_e, out_status)
+                    else:
+                        kt = kt_ratio * stiff
+                        eta = eta_v + 2.0 * alpha_t * math.sqrt(kt * mstar)
+                        ux, uy, uz, hx, hy, hz, bx, by, bz, xx, xy, xz, hint = _friction_prepare(
+                            p, i, j, wall, w, PATCH_KEY, px, py, pz, nx, ny, nz, pos, rot, vel_h, omega_h,
+                            vel_p, omega_p, w_vel, brad[s_i], hk_in, hx_in, hp_in, claimed, hint)
+                        fx, fy, fz, xx, xy, xz, energy = tangential_select(
+                        tangential_code,                             xx, xy, xz, nx, ny, nz, ux, uy, uz, hx, hy, hz, fn, kt, mu, eta, dt)
+                        n_out = _friction_commit(p, i, j, wall, w, PATCH_KEY, px, py, pz, fx, fy, fz, xx, xy, xz,
+                                                 energy, ux, uy, uz, bx, by, bz, pos, w_vel, hk_out, hx_out,
+                                                 hp_out, n_out, out_f, out_ti, out_tj, out_e, out_status)
+                # ---- rolling resistance per patch
+                if rolling:
+                    wx = omega_p[i, 0] - (0.0 if wall else omega_p[j, 0])
+                    wy = omega_p[i, 1] - (0.0 if wall else omega_p[j, 1])
+                    wz = omega_p[i, 2] - (0.0 if wall else omega_p[j, 2])
+                    ri = math.sqrt((px - pos[i, 0]) ** 2 + (py - pos[i, 1]) ** 2 + (pz - pos[i, 2]) ** 2)
+                    r_eff = ri
+                    if not wall:
+                        rj = math.sqrt((px - pos[j, 0]) ** 2 + (py - pos[j, 1]) ** 2 + (pz - pos[j, 2]) ** 2)
+                        r_eff = ri * rj / (ri + rj)
+                    tx, ty, tz, pr = rolling_constant(wx, wy, wz, nx, ny, nz, fn, r_eff, mu_r, w_reg)
+                    out_ti[p, 0] += tx
+                    out_ti[p, 1] += ty
+                    out_ti[p, 2] += tz
+                    if not wall:
+                        out_tj[p, 0] -= tx
+                        out_tj[p, 1] -= ty
+                        out_tj[p, 2] -= tz
+                    out_e[p, E_PROLL] += pr
+                # ---- the patch's record
+                r = n_records[p]
+                if r < records.shape[1]:
+                    records[p, r, R_POINT] = px
+                    records[p, r, R_POINT + 1] = py
+                    records[p, r, R_POINT + 2] = pz
+                    records[p, r, R_NORMAL] = nx
+                    records[p, r, R_NORMAL + 1] = ny
+                    records[p, r, R_NORMAL + 2] = nz
+                    records[p, r, R_DEPTH] = depth
+                    records[p, r, R_FN] = fn
+                    records[p, r, R_FORCE] = out_f[p, 0] - f0x
+                    records[p, r, R_FORCE + 1] = out_f[p, 1] - f0y
+                    records[p, r, R_FORCE + 2] = out_f[p, 2] - f0z
+                n_records[p] = r + 1
+            out_e[p, E_DEPTH] = max_depth
+            out_e[p, E_PATCHES] = n_patches
+
+
+
+_KERNELS: dict = {}
+
+
+def contact_kernel(parallel: bool):
+    """The contact loop compiled for the normal laws registered now (cached on disk).
+
+    Parameters
+    ----------
+    parallel : bool
+        True: multi-threaded over chunks of pairs; False: on the calling thread only (no thread
+        start-up: faster for a few pairs). The result is the same.
+
+    Returns
+    -------
+    numba dispatcher
+        With the arguments of :func:`_pair_forces`. One compiled loop (and one cache entry) per
+        set of registered laws, :func:`lsdem.engine.laws.normal.registry_key`.
+    """
+    key = (registry_key(), bool(parallel))
+    if key not in _KERNELS:
+        name = f"pair_forces_{'parallel' if parallel else 'serial'}_{key[0]}"
+        _KERNELS[key] = nb.njit(cache=True, parallel=bool(parallel))(
+            variant(_pair_forces, name, {"normal_force": dispatcher()}))
+    return _KERNELS[key]
+
+
+def specialised_pair_forces(friction: bool = True, rolling: bool = True, walls: bool = True, parallel=False):
+    """The contact loop compiled without the parts switched off here (not cached).
+
+    A scene that uses none of a part runs the shipped loop with that part skipped by a flag;
+    comparing it with this copy, where the part is not compiled at all, measures the cost of
+    the unused part. Arguments are those of :func:`contact_kernel`'s loop; a switched-off part
+    must be unused by the scene (its flag False, no walls).
+    """
+    consts = {"COMPILE_FRICTION": bool(friction), "COMPILE_ROLLING": bool(rolling), "COMPILE_WALLS": bool(walls),
+              "normal_force": dispatcher()}
+    name = "pair_forces_" + "".join(k[8].lower() if v else "x" for k, v in consts.items() if k.startswith("COMP"))
+    return nb.njit(cache=False, parallel=parallel)(variant(_pair_forces, name, consts))
+
+
+@nb.njit(cache=True)
+def reduce_pairs(pair_i, pair_j, out_f, out_ti, out_tj, force, torque):
+    """Add the per-pair forces and torques to the particles, in pair order (deterministic).
+
+    ``force`` and ``torque`` (N, 3) are accumulated into (not zeroed).
+    """
+    n = force.shape[0]
+    for p in range(pair_i.shape[0]):
+        i = pair_i[p]
+        j = pair_j[p]
+        for a in range(3):
+            force[i, a] += out_f[p, a]
+            torque[i, a] += out_ti[p, a]
+        if j < n:
+            for a in range(3):
+                force[j, a] -= out_f[p, a]
+                torque[j, a] += out_tj[p, a]
+
+
+@nb.njit(cache=True)
+def sum_energies(out_e, totals):
+    """Column sums of the per-pair energy buffer, in pair order (deterministic)."""
+    for a in range(totals.shape[0]):
+        totals[a] = 0.0
+    for p in range(out_e.shape[0]):
+        for a in range(totals.shape[0]):
+            totals[a] += out_e[p, a]

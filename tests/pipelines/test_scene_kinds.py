@@ -1,0 +1,89 @@
+"""The registry of scene kinds: every entry's template and sections agree, scene files accept the
+fields of lsdem.Material, and ``lsdem check`` builds the scene ``lsdem simulate`` starts with."""
+
+import dataclasses
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import lsdem
+from pipelines import scene_kinds as K
+from pipelines.errors import PipelineError
+from pipelines.scene_spec import load_scene_file, spec_from_dict, template_path
+
+ROOT = Path(__file__).resolve().parents[2]
+LIBRARY = ROOT / "data_samples" / "sample_library.h5"
+
+
+@pytest.mark.parametrize("name", K.builtin_scenes())
+def test_every_template_is_a_scene_of_its_kind_with_known_sections(name):
+    kind = K.scene_kind(name)
+    path = template_path(name)
+    assert path.name == kind.template
+    data = tomllib.loads(path.read_text())
+    assert data["kind"] == name
+    sections = {k for k, v in data.items() if isinstance(v, dict)} - {"material"}
+    assert sections <= set(kind.sections) | {"time_step"}
+    for section in sections:
+        defaults = kind.sections.get(section, K.TIME_STEP)
+        assert set(data[section]) == set(defaults), section  # every key of the section, with its meaning
+    spec = load_scene_file(path, library=LIBRARY)
+    assert spec.kind == name and set(spec.sections) == set(K.all_sections())
+    assert kind.layout is not None and kind.phases
+
+
+def test_the_registry_lists_the_kinds_of_the_messages():
+    assert list(K.KINDS) == ["deposit", "replay", "oedometer", "custom"]
+    assert K.builtin_scenes() == ("deposit", "replay", "oedometer")
+    with pytest.raises(PipelineError, match=r"built-in scenes are deposit, replay, oedometer"):
+        template_path("custom")
+    with pytest.raises(PipelineError, match="unknown scene kind 'shear'"):
+        K.scene_kind("shear")
+
+
+def test_scene_files_accept_every_material_field_and_nothing_else(tmp_path):
+    fields = {f.name: f.default for f in dataclasses.fields(lsdem.Material) if f.name != "name"}
+    spec = spec_from_dict({"kind": "deposit", "material": fields}, tmp_path / "s.toml", library=LIBRARY)
+    assert spec.material == fields
+    with pytest.raises(PipelineError, match=r"material: unknown keys \['name'\]"):
+        spec_from_dict({"kind": "deposit", "material": {"name": "sand"}}, tmp_path / "s.toml", library=LIBRARY)
+
+
+@pytest.mark.parametrize("name", ["deposit", "replay"])
+def test_check_builds_the_scene_the_simulation_settles(name, tmp_path, monkeypatch):
+    """``lsdem check`` and the settling phase of ``lsdem simulate`` build one scene: same grains,
+    poses, material, walls and time step."""
+    from pipelines import scene_phases
+    from pipelines.simulate import scene_for_check, simulate
+
+    class Built(Exception):
+        pass
+
+    built = []
+    make_sim = scene_phases.make_sim
+
+    def record(scene, packed, spec):
+        built.append(scene)
+        if len(built) == (2 if name == "replay" else 1):  # the settling scene: stop there
+            raise Built
+        return make_sim(scene, packed, spec)
+
+    monkeypatch.setattr(scene_phases, "make_sim", record)
+    monkeypatch.setattr(scene_phases, "run_phase", lambda *args, **kwargs: None)
+    small = tmp_path / "scene.toml"
+    small.write_text(template_path(name).read_text().replace('count = "auto"', "count = 12"))
+    spec = load_scene_file(small, library=LIBRARY)
+    with pytest.raises(Built):
+        simulate(spec, tmp_path / "run")
+    checked, _ = scene_for_check(small, LIBRARY)
+    settling = built[-1]
+    if name == "replay":  # the settling phase starts where the relaxation left the grains: here unmoved
+        assert built[0].gravity == (0.0, 0.0, 0.0) and built[0].materials[0].normal_law == "volumetric"
+    np.testing.assert_array_equal(checked.particles.shape_id, settling.particles.shape_id)
+    np.testing.assert_allclose(checked.particles.position, settling.particles.position)
+    np.testing.assert_allclose(checked.particles.orientation, settling.particles.orientation)
+    assert checked.materials == settling.materials
+    assert checked.walls == settling.walls
+    assert checked.gravity == settling.gravity and checked.time_step == settling.time_step
