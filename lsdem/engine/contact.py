@@ -65,6 +65,7 @@ from ..shapes.trilinear import phi_grad_at, phi_grad_central_at
 from .laws import damping_select, rolling_constant, tangential_select
 from .laws.normal import dispatcher, registry_key
 from .pair_table import P_ALPHA, P_ALPHA_T, P_DAMPING, P_ETA_T, P_KN, P_KT_RATIO, P_LAW, P_MU, P_MU_ROLL, P_PER_NODE
+from .refine import BAND, deepest_point
 
 #: Columns of the per-pair energy buffer.
 E_UN, E_UT, E_PDAMP, E_PTAN, E_PROLL, E_PWALL, E_DEPTH, E_PATCHES = range(8)
@@ -109,6 +110,8 @@ class ContactGeometry:
         Indices into the packed node arrays, grouped by cluster.
     node_spacing : ndarray, shape (n_shapes,)
         Typical distance between neighbouring nodes, ``sqrt(mean node area)``.
+    node_band : ndarray, shape (n_shapes,)
+        Candidate band of the contact refinement, :data:`lsdem.engine.refine.BAND` node spacings.
     max_nodes : int
         Largest node count of a shape.
     """
@@ -119,6 +122,7 @@ class ContactGeometry:
     cluster_node_start: np.ndarray
     cluster_nodes: np.ndarray
     node_spacing: np.ndarray
+    node_band: np.ndarray
     max_nodes: int
 
 
@@ -163,6 +167,7 @@ def build_geometry(packed: PackedLibrary, leaf_size: int = 24) -> ContactGeometr
         cluster_node_start=np.asarray(node_starts, dtype=np.int64),
         cluster_nodes=np.concatenate(members).astype(np.int64),
         node_spacing=np.asarray(spacing, dtype=np.float64),
+        node_band=BAND * np.asarray(spacing, dtype=np.float64),
         max_nodes=int(np.diff(packed.node_start).max()),
     )
 
@@ -177,26 +182,30 @@ def _phi(phi, off, dims, origin, h, s, x, y, z):
 
 
 @nb.njit(cache=True)
-def _collect_grid(side, src, dst, ps, pd, Rs, Rd, xs, q, t, sign, margin,
+def _collect_grid(side, src, dst, ps, pd, Rs, Rd, xs, q, t, sign, margin, band,
                   phi, off, dims, origin, h, nodes, areas, brad,
                   c_start, c_centre, c_rad, cn_start, cn_nodes, si, sf, m):
-    """Record the nodes of particle ``ps`` (shape ``src``) inside particle ``pd`` (shape ``dst``).
+    """Record the nodes of particle ``ps`` (shape ``src``) with ``phi_dst < band``: those inside
+    particle ``pd`` (shape ``dst``), and with ``band > 0`` those near enough for the surface
+    between the nodes to reach inside (the candidates of :func:`lsdem.engine.refine.deepest_point`).
 
     ``q`` (9 entries, row-major) and ``t`` map src body coordinates to dst body coordinates.
     Normals are stored as the direction of the force on the pair's first particle: ``sign``
     is +1 when ``ps`` is that particle and -1 otherwise.
 
-    Returns the new record count and a lower bound of ``min phi_dst`` over the nodes of src
-    (the node gap; exact for the nodes evaluated, a bound for the rest, up to the interpolation
-    error). Rejections are widened by ``margin``, so a bound below ``margin`` always comes from
-    an evaluated node: with ``margin > 0`` the gap is known wherever it is below the margin.
+    Returns the new record count and a lower bound of ``min phi_dst - band`` over the nodes of
+    src (the contact gap: a contact is possible only where it is negative; exact for the nodes
+    evaluated, a bound for the rest, up to the interpolation error). Rejections are widened by
+    ``max(margin, band)``, so a bound below ``margin - band`` always comes from an evaluated
+    node: with ``margin > 0`` the gap is known wherever it is below the margin.
     """
     hd = h[dst]
     rd = brad[dst]
+    margin = max(margin, band)
     # proven rejection of every node of src at once
     value, _, _, _ = _phi(phi, off, dims, origin, h, dst, t[0], t[1], t[2])
     if value > brad[src] + hd + margin:
-        return m, value - brad[src] - hd
+        return m, value - brad[src] - hd - band
     gap = np.inf
     far2 = np.inf  # smallest squared distance of a node outside dst's bounding sphere
     for cl in range(c_start[src], c_start[src + 1]):
@@ -227,7 +236,7 @@ def _collect_grid(side, src, dst, ps, pd, Rs, Rd, xs, q, t, sign, margin,
                 continue
             value, gx, gy, gz = _phi(phi, off, dims, origin, h, dst, yx, yy, yz)
             gap = min(gap, value)
-            if value >= 0.0:
+            if value >= band:
                 continue
             gn = math.sqrt(gx * gx + gy * gy + gz * gz)
             if gn <= 0.0:
@@ -246,27 +255,28 @@ def _collect_grid(side, src, dst, ps, pd, Rs, Rd, xs, q, t, sign, margin,
             m += 1
     if far2 < np.inf:
         gap = min(gap, math.sqrt(far2) - rd)
-    return m, gap
+    return m, gap - band
 
 
 @nb.njit(cache=True)
-def _collect_wall(i, s, rot, pos, nx, ny, nz, offset, nodes, areas, brad,
+def _collect_wall(i, s, rot, pos, nx, ny, nz, offset, band, nodes, areas, brad,
                   c_start, c_centre, c_rad, cn_start, cn_nodes, si, sf, m):
-    """Record the nodes of particle ``i`` below the plane ``n . x = offset``."""
+    """Record the nodes of particle ``i`` less than ``band`` above the plane ``n . x = offset``
+    (below it for ``band = 0``)."""
     s0 = nx * pos[i, 0] + ny * pos[i, 1] + nz * pos[i, 2] - offset
-    if s0 > brad[s]:
+    if s0 > brad[s] + band:
         return m
     bx = rot[i, 0, 0] * nx + rot[i, 1, 0] * ny + rot[i, 2, 0] * nz
     by = rot[i, 0, 1] * nx + rot[i, 1, 1] * ny + rot[i, 2, 1] * nz
     bz = rot[i, 0, 2] * nx + rot[i, 1, 2] * ny + rot[i, 2, 2] * nz
     for cl in range(c_start[s], c_start[s + 1]):
-        if bx * c_centre[cl, 0] + by * c_centre[cl, 1] + bz * c_centre[cl, 2] + s0 > c_rad[cl]:
+        if bx * c_centre[cl, 0] + by * c_centre[cl, 1] + bz * c_centre[cl, 2] + s0 > c_rad[cl] + band:
             continue
         for kk in range(cn_start[cl], cn_start[cl + 1]):
             k = cn_nodes[kk]
             px, py, pz = nodes[k, 0], nodes[k, 1], nodes[k, 2]
             d = bx * px + by * py + bz * pz + s0
-            if d >= 0.0:
+            if d >= band:
                 continue
             si[m, 0] = k
             si[m, 1] = 2
@@ -431,12 +441,12 @@ def _friction_commit(p, i, j, wall, w, key, x, y, z, fx, fy, fz, xx, xy, xz, ene
 
 def _pair_forces(tangential_code, friction, rolling,
                 phi, off, dims, origin, h, nodes, areas, brad,
-                c_start, c_centre, c_rad, cn_start, cn_nodes, ell,
+                c_start, c_centre, c_rad, cn_start, cn_nodes, ell, band,
                 pos, rot, vel_h, omega_h, vel_p, omega_p, shape, mat, mass,
                 w_normal, w_offset, w_vel, w_mat, pair_i, pair_j, pair_skip, params,
                 hk_in, hx_in, hp_in, hk_out, hx_out, hp_out,
                 out_f, out_ti, out_tj, out_e, out_gap, out_status, scratch_i, scratch_f, scratch_claim,
-                records, n_records, dt, margin, link, w_reg):
+                records, n_records, dt, margin, link, w_reg, refine):
     """Forces, torques and energy terms of every candidate pair (the contact loop).
 
     Pairs are split into ``scratch_i.shape[0]`` contiguous chunks processed in parallel; each
@@ -448,6 +458,9 @@ def _pair_forces(tangential_code, friction, rolling,
     friction, rolling : bool
         Whether tangential and rolling laws are evaluated at all.
     phi .. brad : packed library arrays; c_start .. ell : :class:`ContactGeometry` arrays.
+    band (n_shapes,): candidate band of each shape for the per-patch laws (nodes with the
+        partner's phi below it are collected and refined), :attr:`ContactGeometry.node_band`;
+        zeros with ``refine = 0``.
     pos (N, 3), rot (N, 3, 3), vel_h, omega_h (N, 3) half-step velocities (spring increments),
     vel_p, omega_p (N, 3) predicted end-of-step velocities (damping, friction rate).
     shape, mat (N,) int64; mass (N,).
@@ -468,6 +481,9 @@ def _pair_forces(tangential_code, friction, rolling,
         Kr > 0; n_records (P,) int64: patches of each pair, which may exceed Kr (then the rows
         past Kr are missing: the overflow the caller checks).
     dt, margin, link, w_reg : float
+    refine : int
+        Iterations of :func:`lsdem.engine.refine.deepest_point` for the per-patch laws (0: the
+        deepest node's depth and position, as sampled).
     """
     friction = friction and COMPILE_FRICTION
     rolling = rolling and COMPILE_ROLLING
@@ -499,25 +515,29 @@ def _pair_forces(tangential_code, friction, rolling,
             if pair_skip[p]:
                 continue
             s_i = shape[i]
+            mat_i = mat[i]
+            mat_j = w_mat[w] if wall else mat[j]
+            per_node = params[mat_i, mat_j, P_PER_NODE] != 0.0
+            band_i = 0.0 if per_node else band[s_i]
             m = 0
             if wall:
                 out_gap[p] = (w_normal[w, 0] * pos[i, 0] + w_normal[w, 1] * pos[i, 1] + w_normal[w, 2] * pos[i, 2]
-                              - w_offset[w] - brad[s_i])
+                              - w_offset[w] - brad[s_i] - band_i)
                 m = _collect_wall(i, s_i, rot, pos, w_normal[w, 0], w_normal[w, 1], w_normal[w, 2], w_offset[w],
-                                  nodes, areas, brad, c_start, c_centre, c_rad, cn_start, cn_nodes, si, sf, 0)
-                mat_j = w_mat[w]
+                                  band_i, nodes, areas, brad, c_start, c_centre, c_rad, cn_start, cn_nodes, si, sf, 0)
                 mstar = mass[i]
                 spacing = ell[s_i]
                 scale = 1.0
             else:
                 s_j = shape[j]
+                band_j = 0.0 if per_node else band[s_j]
                 dx = pos[i, 0] - pos[j, 0]
                 dy = pos[i, 1] - pos[j, 1]
                 dz = pos[i, 2] - pos[j, 2]
-                reach = brad[s_i] + brad[s_j] + margin
+                reach = brad[s_i] + brad[s_j] + max(margin, band_i, band_j)
                 r2 = dx * dx + dy * dy + dz * dz
                 if r2 > reach * reach:
-                    out_gap[p] = math.sqrt(r2) - brad[s_i] - brad[s_j]
+                    out_gap[p] = math.sqrt(r2) - brad[s_i] - brad[s_j] - max(band_i, band_j)
                     continue
                 # q = Rj^T Ri maps i-body to j-body; t = Rj^T (xi - xj)
                 q = (rot[j, 0, 0] * rot[i, 0, 0] + rot[j, 1, 0] * rot[i, 1, 0] + rot[j, 2, 0] * rot[i, 2, 0],
@@ -532,24 +552,22 @@ def _pair_forces(tangential_code, friction, rolling,
                 t = (rot[j, 0, 0] * dx + rot[j, 1, 0] * dy + rot[j, 2, 0] * dz,
                      rot[j, 0, 1] * dx + rot[j, 1, 1] * dy + rot[j, 2, 1] * dz,
                      rot[j, 0, 2] * dx + rot[j, 1, 2] * dy + rot[j, 2, 2] * dz)
-                m, gap_i = _collect_grid(0, s_i, s_j, i, j, rot, rot, pos, q, t, 1.0, margin,
+                m, gap_i = _collect_grid(0, s_i, s_j, i, j, rot, rot, pos, q, t, 1.0, margin, band_i,
                                          phi, off, dims, origin, h, nodes, areas, brad,
                                          c_start, c_centre, c_rad, cn_start, cn_nodes, si, sf, 0)
                 qt = (q[0], q[3], q[6], q[1], q[4], q[7], q[2], q[5], q[8])
                 tt = (-(q[0] * t[0] + q[3] * t[1] + q[6] * t[2]),
                       -(q[1] * t[0] + q[4] * t[1] + q[7] * t[2]),
                       -(q[2] * t[0] + q[5] * t[1] + q[8] * t[2]))
-                m, gap_j = _collect_grid(1, s_j, s_i, j, i, rot, rot, pos, qt, tt, -1.0, margin,
+                m, gap_j = _collect_grid(1, s_j, s_i, j, i, rot, rot, pos, qt, tt, -1.0, margin, band_j,
                                          phi, off, dims, origin, h, nodes, areas, brad,
                                          c_start, c_centre, c_rad, cn_start, cn_nodes, si, sf, m)
                 out_gap[p] = min(gap_i, gap_j)
-                mat_j = mat[j]
                 mstar = mass[i] * mass[j] / (mass[i] + mass[j])
                 spacing = max(ell[s_i], ell[s_j])
                 scale = 0.5
             if m == 0:
                 continue
-            mat_i = mat[i]
             kn = params[mat_i, mat_j, P_KN]
             kt_ratio = params[mat_i, mat_j, P_KT_RATIO]
             alpha = params[mat_i, mat_j, P_ALPHA]
@@ -559,7 +577,6 @@ def _pair_forces(tangential_code, friction, rolling,
             alpha_t = params[mat_i, mat_j, P_ALPHA_T]
             dcode = int(params[mat_i, mat_j, P_DAMPING])
             lcode = int(params[mat_i, mat_j, P_LAW])
-            per_node = params[mat_i, mat_j, P_PER_NODE] != 0.0
 
             # connected patches by union-find on node distance
             for a in range(m):
@@ -588,11 +605,10 @@ def _pair_forces(tangential_code, friction, rolling,
             for root in range(m):
                 if si[root, 2] != root:
                     continue
-                n_patches += 1
                 # ---- aggregate the patch
-                dA = -1.0
+                dA = -np.inf
                 kA = -1
-                dB = -1.0
+                dB = -np.inf
                 kB = -1
                 fex = fey = fez = 0.0
                 pcx = pcy = pcz = 0.0
@@ -623,9 +639,8 @@ def _pair_forces(tangential_code, friction, rolling,
                         fsum += fk
                         asum += sf[a, _SA]
                         ue += uk
-                depth = max(dA, dB)
-                max_depth = max(max_depth, depth)
                 if per_node:
+                    depth = max(dA, dB)
                     fe = math.sqrt(fex * fex + fey * fey + fez * fez)
                     if fe <= 0.0 or fsum <= 0.0:
                         continue
@@ -633,31 +648,51 @@ def _pair_forces(tangential_code, friction, rolling,
                     px, py, pz = pcx / fsum, pcy / fsum, pcz / fsum
                     stiff = scale * kn * asum
                 else:
+                    # the deepest point of each side, from its deepest node along its surface
+                    r_eff = brad[s_i] if wall else brad[s_i] * brad[shape[j]] / (brad[s_i] + brad[shape[j]])
+                    ax = ay = az = bx = by = bz = 0.0
+                    if kA >= 0:
+                        ax, ay, az = sf[kA, _SX], sf[kA, _SX + 1], sf[kA, _SX + 2]
+                        if refine > 0:
+                            wnx = wny = wnz = woff = 0.0
+                            if wall:
+                                wnx, wny, wnz, woff = w_normal[w, 0], w_normal[w, 1], w_normal[w, 2], w_offset[w]
+                            ax, ay, az, dA = deepest_point(
+                                phi, off, dims, origin, h, rot, pos, s_i, i, s_i if wall else shape[j], j, wall,
+                                wnx, wny, wnz, woff, ax, ay, az, min(r_eff, ell[s_i]), refine)
+                    if kB >= 0:
+                        bx, by, bz = sf[kB, _SX], sf[kB, _SX + 1], sf[kB, _SX + 2]
+                        if refine > 0:
+                            bx, by, bz, dB = deepest_point(
+                                phi, off, dims, origin, h, rot, pos, shape[j], j, s_i, i, False, 0.0, 0.0, 0.0, 0.0,
+                                bx, by, bz, min(r_eff, ell[shape[j]]), refine)
+                    depth = max(dA, dB)
+                    if depth <= 0.0:
+                        continue  # candidates only: the surfaces do not reach each other
                     nx = ny = nz = 0.0
                     px = py = pz = 0.0
                     cnt = 0.0
-                    if kA >= 0:
+                    if dA > 0.0:
                         if wall:
                             gx, gy, gz = sf[kA, _SN], sf[kA, _SN + 1], sf[kA, _SN + 2]
                         else:
                             gx, gy, gz = _central_normal(phi, off, dims, origin, h, shape[j], j, rot, pos,
-                                                         sf[kA, _SX], sf[kA, _SX + 1], sf[kA, _SX + 2], 1.0)
+                                                         ax, ay, az, 1.0)
                         nx += gx
                         ny += gy
                         nz += gz
-                        px += sf[kA, _SX] + 0.5 * dA * gx
-                        py += sf[kA, _SX + 1] + 0.5 * dA * gy
-                        pz += sf[kA, _SX + 2] + 0.5 * dA * gz
+                        px += ax + 0.5 * dA * gx
+                        py += ay + 0.5 * dA * gy
+                        pz += az + 0.5 * dA * gz
                         cnt += 1.0
-                    if kB >= 0:
-                        gx, gy, gz = _central_normal(phi, off, dims, origin, h, s_i, i, rot, pos,
-                                                     sf[kB, _SX], sf[kB, _SX + 1], sf[kB, _SX + 2], -1.0)
+                    if dB > 0.0:
+                        gx, gy, gz = _central_normal(phi, off, dims, origin, h, s_i, i, rot, pos, bx, by, bz, -1.0)
                         nx += gx
                         ny += gy
                         nz += gz
-                        px += sf[kB, _SX] - 0.5 * dB * gx
-                        py += sf[kB, _SX + 1] - 0.5 * dB * gy
-                        pz += sf[kB, _SX + 2] - 0.5 * dB * gz
+                        px += bx - 0.5 * dB * gx
+                        py += by - 0.5 * dB * gy
+                        pz += bz - 0.5 * dB * gz
                         cnt += 1.0
                     nn = math.sqrt(nx * nx + ny * ny + nz * nz)
                     if nn <= 0.0:
@@ -665,6 +700,8 @@ def _pair_forces(tangential_code, friction, rolling,
                     nx, ny, nz = nx / nn, ny / nn, nz / nn
                     px, py, pz = px / cnt, py / cnt, pz / cnt
                     fe, stiff, ue = normal_force(depth, kn, lcode)
+                n_patches += 1
+                max_depth = max(max_depth, depth)
                 # ---- normal damping at the patch centre
                 ux, uy, uz = _relative_velocity(i, j, wall, w_vel, w, vel_p, omega_p, pos, px, py, pz)
                 un = ux * nx + uy * ny + uz * nz
@@ -763,6 +800,25 @@ def _pair_forces(tangential_code, friction, rolling,
 _KERNELS: dict = {}
 
 
+def _source_key() -> str:
+    """Digest of the registered laws and of the modules the loop inlines.
+
+    Numba's on-disk cache of a function checks only its own file: a change in a module it
+    inlines (the laws, the interpolation, the refinement) would otherwise leave a stale loop.
+    """
+    import hashlib
+    import inspect
+
+    from ..shapes import trilinear
+    from . import pair_table, refine
+    from .laws import damping, rolling, tangential
+
+    h = hashlib.sha256(registry_key().encode())
+    for module in (pair_table, refine, trilinear, damping, rolling, tangential):
+        h.update(inspect.getsource(module).encode())
+    return h.hexdigest()[:12]
+
+
 def contact_kernel(parallel: bool):
     """The contact loop compiled for the normal laws registered now (cached on disk).
 
@@ -776,9 +832,10 @@ def contact_kernel(parallel: bool):
     -------
     numba dispatcher
         With the arguments of :func:`_pair_forces`. One compiled loop (and one cache entry) per
-        set of registered laws, :func:`lsdem.engine.laws.normal.registry_key`.
+        set of registered laws (:func:`lsdem.engine.laws.normal.registry_key`) and version of the
+        modules it inlines.
     """
-    key = (registry_key(), bool(parallel))
+    key = (_source_key(), bool(parallel))
     if key not in _KERNELS:
         name = f"pair_forces_{'parallel' if parallel else 'serial'}_{key[0]}"
         _KERNELS[key] = nb.njit(cache=True, parallel=bool(parallel))(

@@ -103,7 +103,7 @@ def pair_gap(packed: PackedLibrary, shape_a, pos_a, rot_a, shape_b, pos_b, rot_b
     # pair k is particles (2k, 2k + 1)
     records, gap = patch_records(packed, np.stack([xa, xb], axis=1).reshape(-1, 3),
                                  np.stack([ra, rb], axis=1).reshape(-1, 3, 3), np.stack([sa, sb], axis=1).reshape(-1),
-                                 2 * np.arange(n), 2 * np.arange(n) + 1, exhaustive=True)
+                                 2 * np.arange(n), 2 * np.arange(n) + 1, exhaustive=True, refinement=0)
     normal = np.full((n, 3), np.nan)
     point = np.full((n, 3), np.nan)
     order = np.lexsort((-records["depth"], records["pair"]))  # deepest patch of each pair first

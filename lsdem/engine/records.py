@@ -70,7 +70,7 @@ def unpack_records(records: np.ndarray, count: np.ndarray, pair_i: np.ndarray, p
 
 def patch_records(packed: PackedLibrary, position, rotation, shape_id, pair_i, pair_j, wall_normal=None,
                   wall_offset=None, *, exhaustive: bool = False, link: float = EngineOptions.link,
-                  capacity: int = 4) -> tuple[dict, np.ndarray]:
+                  refinement: int = EngineOptions.contact_refinement, capacity: int = 4) -> tuple[dict, np.ndarray]:
     """Contact patches of given pairs in one configuration, by the engine's contact loop.
 
     Parameters
@@ -89,6 +89,9 @@ def patch_records(packed: PackedLibrary, position, rotation, shape_id, pair_i, p
         Offsets of the planes ``n . x = offset`` (m).
     link : float
         Patch linking distance in node spacings (``EngineOptions.link``).
+    refinement : int
+        ``EngineOptions.contact_refinement``: 0 gives the deepest nodes as sampled, and the
+        node gap itself as ``gap``.
     exhaustive : bool
         Evaluate every node of both particles (no proven rejection): the node gap is then exact
         for every pair, not only below the loop's margin.
@@ -101,8 +104,10 @@ def patch_records(packed: PackedLibrary, position, rotation, shape_id, pair_i, p
         As :func:`unpack_records`; ``force`` and ``normal_force`` are those of the linear law
         with unit stiffness (``normal_force`` equals ``depth``).
     gap : ndarray, shape (P,)
-        Node gap of each pair (m): the smallest partner phi over the nodes of either particle,
-        negative in contact; a lower bound where not exhaustive and the pair is apart.
+        Contact gap of each pair (m): the smallest partner phi over the nodes of either
+        particle, less the refinement's candidate band (0 with ``refinement = 0``); a contact is
+        possible only where it is negative; a lower bound where not exhaustive and the pair is
+        apart.
     """
     position = np.ascontiguousarray(position, dtype=np.float64).reshape(-1, 3)
     n = len(position)
@@ -140,10 +145,10 @@ def patch_records(packed: PackedLibrary, position, rotation, shape_id, pair_i, p
             0, False, False, packed.phi, packed.grid_offset, packed.grid_dims, packed.grid_origin,
             packed.grid_spacing, packed.nodes, packed.node_areas, packed.bounding_radius,
             g.cluster_start, g.cluster_centre, g.cluster_radius, g.cluster_node_start, g.cluster_nodes,
-            g.node_spacing, position, rotation, zeros, zeros, zeros, zeros, shape_id, mat, mass,
+            g.node_spacing, g.node_band if refinement > 0 else np.zeros(packed.n_shapes), position, rotation, zeros, zeros, zeros, zeros, shape_id, mat, mass,
             wall_normal, wall_offset, np.zeros((n_walls, 3)), np.zeros(n_walls, np.int64),
             pair_i, pair_j, np.zeros(n_pairs, np.bool_), params, *springs, *outputs,
-            scratch_i, scratch_f, np.zeros((1, 0), np.int64), records, count, 0.0, margin, float(link), 1.0)
+            scratch_i, scratch_f, np.zeros((1, 0), np.int64), records, count, 0.0, margin, float(link), 1.0, int(refinement))
         if not n_pairs or count.max() <= capacity:
             break
         capacity = int(count.max())

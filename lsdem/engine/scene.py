@@ -387,6 +387,13 @@ class EngineOptions:
     surrogate_miss_budget : float
         Largest fraction of audited skipped pairs found in contact before the surrogate is
         switched off for the run.
+    contact_refinement : int
+        Projected-gradient steps that move a per-patch contact from its deepest node to the
+        deepest point of the smooth surface (:mod:`lsdem.engine.refine`), so its depth and point
+        do not jump as grains roll over their nodes; nodes within half a node spacing of the
+        partner are candidates. 0 (default): the deepest node's depth, as sampled (the node
+        sampling then acts as surface roughness). The depth is then that of the level set's
+        zero set, which lies inside the analytic surface by the grid's interpolation bias.
     """
 
     skin: float | None = None
@@ -399,6 +406,7 @@ class EngineOptions:
     surrogate: str | None = None
     surrogate_audit: float = 0.05
     surrogate_miss_budget: float = 1e-3
+    contact_refinement: int = 0
 
 
 @dataclass(frozen=True, eq=False)
@@ -477,6 +485,8 @@ class Scene:
         if self.output.interval is not None and not self.output.interval > 0:
             raise SceneError(f"output.interval must be positive; got {self.output.interval!r}")
         op = self.options
+        if not (isinstance(op.contact_refinement, int) and 0 <= op.contact_refinement <= 50):
+            raise SceneError(f"options.contact_refinement must be an integer in [0, 50]; got {op.contact_refinement!r}")
         if not (math.isfinite(op.coherence_margin) and op.coherence_margin >= 0):
             raise SceneError(f"options.coherence_margin must be >= 0; got {op.coherence_margin!r}")
         if not (0 < op.surrogate_audit <= 1):

@@ -138,6 +138,8 @@ class Simulation:
         self.skin = float(opts.skin) if opts.skin is not None else 0.1 * float(np.median(self.radius))
         self.link = float(opts.link)
         self.w_reg = float(opts.rolling_regularization)
+        self.refine = int(opts.contact_refinement)
+        self.band = self.geometry.node_band if self.refine > 0 else np.zeros(packed.n_shapes)
         self.neighbours = NeighbourList(self.radius, self.skin)
         self.coherence = (Coherence(self.state.position, self.state.quaternion, self.radius)
                           if opts.coherence else None)
@@ -328,12 +330,12 @@ class Simulation:
                 pk.phi, pk.grid_offset, pk.grid_dims, pk.grid_origin, pk.grid_spacing, pk.nodes,
                 pk.node_areas, pk.bounding_radius,
                 g.cluster_start, g.cluster_centre, g.cluster_radius, g.cluster_node_start, g.cluster_nodes,
-                g.node_spacing,
+                g.node_spacing, self.band,
                 st.position, self.rot, self.vel_h, self.omega_h, self.vel_p, self.omega_p, st.shape_id,
                 st.material_id, st.mass, w.normal, self.wall_offset, w.velocity, w.material,
                 pairs.pair_i, pairs.pair_j, pairs.pair_skip, self.params, *springs, *outputs,
                 pairs.scratch_i, pairs.scratch_f, pairs.scratch_claim, records, n_records,
-                float(spring_dt), self.margin, self.link, self.w_reg)
+                float(spring_dt), self.margin, self.link, self.w_reg, self.refine)
 
     def contact_loop(self, spring_dt: float | None = None) -> None:
         """One call of the contact loop on the current pairs, skip mask and springs, into

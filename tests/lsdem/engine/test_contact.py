@@ -25,7 +25,7 @@ def test_contact_loop_matches_naive_all_pairs(law, kn):
     pk = lib()
     pos, quat, sid = _cluster(14, seed=5)
     scene = Scene(Particles.at(sid, pos, orientation=quat, material="m"),
-                  (Material("m", kn=kn, normal_law=law),), options=EngineOptions(overlap_tolerance=10.0))
+                  (Material("m", kn=kn, normal_law=law),), options=EngineOptions(overlap_tolerance=10.0, contact_refinement=0))
     sim = Simulation(scene, pk)
     ref_f, ref_t = naive_forces(pk, sim.state.position, sim.state.quaternion, sid, kn, law)
     assert sim.contact_count() >= 5
@@ -46,7 +46,7 @@ def test_pair_gap_is_a_bound_and_exact_below_the_margin(margin_of_radius):
     pk = lib()
     pos, quat, sid = _cluster(14, seed=5)
     scene = Scene(Particles.at(sid, pos, orientation=quat, material="m"),
-                  (Material("m", kn=1e4),), options=EngineOptions(overlap_tolerance=10.0, coherence=False))
+                  (Material("m", kn=1e4),), options=EngineOptions(overlap_tolerance=10.0, coherence=False, contact_refinement=0))
     sim = Simulation(scene, pk)
     force = sim.force.copy()
     margin = margin_of_radius * float(pk.bounding_radius.min())
@@ -127,7 +127,7 @@ def test_u_grain_on_a_wall_has_two_patches(law, kn):
     x = rotation(tilt) @ x
     scene = Scene(Particles.at(0, [x], orientation=[q], material="m"), (Material("m", kn=kn, normal_law=law),),
                   walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
-                  options=EngineOptions(overlap_tolerance=10.0))
+                  options=EngineOptions(overlap_tolerance=10.0, contact_refinement=0))
     sim = Simulation(scene, pk)
     c = sim.contacts()
     assert c["patches"].tolist() == [2]
@@ -149,7 +149,7 @@ def test_u_grain_straddling_a_sphere_has_two_patches(law, kn):
     xu, qu = _u_world(pose, (0.0, 0.0, 0.0))
     xs = np.array([0.0002, 0.0, -0.003])  # gap 12 mm, diameter 13 mm: overlaps 0.3 (left), 0.7 mm (right)
     scene = Scene(Particles.at([0, 1], [xu, xs], orientation=[qu, [1, 0, 0, 0]], material="m"),
-                  (Material("m", kn=kn, normal_law=law),), options=EngineOptions(overlap_tolerance=10.0))
+                  (Material("m", kn=kn, normal_law=law),), options=EngineOptions(overlap_tolerance=10.0, contact_refinement=0))
     sim = Simulation(scene, pk)
     c = sim.contacts()
     assert c["patches"].tolist() == [2]

@@ -26,7 +26,7 @@ def test_patch_records_match_the_numpy_patch_geometry():
     rot = np.zeros((len(pos), 3, 3))
     rotation_matrices(quat, rot)
     pi, pj = np.triu_indices(len(pos), k=1)
-    rec, gap = patch_records(pk, pos, rot, sid, pi, pj, exhaustive=True)
+    rec, gap = patch_records(pk, pos, rot, sid, pi, pj, exhaustive=True, refinement=0)
     ref = naive_patches(pk, pos, quat, sid)
     assert len(ref) >= 5 and len(rec["pair"]) == len(ref)
     got = sorted(zip(rec["pair_i"].tolist(), rec["pair_j"].tolist(), rec["depth"].tolist(), range(len(ref))))
