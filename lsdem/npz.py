@@ -15,14 +15,28 @@ import numpy as np
 READ_ERRORS = (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError)
 
 
-def read_npz(path) -> dict:
+def read_npz(path, error: type[Exception], what: str) -> dict:
     """All arrays of an ``.npz`` file, by name (no pickles).
+
+    Parameters
+    ----------
+    path : str or Path
+    error : type of Exception
+        The caller's exception (e.g. ``SurrogateError``).
+    what : str
+        What the file should be, for the messages ("surrogate file").
 
     Raises
     ------
-    OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError
-        (:data:`READ_ERRORS`) for a file that cannot be read as an archive of arrays; the caller
-        turns them into its own error naming the file.
+    error
+        ``"<path>: no such <what>"``, or ``"<path>: not a readable <what> (corrupt or foreign):
+        <reason>"`` for a file that cannot be read as an archive of arrays (:data:`READ_ERRORS`).
     """
-    with open(Path(path), "rb") as fh, np.load(fh, allow_pickle=False) as npz:
-        return {k: npz[k] for k in npz.files}
+    path = Path(path)
+    if not path.is_file():
+        raise error(f"{path}: no such {what}")
+    try:
+        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as npz:
+            return {k: npz[k] for k in npz.files}
+    except READ_ERRORS as exc:
+        raise error(f"{path}: not a readable {what} (corrupt or foreign): {exc}") from exc

@@ -33,7 +33,7 @@ from lsdem import Material, Particles, Scene, TimeStep, Wall, place_random
 from lsdem.atomic import atomic_path
 from lsdem.engine.pair_gap import pair_gap
 from lsdem.learned.surrogate import library_fingerprint
-from lsdem.npz import READ_ERRORS, read_npz
+from lsdem.npz import read_npz
 
 from .classifier import ModelError
 
@@ -113,12 +113,7 @@ class PairSet:
     def load(cls, path, packed=None) -> PairSet:
         """Read a file written by :meth:`save`; with ``packed``, check the library fingerprint."""
         path = Path(path)
-        if not path.is_file():
-            raise ModelError(f"{path}: no such pair data set")
-        try:
-            data = read_npz(path)
-        except READ_ERRORS as exc:
-            raise ModelError(f"{path}: not a readable pair data set: {exc}") from exc
+        data = read_npz(path, ModelError, "pair data set")
         if str(data.get("format", "")) != FORMAT_NAME:
             raise ModelError(f"{path}: not a contact pair data set (field 'format')")
         if int(data.get("format_version", -1)) != FORMAT_VERSION:

@@ -800,23 +800,28 @@ def _pair_forces(tangential_code, friction, rolling,
 _KERNELS: dict = {}
 
 
+_INLINED: list = []  # digest of the modules the loop inlines, computed once
+
+
 def _source_key() -> str:
     """Digest of the registered laws and of the modules the loop inlines.
 
     Numba's on-disk cache of a function checks only its own file: a change in a module it
     inlines (the laws, the interpolation, the refinement) would otherwise leave a stale loop.
     """
-    import hashlib
-    import inspect
+    if not _INLINED:
+        import hashlib
+        import inspect
 
-    from ..shapes import trilinear
-    from . import pair_table, refine
-    from .laws import damping, rolling, tangential
+        from ..shapes import trilinear
+        from . import pair_table, refine
+        from .laws import damping, rolling, tangential
 
-    h = hashlib.sha256(registry_key().encode())
-    for module in (pair_table, refine, trilinear, damping, rolling, tangential):
-        h.update(inspect.getsource(module).encode())
-    return h.hexdigest()[:12]
+        h = hashlib.sha256()
+        for module in (pair_table, refine, trilinear, damping, rolling, tangential):
+            h.update(inspect.getsource(module).encode())
+        _INLINED.append(h.hexdigest()[:12])
+    return f"{registry_key()}{_INLINED[0]}"
 
 
 def contact_kernel(parallel: bool):

@@ -54,7 +54,7 @@ import numba as nb
 import numpy as np
 
 from ..errors import SurrogateError
-from ..npz import READ_ERRORS, read_npz
+from ..npz import read_npz
 from ..shapes.packed import PackedLibrary
 
 #: Version of the npz layout this module reads.
@@ -463,12 +463,7 @@ def load_surrogate(path, packed: PackedLibrary) -> Surrogate:
     from .. import __version__
 
     path = Path(path)
-    if not path.is_file():
-        raise SurrogateError(f"{path}: no such surrogate file")
-    try:
-        data = read_npz(path)
-    except READ_ERRORS as exc:
-        raise SurrogateError(f"{path}: not a readable surrogate file (corrupt or foreign): {exc}") from exc
+    data = read_npz(path, SurrogateError, "surrogate file")
     version = _field(path, data, "layout_version", "int")
     if version != LAYOUT_VERSION:
         raise SurrogateError(f"{path}: field 'layout_version' is {version}; this lsdem reads layout "

@@ -106,6 +106,7 @@ class NormalLaw:
 
 _REGISTRY: dict[str, NormalLaw] = {}
 _DISPATCH: dict[str, object] = {}
+_KEY: list = []  # the digest of the registry as it is now, computed once per change
 
 
 def register(law: NormalLaw) -> NormalLaw:
@@ -115,6 +116,7 @@ def register(law: NormalLaw) -> NormalLaw:
     if law.name in _REGISTRY and _REGISTRY[law.name] is not law:
         raise SceneError(f"normal law {law.name!r} is already registered")
     _REGISTRY[law.name] = law
+    _KEY.clear()
     return law
 
 
@@ -126,6 +128,7 @@ def registered(law: NormalLaw):
         yield law
     finally:
         _REGISTRY.pop(law.name, None)
+        _KEY.clear()
 
 
 def normal_laws() -> dict[str, NormalLaw]:
@@ -149,6 +152,8 @@ def law_code(name: str) -> int:
 
 def registry_key() -> str:
     """Digest of the registered laws (names, order and the source of their force functions)."""
+    if _KEY:
+        return _KEY[0]
     h = hashlib.sha256()
     for name, law in _REGISTRY.items():
         h.update(name.encode())
@@ -156,7 +161,8 @@ def registry_key() -> str:
             h.update(inspect.getsource(law.force.py_func).encode())
         except (OSError, TypeError, AttributeError):
             h.update(repr(law.force).encode())
-    return h.hexdigest()[:12]
+    _KEY.append(h.hexdigest()[:12])
+    return _KEY[0]
 
 
 @nb.njit(inline="always")
