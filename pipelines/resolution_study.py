@@ -48,6 +48,7 @@ from lsdem.engine.scene import EngineOptions
 from lsdem.engine.simulation import Simulation
 from lsdem.engine.state import random_quaternions, rotation_matrices
 from lsdem.errors import LsdemError
+from lsdem.shapes.curvature import smooth_samples
 from lsdem.shapes.ellipsoid import ellipsoid_signed_distance
 from lsdem.shapes.mass import level_set_mass_properties, level_set_surface_area
 from lsdem.shapes.nodes import surface_nodes
@@ -148,9 +149,10 @@ def _resampler(level_set):
 def resample_level_set(level_set: LevelSet, spacing: float, padding: int = PADDING) -> LevelSet:
     """The field of ``level_set`` on a grid of another ``spacing``, in the same frame.
 
-    Values are the cubic B-spline interpolation of the source grid (the smooth surface through its
-    samples); grid nodes beyond the source grid (padding only) take the lower bound of
-    :meth:`lsdem.LevelSet.evaluate`.
+    Values are the cubic B-spline interpolation of the source grid's smooth field (the distance
+    its compensated samples stand for, :func:`lsdem.shapes.curvature.smooth_samples`), stored
+    compensated again for the new spacing (:meth:`lsdem.LevelSet.from_distance`); grid nodes
+    beyond the source grid (padding only) take the lower bound of :meth:`lsdem.LevelSet.evaluate`.
     """
     h = float(spacing)
     if not (math.isfinite(h) and h > 0):
@@ -166,9 +168,10 @@ def resample_level_set(level_set: LevelSet, spacing: float, padding: int = PADDI
     phi, _ = level_set.evaluate(pts)
     index = (pts - level_set.origin) / level_set.spacing
     within = np.all((index >= 0) & (index <= np.array(level_set.dims) - 1), axis=1)
-    coefficients = ndi.spline_filter(level_set.phi.astype(np.float64), order=3, mode="nearest")
+    smooth = smooth_samples(level_set.phi, level_set.spacing)
+    coefficients = ndi.spline_filter(smooth, order=3, mode="nearest")
     phi[within] = ndi.map_coordinates(coefficients, index[within].T, order=3, mode="nearest", prefilter=False)
-    return LevelSet(phi.reshape(dims), origin, h)
+    return LevelSet.from_distance(phi.reshape(dims), origin, h)
 
 
 @dataclass(frozen=True, eq=False)

@@ -79,6 +79,20 @@ def ellipsoid_distance_bruteforce(points, semi, n_lat: int = 90, n_lon: int = 18
     return out
 
 
+def ellipsoid_surface_points(semi, n: int, seed: int = 0) -> np.ndarray:
+    """About ``n`` points uniformly distributed by area on the axis-aligned ellipsoid, (m, 3).
+
+    Uniform points u on the unit sphere mapped to ``semi * u`` are kept with probability
+    ``|u / semi| min(semi)``: the area element of that map is proportional to ``|u / semi|``.
+    """
+    semi = np.asarray(semi, dtype=np.float64)
+    rng = np.random.default_rng(seed)
+    u = rng.normal(size=(int(2 * n / (semi.min() * np.linalg.norm(1 / semi) / np.sqrt(3))), 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    keep = rng.uniform(size=len(u)) < np.linalg.norm(u / semi, axis=1) * semi.min()
+    return (u[keep] * semi)[:n]
+
+
 def ellipsoid_volume(semi) -> float:
     a, b, c = semi
     return 4.0 / 3.0 * np.pi * a * b * c
@@ -140,6 +154,40 @@ def superellipsoid_surface(semi, exponents, n: int) -> tuple[np.ndarray, np.ndar
     points = d / superellipsoid_function(d, semi, exponents)[:, None] ** (exponents[0] / 2)
     normals = superellipsoid_gradient(points, semi, exponents)
     return points, normals / np.linalg.norm(normals, axis=1, keepdims=True)
+
+
+def superellipsoid_volume(semi, exponents) -> float:
+    """Closed-form volume by Beta functions: a cross-section at height z is the superellipse
+    ``|u|^p + |v|^p <= r(z)^p`` (p = 2/e2) of area ``a b r^2 A_p``, ``A_p = (4/p) B(1/p, 1/p + 1)``,
+    with ``r(z)^2 = (1 - |z/c|^(2/e1))^e1``; the z-integral is ``2 c (e1/2) B(e1/2, e1 + 1)``."""
+    return float(superellipsoid_second_moments(semi, exponents)[0])
+
+
+def superellipsoid_second_moments(semi, exponents):
+    """Volume and ``(integral x^2, integral y^2, integral z^2)`` over the body, in closed form.
+
+    With ``p = 2/e2``, ``q = 2/e1`` and the superellipse integrals of the unit cross-section
+    ``A = (4/p) B(1/p, 1/p + 1)`` (area) and ``U = (4/p) B(3/p, 1/p + 1)`` (``integral u^2``):
+    ``V = a b c A (2/q) B(1/q, e1 + 1)``, ``integral x^2 = a^3 b c U (2/q) B(1/q, 2 e1 + 1)`` (the
+    section scales by ``r^2`` in area and ``r^2`` in ``x^2``), ``integral z^2 = a b c^3 A (2/q)
+    B(3/q, e1 + 1)``.
+    """
+    a, b, c = (float(v) for v in semi)
+    e1, e2 = (float(v) for v in exponents)
+    p, q = 2.0 / e2, 2.0 / e1
+    area = 4.0 / p * special.beta(1.0 / p, 1.0 / p + 1.0)
+    u2 = 4.0 / p * special.beta(3.0 / p, 1.0 / p + 1.0)
+    volume = a * b * c * area * 2.0 / q * special.beta(1.0 / q, e1 + 1.0)
+    r4 = 2.0 / q * special.beta(1.0 / q, 2.0 * e1 + 1.0)
+    second = np.array([a**3 * b * c * u2 * r4, a * b**3 * c * u2 * r4,
+                       a * b * c**3 * area * 2.0 / q * special.beta(3.0 / q, e1 + 1.0)])
+    return volume, second
+
+
+def superellipsoid_inertia(semi, exponents) -> np.ndarray:
+    """Principal moments per unit density about x, y, z (not sorted)."""
+    _, (sx, sy, sz) = superellipsoid_second_moments(semi, exponents)
+    return np.array([sy + sz, sx + sz, sx + sy])
 
 
 class SampledSurface:
@@ -218,12 +266,72 @@ def partial_volume_mask(inside, shape_zyx, spacing_zyx, supersample: int = 4) ->
     return fraction / supersample**3
 
 
+def rotated_superellipsoid_mask(semi, exponents, rotation, spacing_zyx, seed, supersample=4, margin=3):
+    """Partial-volume mask (z, y, x) of a superellipsoid rotated by ``rotation`` (body to image
+    frame) at a random sub-voxel offset, with ``margin`` voxels of background; and its centre
+    (x, y, z)."""
+    rng = np.random.default_rng(seed)
+    semi = np.asarray(semi, dtype=np.float64)
+    spacing_xyz = np.asarray(spacing_zyx, dtype=np.float64)[::-1]
+    half_extent = np.abs(superellipsoid_surface(semi, exponents, 20000)[0] @ rotation.T).max(axis=0)
+    n_xyz = np.ceil(2 * half_extent / spacing_xyz).astype(int) + 2 * margin + 1
+    centre = 0.5 * (n_xyz - 1) * spacing_xyz + rng.uniform(-0.5, 0.5, 3) * spacing_xyz
+    mask = partial_volume_mask(lambda p: superellipsoid_function((p - centre) @ rotation, semi, exponents) < 1.0,
+                               tuple(n_xyz[::-1]), spacing_zyx, supersample)
+    return mask, centre
+
+
 def edt_signed_distance(mask_zyx, spacing_zyx) -> np.ndarray:
     """The plain signed distance of a binary mask: distance to the nearest background voxel centre
     inside (negative), to the nearest foreground voxel centre outside."""
     mask = np.asarray(mask_zyx, dtype=bool)
     return (ndi.distance_transform_edt(~mask, sampling=spacing_zyx)
             - ndi.distance_transform_edt(mask, sampling=spacing_zyx))
+
+
+# ----------------------------------------------------------------------------- contact with a plane
+def ellipsoid_support(semi, normal) -> float:
+    """Support function ``max_{x in E} x . n`` of the axis-aligned ellipsoid: ``|diag(semi) n|``."""
+    return float(np.linalg.norm(np.asarray(semi, dtype=np.float64) * np.asarray(normal, dtype=np.float64)))
+
+
+def ellipsoid_cap_volume(semi, normal, depth) -> float:
+    """Volume of the ellipsoid beyond the plane ``x . n = support - depth``: the affine image of a
+    unit-sphere cap of height ``depth / support``, ``a b c pi t^2 (1 - t/3)``."""
+    t = depth / ellipsoid_support(semi, normal)
+    return float(np.prod(semi) * np.pi * t * t * (1.0 - t / 3.0))
+
+
+def penetration_below_plane(evaluate, normal, foot, depth, radius, column, spacing):
+    """Depth of the deepest point, and volume, of a body beyond the plane through
+    ``foot - depth * normal`` with outward normal ``-normal`` (the body presses on it along
+    ``normal``).
+
+    The body is ``evaluate(points)[0] < 0``. Columns along ``normal`` on a square lattice of
+    pitch ``column`` within ``radius`` of ``foot`` (the body's extreme point in that direction) are
+    searched, by bisection, for the outermost zero of ``evaluate`` between ``1.5 spacing`` beyond
+    the foot and ``1.5 spacing`` below the plane; the heights above the plane give the deepest
+    point (their maximum) and the volume (their positive part times the column area).
+    """
+    normal = np.asarray(normal, dtype=np.float64)
+    e1 = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(normal, e1)
+    g = np.arange(-radius, radius + 1e-12, column)
+    u, v = (a.ravel() for a in np.meshgrid(g, g, indexing="ij"))
+    base = np.asarray(foot, dtype=np.float64) + u[:, None] * e1 + v[:, None] * e2
+    lo = np.full(len(u), -depth - 1.5 * spacing)
+    hi = np.full(len(u), 1.5 * spacing)
+    hit = evaluate(base + lo[:, None] * normal)[0] < 0
+    lo, hi, base = lo[hit], hi[hit], base[hit]
+    if np.any(evaluate(base + hi[:, None] * normal)[0] <= 0):
+        raise ValueError("the body reaches past the search range beyond the foot point")
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        inside = evaluate(base + mid[:, None] * normal)[0] < 0
+        lo, hi = np.where(inside, mid, lo), np.where(inside, hi, mid)
+    height = 0.5 * (lo + hi) + depth
+    return float(height.max()), float(np.sum(np.maximum(height, 0.0)) * column**2)
 
 
 # ----------------------------------------------------------------------------- statistics

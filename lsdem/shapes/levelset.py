@@ -9,6 +9,11 @@ analytic implicit shapes are tessellated finely, voxel masks are lightly smoothe
 iso-surface taken by marching cubes (sub-voxel accurate, also for partial-volume masks), files are
 read by trimesh. The distance to that mesh is then evaluated at every grid node with open3d. The
 sphere and ellipsoid use their closed-form distances instead.
+
+All of them end in :meth:`LevelSet.from_distance`, which by default stores the distance
+pre-compensated for the curvature bias of trilinear interpolation (:mod:`lsdem.shapes.curvature`),
+so that the interpolated zero set, the surface contact detection sees, lies on the surface rather
+than ``h**2 / 12`` times the Laplacian of the distance inside it.
 """
 
 from __future__ import annotations
@@ -24,11 +29,37 @@ from skimage.measure import marching_cubes
 from ..axes import check_spacing, image_to_physical
 from ..errors import ShapeError
 from . import trilinear
+from .curvature import compensate_interpolation, curvature_shift, smooth_samples
 from .ellipsoid import ellipsoid_signed_distance
+from .mass import level_set_surface_area, level_set_volume
 from .meshdist import signed_distance_to_mesh
 
 #: Default number of grid nodes kept around the surface on every side of the grid.
 DEFAULT_PADDING = 3
+
+#: Per-axis variance, in squared voxel sizes, of a partial-volume voxel's footprint (a box).
+VOXEL_VARIANCE = 1.0 / 12.0
+
+#: Per-axis variance, in squared voxel sizes, of the smoothing equivalent to marching cubes on a
+#: voxel grid: its vertices (linear interpolation along the cell edges) and facets (chords) lie
+#: inside a convex iso-surface, by 0.2 h**2 / R on a sphere of radius R (0.6 % of the volume at
+#: R = 10 h), which is the shift a smoothing of variance 0.2 h**2 per axis causes.
+MARCHING_CUBES_VARIANCE = 0.2
+
+#: Gaussian sigma, in grid nodes, applied to the smoothing correction of a mask-built grid, for
+#: (partial-volume, binary) masks: the curvature read from the distance to an iso-surface is noisy
+#: at the scale of its facets, and more so on the staircase of a binary mask.
+CORRECTION_SMOOTHING = (1.0, 2.0)
+
+#: A small grain's smoothed mask is refined this many times by cubic B-spline interpolation
+#: before marching cubes, so that the facets are smaller than the grid cells (as in
+#: ``from_implicit``): the distance to facets as large as the cells is that of a coarse
+#: polyhedron, which costs a grain 6 voxels across 1.5 % of its moments of inertia.
+MASK_OVERSAMPLE = 2
+
+#: Equivalent diameter, in voxels of the smallest size, below which a mask is refined: above it
+#: the refinement no longer improves the moments measurably and would triple the build time.
+MASK_OVERSAMPLE_BELOW = 16.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -38,8 +69,12 @@ class LevelSet:
     Parameters
     ----------
     phi : ndarray, shape (nx, ny, nz), float32
-        Signed distance at the grid nodes (length units), negative inside. Must be finite and
-        positive on the whole grid boundary (the body lies strictly inside its grid).
+        Grid values (length units), negative inside, whose trilinear interpolant is the signed
+        distance to the particle surface. The constructors store the distance pre-compensated for
+        the interpolation's curvature bias (:meth:`from_distance`); plain distance samples are
+        valid too and describe a body smaller by ``h**2 / 12`` times the Laplacian of the
+        distance. Must be finite and positive on the whole grid boundary (the body lies strictly
+        inside its grid).
     origin : ndarray, shape (3,)
         Position (x, y, z) of node ``phi[0, 0, 0]``.
     spacing : float
@@ -47,9 +82,10 @@ class LevelSet:
 
     Notes
     -----
-    Instances are immutable: the arrays are stored read-only. Outside the grid box,
-    :meth:`evaluate` returns a lower bound of the distance, up to the interpolation error on the
-    grid faces (see :mod:`lsdem.shapes.trilinear`).
+    Instances are immutable: the arrays are stored read-only. The body is the region where the
+    trilinear interpolant is negative; its mass properties (:mod:`lsdem.shapes.mass`) are those of
+    that region. Outside the grid box, :meth:`evaluate` returns a lower bound of the distance, up
+    to the interpolation error on the grid faces (see :mod:`lsdem.shapes.trilinear`).
     """
 
     phi: np.ndarray
@@ -136,11 +172,12 @@ class LevelSet:
         level : float
             Iso-value (length units).
         oversample : int
-            1 meshes the grid itself: fast, but the facets are chords inside a convex surface, so
-            the mesh holds about 0.6 % x (10 h / R)^2 less volume than a sphere of radius R. ``k > 1``
-            meshes a cubic B-spline interpolation of the grid at spacing ``h / k``: the vertices
-            then lie on the smooth surface through the grid values and the volume error drops by
-            about ``k**2`` (for export and display).
+            1 meshes the grid itself: fast, its vertices lie on the trilinear zero set (on a cell
+            edge the interpolant is linear), but the facets are chords inside a convex surface.
+            ``k > 1`` meshes a cubic B-spline interpolation at spacing ``h / k`` of the smooth
+            field the grid represents (:func:`lsdem.shapes.curvature.smooth_samples`): the
+            vertices then lie on the smooth surface and the chord error drops by about ``k**2``
+            (for export and display).
         """
         phi, step = np.array(self.phi, dtype=np.float64), self.spacing
         oversample = int(oversample)
@@ -149,7 +186,7 @@ class LevelSet:
         if oversample > 1:
             fine = [np.arange((n - 1) * oversample + 1) / oversample for n in phi.shape]
             coords = np.stack(np.meshgrid(*fine, indexing="ij"), axis=0)
-            coefficients = ndi.spline_filter(phi, order=3, mode="nearest")
+            coefficients = ndi.spline_filter(smooth_samples(phi, step), order=3, mode="nearest")
             phi = ndi.map_coordinates(coefficients, coords, order=3, mode="nearest", prefilter=False)
             step = self.spacing / oversample
         verts, faces, _, _ = marching_cubes(phi, level=level, spacing=(step,) * 3, allow_degenerate=False)
@@ -169,33 +206,62 @@ class LevelSet:
 
     # ------------------------------------------------------------------ constructors
     @classmethod
-    def sphere(cls, radius: float, spacing: float, padding: int = DEFAULT_PADDING) -> LevelSet:
-        """Exact signed distance of a sphere of ``radius`` centred at the origin."""
+    def from_distance(cls, distance, origin, spacing: float, *, compensate: bool = True) -> LevelSet:
+        """Level set from signed-distance samples at the nodes ``origin + (i, j, k) * spacing``.
+
+        Every other constructor ends here.
+
+        Parameters
+        ----------
+        distance : array_like, shape (nx, ny, nz)
+            Signed distance to the surface at the nodes (length units), negative inside.
+        origin : array_like, shape (3,)
+            Position (x, y, z) of node ``[0, 0, 0]``.
+        spacing : float
+            Grid spacing ``h``.
+        compensate : bool
+            Store ``distance - h**2 / 12 * laplacian(distance)`` near the surface
+            (:func:`lsdem.shapes.curvature.compensate_interpolation`), so that the trilinear zero
+            set lies on the surface instead of about ``h**2 / (6 R)`` inside a sphere of radius
+            R. False stores the samples as they are (the interpolated surface is then biased, the
+            grid values are exact).
+        """
+        spacing = _positive(spacing, "spacing")
+        values = compensate_interpolation(distance, spacing) if compensate else distance
+        return cls(values, origin, spacing)
+
+    @classmethod
+    def sphere(cls, radius: float, spacing: float, padding: int = DEFAULT_PADDING, *,
+               compensate: bool = True) -> LevelSet:
+        """Exact signed distance of a sphere of ``radius`` centred at the origin (``compensate``:
+        see :meth:`from_distance`)."""
         radius = _positive(radius, "radius")
         spacing = _positive(spacing, "spacing")
         grid = _centred_grid(np.full(3, radius), spacing, padding)
         pts = _points(*grid)
-        return cls(np.linalg.norm(pts, axis=-1) - radius, grid[0], spacing)
+        return cls.from_distance(np.linalg.norm(pts, axis=-1) - radius, grid[0], spacing, compensate=compensate)
 
     @classmethod
-    def ellipsoid(cls, semi_axes, spacing: float, padding: int = DEFAULT_PADDING) -> LevelSet:
-        """Exact signed distance of an axis-aligned ellipsoid with ``semi_axes`` (a, b, c)."""
+    def ellipsoid(cls, semi_axes, spacing: float, padding: int = DEFAULT_PADDING, *,
+                  compensate: bool = True) -> LevelSet:
+        """Exact signed distance of an axis-aligned ellipsoid with ``semi_axes`` (a, b, c)
+        (``compensate``: see :meth:`from_distance`)."""
         semi = check_spacing(semi_axes, name="semi_axes")
         spacing = _positive(spacing, "spacing")
         grid = _centred_grid(semi, spacing, padding)
         pts = _points(*grid)
         phi = ellipsoid_signed_distance(pts.reshape(-1, 3), semi).reshape(pts.shape[:3])
-        return cls(phi, grid[0], spacing)
+        return cls.from_distance(phi, grid[0], spacing, compensate=compensate)
 
     @classmethod
     def superellipsoid(cls, semi_axes, exponents, spacing: float, padding: int = DEFAULT_PADDING,
-                       oversample: int = 3) -> LevelSet:
+                       oversample: int = 3, *, compensate: bool = True) -> LevelSet:
         """Signed distance of a superellipsoid.
 
         The surface is ``(|x/a|^(2/e2) + |y/b|^(2/e2))^(e2/e1) + |z/c|^(2/e1) = 1`` with
         ``exponents = (e1, e2)``: 1 gives an ellipsoid, values towards 0 a box, 2 an octahedron.
-        It is tessellated by marching cubes at ``spacing / oversample`` and the grid holds the
-        exact distance to that tessellation.
+        It is tessellated as in :meth:`from_implicit` and the grid holds the exact distance to
+        that tessellation (``compensate``: see :meth:`from_distance`).
         """
         semi = check_spacing(semi_axes, name="semi_axes")
         e1, e2 = check_spacing(exponents, name="exponents", ndim=2)
@@ -206,11 +272,11 @@ class LevelSet:
             f = (a[..., 0] ** (2 / e2) + a[..., 1] ** (2 / e2)) ** (e2 / e1) + a[..., 2] ** (2 / e1)
             return f ** (e1 / 2) - 1.0  # homogeneous of degree one: roughly radial distance / size
 
-        return cls.from_implicit(inside_outside, -semi, semi, spacing, padding, oversample)
+        return cls.from_implicit(inside_outside, -semi, semi, spacing, padding, oversample, compensate=compensate)
 
     @classmethod
     def from_implicit(cls, func, lower, upper, spacing: float, padding: int = DEFAULT_PADDING,
-                      oversample: int = 3) -> LevelSet:
+                      oversample: int = 3, *, compensate: bool = True) -> LevelSet:
         """Signed distance of the region ``func(points) < 0`` inside the box [lower, upper].
 
         Parameters
@@ -221,7 +287,11 @@ class LevelSet:
         lower, upper : array_like, shape (3,)
             A box that contains the region.
         oversample : int
-            The zero set is tessellated at ``spacing / oversample``.
+            The zero set is tessellated by marching cubes at ``spacing / oversample``; the
+            vertices are then moved onto the zero set of ``func`` by Newton steps (marching cubes
+            places them by linear interpolation along the cell edges, inside a convex surface).
+        compensate : bool
+            See :meth:`from_distance`.
         """
         spacing = _positive(spacing, "spacing")
         lower = np.asarray(lower, dtype=np.float64)
@@ -234,10 +304,12 @@ class LevelSet:
         if not np.any(values < 0):
             raise ShapeError("implicit function is nowhere negative inside the given box")
         verts, faces, _, _ = marching_cubes(values.astype(np.float64), level=0.0, spacing=(fine,) * 3)
-        return cls.from_surface(verts + fine_origin, faces, spacing, padding)
+        verts = _onto_zero_set(func, verts + fine_origin, fine)
+        return cls.from_surface(verts, faces, spacing, padding, compensate=compensate)
 
     @classmethod
-    def from_mesh(cls, mesh, spacing: float, padding: int = DEFAULT_PADDING) -> LevelSet:
+    def from_mesh(cls, mesh, spacing: float, padding: int = DEFAULT_PADDING, *,
+                  compensate: bool = True) -> LevelSet:
         """Signed distance of a closed triangle mesh.
 
         Parameters
@@ -246,6 +318,8 @@ class LevelSet:
             A watertight mesh, or a file trimesh reads (STL, OBJ, PLY, OFF, ...).
         spacing : float
             Grid spacing, in the mesh's length units.
+        compensate : bool
+            See :meth:`from_distance`.
 
         Raises
         ------
@@ -266,23 +340,22 @@ class LevelSet:
                 f"{source}: mesh is not watertight ({len(mesh.faces)} faces, "
                 f"{int(np.count_nonzero(trimesh.grouping.group_rows(mesh.edges_sorted, require_count=1)))} "
                 "open edges); close its holes first (e.g. trimesh.repair.fill_holes)")
-        return cls.from_surface(mesh.vertices, mesh.faces, spacing, padding)
+        return cls.from_surface(mesh.vertices, mesh.faces, spacing, padding, compensate=compensate)
 
     @classmethod
-    def from_surface(cls, vertices, faces, spacing: float, padding: int = DEFAULT_PADDING) -> LevelSet:
-        """Signed distance to a closed triangle surface (vertices (nv, 3), faces (nf, 3))."""
+    def from_surface(cls, vertices, faces, spacing: float, padding: int = DEFAULT_PADDING, *,
+                     compensate: bool = True) -> LevelSet:
+        """Signed distance to a closed triangle surface (vertices (nv, 3), faces (nf, 3))
+        (``compensate``: see :meth:`from_distance`)."""
         spacing = _positive(spacing, "spacing")
-        vertices = np.asarray(vertices, dtype=np.float64)
-        lower, upper = vertices.min(axis=0), vertices.max(axis=0)
-        centre = 0.5 * (lower + upper)
-        grid = _centred_grid(0.5 * (upper - lower), spacing, padding, centre)
-        pts = _points(*grid)
-        phi = signed_distance_to_mesh(vertices, faces, pts.reshape(-1, 3), scale=spacing)
-        return cls(phi.reshape(pts.shape[:3]), grid[0], spacing)
+        phi, origin = _surface_distance(vertices, faces, spacing, padding)
+        return cls.from_distance(phi, origin, spacing, compensate=compensate)
 
     @classmethod
     def from_mask(cls, mask_zyx, spacing_zyx, origin_zyx=(0.0, 0.0, 0.0), *, spacing: float | None = None,
-                  smoothing: float | None = None, padding: int = DEFAULT_PADDING) -> LevelSet:
+                  smoothing: float | None = None, padding: int = DEFAULT_PADDING,
+                  correct_smoothing: bool = True, preserve_volume: bool = True,
+                  compensate: bool = True) -> LevelSet:
         """Sub-voxel signed distance of a grain given as a voxel mask.
 
         Parameters
@@ -299,7 +372,21 @@ class LevelSet:
         smoothing : float, optional
             Gaussian sigma in voxels applied before taking the 0.5 iso-surface; default 0.7 for
             binary masks (removes the staircase) and 0.3 for partial-volume masks (noise only).
-            Smoothing moves a convex surface inward by about ``sigma**2 * mean curvature``.
+        correct_smoothing : bool
+            Undo, to leading order, the inward shift of a convex surface by the smoothing, the
+            voxel footprint of partial volumes and marching cubes: the distance ``d`` to the
+            iso-surface becomes ``d - 1/2 sum_a v_a d2d/dx_a2`` near the surface
+            (:func:`lsdem.shapes.curvature.curvature_shift`), with ``v_a`` the sum of their
+            variances along axis ``a`` (the Gaussian's, ``VOXEL_VARIANCE`` for partial volumes,
+            ``MARCHING_CUBES_VARIANCE`` over the square of the refinement, in squared voxel
+            sizes); the correction is smoothed over ``CORRECTION_SMOOTHING`` grid nodes. This keeps
+            the distribution of the volume, hence the moments of inertia.
+        preserve_volume : bool
+            Offset the level set by the constant that makes the volume of its body equal the
+            volume the mask carries: the sum of the partial volumes, or the voxel count of a
+            binary mask, times the voxel volume (a 1-D root solve on the offset).
+        compensate : bool
+            Compensate the trilinear interpolation bias (see :meth:`from_distance`).
 
         Returns
         -------
@@ -310,11 +397,15 @@ class LevelSet:
         Notes
         -----
         The mask is smoothed, its 0.5 iso-surface is extracted by marching cubes with the true
-        (possibly anisotropic) voxel size, and the grid holds the exact distance to it. A plain
-        distance transform of a binary mask is off by about half a voxel (RMS within 2 voxels of
-        the surface). Measured on spheres and ellipsoids 10-24 voxels across: 0.05-0.06 voxel RMS
-        from partial-volume masks (0.1 with z voxels 1.5 times longer), 0.1-0.15 voxel from
-        binary masks (0.22 with the longer z voxels).
+        (possibly anisotropic) voxel size (on the smoothed mask refined ``MASK_OVERSAMPLE`` times
+        by cubic interpolation for grains below ``MASK_OVERSAMPLE_BELOW`` voxels across), and the
+        distance to it is taken at the grid nodes. That surface lies inside a convex grain by
+        about the total variance times the mean curvature (1.6 % of the volume of an ellipsoid
+        with semi-axes 12, 8 and 5 voxels, 10 % for a sphere 6 voxels across); the two
+        corrections above remove the shift and the volume error, and the moments then follow
+        (``docs/shapes.md``: volume as carried by the mask, moments within 0.6 % of the grain's
+        from about 10 voxels across). A plain distance transform of a binary mask is off by about
+        half a voxel (RMS within 2 voxels of the surface).
         """
         mask = np.asarray(mask_zyx)
         if mask.ndim != 3:
@@ -346,10 +437,86 @@ class LevelSet:
         if not np.any(m_xyz >= 0.5):
             raise ShapeError("mask is too thin: nothing remains at or above 0.5 after smoothing "
                              f"with sigma {sigma} voxel; use smoothing=0 or a finer scan")
-        verts, faces, _, _ = marching_cubes(m_xyz, level=0.5, spacing=tuple(s_xyz))
+        across = (6.0 / np.pi * volume_voxels * np.prod(s_xyz) / s_xyz.min() ** 3) ** (1.0 / 3.0)
+        k = MASK_OVERSAMPLE if across < MASK_OVERSAMPLE_BELOW else 1
+        if k > 1:
+            fine = np.meshgrid(*[np.arange((n - 1) * k + 1) / k for n in m_xyz.shape], indexing="ij")
+            coefficients = ndi.spline_filter(m_xyz, order=3, mode="constant")
+            m_xyz = ndi.map_coordinates(coefficients, np.stack(fine), order=3, mode="constant", prefilter=False)
+        verts, faces, _, _ = marching_cubes(m_xyz, level=0.5, spacing=tuple(s_xyz / k))
         verts += o_xyz - pad * s_xyz
         h = float(s_xyz.min()) if spacing is None else _positive(spacing, "spacing")
-        return cls.from_surface(verts, faces, h, padding)
+        phi, origin = _surface_distance(verts, faces, h, padding)
+        if correct_smoothing:
+            footprint = 0.0 if binary else VOXEL_VARIANCE
+            variances = s_xyz**2 * (_discrete_gaussian_variance(sigma) + footprint + MARCHING_CUBES_VARIANCE / k**2)
+            phi = phi - ndi.gaussian_filter(curvature_shift(phi, h, variances), CORRECTION_SMOOTHING[int(binary)])
+        if preserve_volume:
+            phi = phi - _volume_offset(phi, origin, h, volume_voxels * float(np.prod(s_xyz)), compensate)
+        return cls.from_distance(phi, origin, h, compensate=compensate)
+
+
+def _discrete_gaussian_variance(sigma: float) -> float:
+    """Variance (voxels^2) of the sampled, normalised kernel of ``scipy.ndimage.gaussian_filter``
+    (radius ``int(4 sigma + 0.5)``): well below ``sigma**2`` for sigma under about 0.5 (0.0077
+    for 0.3, whose kernel has one tap each side)."""
+    if sigma <= 0:
+        return 0.0
+    x = np.arange(-int(4.0 * sigma + 0.5), int(4.0 * sigma + 0.5) + 1)
+    w = np.exp(-0.5 * (x / sigma) ** 2)
+    return float(np.sum(w * x**2) / np.sum(w))
+
+
+def _volume_offset(distance, origin, spacing, target, compensate, tolerance=1e-9, max_iter=12):
+    """Constant ``c`` such that the level set built from ``distance - c`` holds volume ``target``.
+
+    The volume grows with ``c`` at the rate of the surface area; secant iterations from the
+    Newton step with that rate.
+    """
+
+    def volume(c):
+        stored = compensate_interpolation(distance - c, spacing) if compensate else distance - c
+        return level_set_volume(LevelSet(stored, origin, spacing))
+
+    v0 = volume(0.0)
+    area = level_set_surface_area(LevelSet(distance, origin, spacing))
+    c_prev, v_prev = 0.0, v0
+    c = (target - v0) / area
+    for _ in range(max_iter):
+        v = volume(c)
+        if abs(v - target) <= tolerance * target or v == v_prev:
+            break
+        c, c_prev, v_prev = c + (target - v) * (c - c_prev) / (v - v_prev), c, v
+    return c
+
+
+def _onto_zero_set(func, points, step, iterations=2):
+    """``points`` (n, 3) moved onto the zero set of ``func`` by Newton steps along its gradient
+    (central differences). A point whose total move would exceed half of ``step`` (the
+    tessellation spacing), or where the function is not finite, is left where it was."""
+    p = np.array(points, dtype=np.float64)
+    e = 1e-3 * step
+    for _ in range(iterations):
+        value = func(p)
+        grad = np.stack([(func(p + e * u) - func(p - e * u)) / (2 * e) for u in np.eye(3)], axis=1)
+        norm2 = np.einsum("ij,ij->i", grad, grad)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            move = (value / norm2)[:, None] * grad
+        candidate = p - move
+        ok = np.all(np.isfinite(candidate), axis=1) & (np.linalg.norm(candidate - points, axis=1) < 0.5 * step)
+        p[ok] = candidate[ok]
+    return p
+
+
+def _surface_distance(vertices, faces, spacing, padding):
+    """Exact signed distance to a closed surface at the nodes of a grid centred on its bounding
+    box with ``padding`` nodes beyond it: (phi (nx, ny, nz), origin (3,))."""
+    vertices = np.asarray(vertices, dtype=np.float64)
+    lower, upper = vertices.min(axis=0), vertices.max(axis=0)
+    grid = _centred_grid(0.5 * (upper - lower), spacing, padding, 0.5 * (lower + upper))
+    pts = _points(*grid)
+    phi = signed_distance_to_mesh(vertices, faces, pts.reshape(-1, 3), scale=spacing)
+    return phi.reshape(pts.shape[:3]), grid[0]
 
 
 def _positive(value, name: str) -> float:

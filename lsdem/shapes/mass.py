@@ -1,11 +1,19 @@
 """Mass properties (per unit density) of a level set, and of a surface mesh as a cross-check.
 
+The body of a level set is the region where the trilinear interpolant of its grid is negative,
+the one contact detection sees. Its integrals are taken over the smooth field that interpolant
+follows (:func:`lsdem.shapes.curvature.smooth_samples`: the signed distance itself for grids built
+by the :class:`lsdem.LevelSet` constructors, which compensate the interpolation's curvature bias).
+
 Volume integrals over the body are grid sums weighted by a smoothed Heaviside of -phi,
 ``H_eps(s) = 1/2 (1 + s/eps + sin(pi s/eps)/pi)`` for ``|s| < eps``. Smoothing over a band of
 half-width eps is insensitive to where the surface cuts the cells, but on a curved surface it
-overestimates every integral by a term proportional to ``eps**2 * curvature``. That term is
-removed by Richardson extrapolation in the band width: the weight is
-``(4 H_h - H_2h) / 3``, which leaves errors of order 1e-4 on a sphere of radius 10 h.
+changes an integral by a series in even powers of eps (odd moments of ``H_eps - H`` against the
+integrand and the area of the parallel surfaces along the normal). The ``eps**2`` and ``eps**4``
+terms are removed by Richardson extrapolation over three band widths, ``h``, ``2 h`` and ``3 h``, with the weights of the
+Lagrange polynomial in ``eps**2`` evaluated at 0 (3/2, -3/5, 1/10). With the two widths ``h`` and
+``2 h`` alone the ``eps**4`` term leaves the second moments of a sphere of radius ``R`` short by
+``0.8 (h / R)**4`` (1 % at R = 3 h; measured 1.3 %); the third width brings that to 0.3 %.
 """
 
 from __future__ import annotations
@@ -15,8 +23,21 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-#: Half-widths of the two smoothed Heavisides combined by Richardson extrapolation, in spacings.
-HEAVISIDE_WIDTHS = (1.0, 2.0)
+from .curvature import smooth_samples
+
+#: Half-widths of the smoothed Heavisides combined by Richardson extrapolation, in spacings.
+HEAVISIDE_WIDTHS = (1.0, 2.0, 3.0)
+
+#: Half-widths of the two smoothed deltas of the surface area, in spacings. The area of parallel
+#: surfaces is quadratic in the offset, so the eps**2 term is the only one to remove.
+DELTA_WIDTHS = (1.0, 2.0)
+
+
+def richardson_weights(widths) -> np.ndarray:
+    """Weights that cancel every power ``eps**2, eps**4, ...`` below ``eps**(2 len(widths))``:
+    the Lagrange basis polynomials in ``eps**2`` through the ``widths``, evaluated at 0."""
+    x = np.asarray(widths, dtype=np.float64) ** 2
+    return np.array([np.prod([x[j] / (x[j] - x[i]) for j in range(len(x)) if j != i]) for i in range(len(x))])
 
 
 @dataclass(frozen=True)
@@ -73,13 +94,24 @@ def smoothed_heaviside(s: np.ndarray, eps: float) -> np.ndarray:
     return 0.5 * (1.0 + t + np.sin(np.pi * t) / np.pi)
 
 
-def level_set_mass_properties(level_set) -> MassProperties:
-    """Mass properties of the region phi < 0 of a :class:`lsdem.LevelSet`, unit density."""
+def volume_weights(level_set) -> np.ndarray:
+    """Volume of the body carried by each grid node, shape (nx, ny, nz) (length^3): the
+    extrapolated smoothed Heaviside of the smooth field the grid represents, times ``h**3``."""
     h = level_set.spacing
-    s = -level_set.phi.astype(np.float64)
-    narrow, wide = HEAVISIDE_WIDTHS
-    ratio = (wide / narrow) ** 2
-    w = (ratio * smoothed_heaviside(s, narrow * h) - smoothed_heaviside(s, wide * h)) * (h**3 / (ratio - 1))
+    s = -smooth_samples(level_set.phi, h)
+    w = sum(c * smoothed_heaviside(s, e * h) for c, e in zip(richardson_weights(HEAVISIDE_WIDTHS), HEAVISIDE_WIDTHS))
+    return w * h**3
+
+
+def level_set_volume(level_set) -> float:
+    """Volume of the body of a :class:`lsdem.LevelSet` (length^3)."""
+    return float(volume_weights(level_set).sum())
+
+
+def level_set_mass_properties(level_set) -> MassProperties:
+    """Mass properties of the body of a :class:`lsdem.LevelSet` (its trilinear interpolant
+    negative), unit density."""
+    w = volume_weights(level_set)
     x, y, z = level_set.node_coordinates()
     volume = float(w.sum())
     # separable sums: reduce over the other two axes first
@@ -110,12 +142,11 @@ def smoothed_delta(s: np.ndarray, eps: float) -> np.ndarray:
 
 
 def level_set_surface_area(level_set) -> float:
-    """Area of the zero level set, ``integral delta(phi) |grad phi| dV``, with the same
-    Richardson extrapolation in band width as the volume integrals (length^2)."""
+    """Area of the surface of the body, ``integral delta(phi) |grad phi| dV`` over the same smooth
+    field as the volume integrals, with Richardson extrapolation over the band widths
+    ``DELTA_WIDTHS`` (length^2)."""
     h = level_set.spacing
-    phi = level_set.phi.astype(np.float64)
+    phi = smooth_samples(level_set.phi, h)
     grad = np.linalg.norm(np.stack(np.gradient(phi, h)), axis=0)
-    narrow, wide = HEAVISIDE_WIDTHS
-    ratio = (wide / narrow) ** 2
-    w = (ratio * smoothed_delta(phi, narrow * h) - smoothed_delta(phi, wide * h)) / (ratio - 1)
+    w = sum(c * smoothed_delta(phi, e * h) for c, e in zip(richardson_weights(DELTA_WIDTHS), DELTA_WIDTHS))
     return float((w * grad).sum() * h**3)

@@ -22,8 +22,9 @@ DEFAULT_NODES = 500
 MIN_VOLUME_CELLS = 8.0
 
 #: Relative disagreement between level-set and marching-cubes volumes that triggers a warning.
-#: Marching cubes alone underestimates a convex volume by about 0.9 % x (10 h / R)^2, so only a
-#: gross disagreement (a broken field, a grid far too coarse) is reported.
+#: Marching cubes of a compensated grid underestimates a convex volume by about
+#: 0.1 % x (10 h / R)^2 (0.6 % x (10 h / R)^2 on plain distance samples), so only a gross
+#: disagreement (a broken field, a grid far too coarse) is reported.
 MASS_CHECK_TOLERANCE = 0.10
 
 

@@ -29,7 +29,7 @@ def ring_sphere(radius=0.01, spacing=None, du=2e-4, n_rings=100, per_ring=8, n_c
     """Sphere with a pole node at (0, 0, -R) and ``n_rings`` rings of width ``du`` in cos(theta)."""
     R = float(radius)
     h = R / 10 if spacing is None else spacing
-    ls = LevelSet.sphere(R, h)
+    ls = LevelSet.sphere(R, h, compensate=False)  # analytic nodes on the exact sphere
     pts, areas = [[0.0, 0.0, -R]], [2 * np.pi * R * R * du / 2]
     for k in range(1, n_rings + 1):
         u = -1.0 + k * du
@@ -56,7 +56,7 @@ def fibonacci_sphere(radius=0.01, n=1000, spacing=None):
     u = -1 + 2 * k / (n - 1)
     s = np.sqrt(np.clip(1 - u * u, 0, None))
     pts = np.column_stack([R * s * np.cos(GOLDEN * k), R * s * np.sin(GOLDEN * k), R * u])
-    return TestShape(LevelSet.sphere(R, h), pts, np.full(n, 4 * np.pi * R * R / n), 4 / 3 * np.pi * R**3,
+    return TestShape(LevelSet.sphere(R, h, compensate=False), pts, np.full(n, 4 * np.pi * R * R / n), 4 / 3 * np.pi * R**3,
                      np.full(3, 8 / 15 * np.pi * R**5), R * 1.0000001)
 
 
@@ -119,7 +119,7 @@ def great_circle_sphere(radius=0.01, n_circle=4000, n_coarse=600, spacing=None):
     s = np.sqrt(1 - u * u)
     coarse = np.column_stack([R * s * np.cos(GOLDEN * k), R * s * np.sin(GOLDEN * k), R * u])
     pts = np.concatenate([circle, coarse])
-    return TestShape(LevelSet.sphere(R, h), pts, np.full(len(pts), 4 * np.pi * R * R / len(pts)),
+    return TestShape(LevelSet.sphere(R, h, compensate=False), pts, np.full(len(pts), 4 * np.pi * R * R / len(pts)),
                      4 / 3 * np.pi * R**3, np.full(3, 8 / 15 * np.pi * R**5), R * 1.0000001)
 
 

@@ -117,12 +117,16 @@ def test_rotated_box_descriptors():
     d = _rotated_box_shape(extents, H).descriptors
     volume, area = np.prod(extents), 2 * (15 * 8 + 8 * 6 + 15 * 6) * H**2
     assert d["volume"] == pytest.approx(volume, rel=0.01)
+    # a grid of spacing h cannot hold an edge sharper than h. The compensation of the trilinear
+    # bias is right on average over a cell, but along an edge its residual makes the zero surface
+    # alternate between inside the edge and up to about h/6 outside it: the extents, taken at the
+    # edges, grow by about 0.35 h (0.2 h with plain distance samples, whose edges are cut inside),
+    # and along edges oblique to the grid the surface is scalloped at the scale of the cells,
+    # which costs some convexity (0.93; 0.96 with plain samples)
     for key, length in zip(("length_L", "length_I", "length_S"), extents):
-        assert d[key] == pytest.approx(length, rel=0.03)
+        assert length < d[key] < length + 0.45 * H
     assert d["zingg_class"] == "prolate"  # I/L = 8/15 = 0.53, S/I = 6/8 = 0.75
-    # a grid of spacing h cannot hold an edge sharper than h: along an edge oblique to the grid
-    # the zero surface is scalloped at the scale of the cells, which costs a few % of convexity
-    assert 0.95 < d["convexity"] <= 1.0
+    assert 0.9 < d["convexity"] <= 1.0
     # A grid of spacing h rounds sharp edges over about h, so the area of an angular grain is
     # underestimated to first order in h (here by 8 % at h, the smallest side being 6h) and its
     # sphericity overestimated by as much; halving h halves the error.

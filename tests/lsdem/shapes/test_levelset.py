@@ -2,9 +2,11 @@
 trilinear kernel against a plain-numpy interpolation, outside-grid behaviour, and bad input.
 
 Accuracy is measured in the band |d| < 2h around the surface, d the reference distance, as the RMS
-of (phi - d) in units of the grid spacing h: at the grid nodes (what the constructors store) and at
-random points through :meth:`LevelSet.evaluate` (what contact detection sees, which adds the
-trilinear interpolation error, about h^2 kappa / 8 for a surface of curvature kappa).
+of (phi - d) in units of the grid spacing h: at the grid nodes of grids built with
+``compensate=False`` (the distance the constructors compute) and at random points through
+:meth:`LevelSet.evaluate` of the default, compensated grids (what contact detection sees; plain
+distance samples would add the trilinear interpolation bias, about h^2 kappa / 12 per direction of
+curvature kappa, which the compensation removes: tests/lsdem/shapes/test_curvature.py).
 """
 
 import numpy as np
@@ -78,6 +80,11 @@ def superellipsoid_half():
 
 
 @pytest.fixture(scope="module")
+def superellipsoid_half_distance():
+    return LevelSet.superellipsoid(SEMI, (0.5, 0.5), H, compensate=False)
+
+
+@pytest.fixture(scope="module")
 def superellipsoid_surface_sample():
     points, normals = superellipsoid_surface(SEMI, (0.5, 0.5), 600_000)
     return SampledSurface(points, normals)
@@ -85,11 +92,15 @@ def superellipsoid_surface_sample():
 
 # ----------------------------------------------------------------------------- analytic shapes
 def test_sphere_nodes_are_exact_and_interpolation_is_within_tolerance(sphere):
-    _, err = _band_nodes(sphere, lambda p: sphere_signed_distance(p, 10 * H))
+    _, err = _band_nodes(LevelSet.sphere(10 * H, H, compensate=False), lambda p: sphere_signed_distance(p, 10 * H))
     assert _rms(err) < 1e-5 * H
+    # the compensated grid stores d - h^2/12 laplacian(d), and the laplacian of |x| - R is 2/|x|
+    # (2/|x| + O(h^2/|x|^3) for the discrete one): the nodes hold d - h^2 / (6 |x|)
+    points, err = _band_nodes(sphere, lambda p: sphere_signed_distance(p, 10 * H))
+    np.testing.assert_allclose(err, -H**2 / (6 * np.linalg.norm(points, axis=1)), atol=2e-4 * H)
     points = 10 * H * fibonacci_sphere(2000) * (1 + np.random.default_rng(0).uniform(-0.19, 0.19, (2000, 1)))
     phi, grad = sphere.evaluate(points)
-    assert _rms(phi - sphere_signed_distance(points, 10 * H)) < 0.05 * H
+    assert _rms(phi - sphere_signed_distance(points, 10 * H)) < 0.01 * H  # 0.017 h with plain samples
     # the gradient is the unit normal up to the interpolation error of a piecewise-linear field
     cosine = np.einsum("ij,ij->i", grad, points) / np.linalg.norm(grad, axis=1) / np.linalg.norm(points, axis=1)
     assert np.degrees(np.arccos(np.clip(cosine, -1, 1))).max() < 5.0
@@ -105,15 +116,17 @@ def test_sphere_from_implicit_off_grid_centre():
 
 def test_ellipsoid_against_bruteforce_distance(ellipsoid):
     # candidates |phi| < 3h (a superset of the band), then the band of the reference itself
-    nodes = _subsample(ellipsoid.grid_points()[np.abs(ellipsoid.phi.reshape(-1)) < 3 * H], 300)
-    phi_nodes = ellipsoid.evaluate(nodes)[0]  # at a node the trilinear value is the stored value
+    exact = LevelSet.ellipsoid(SEMI, H, compensate=False)
+    nodes = _subsample(exact.grid_points()[np.abs(exact.phi.reshape(-1)) < 3 * H], 300)
+    phi_nodes = exact.evaluate(nodes)[0]  # at a node the trilinear value is the stored value
     d = ellipsoid_distance_bruteforce(nodes, SEMI)
     band = np.abs(d) < BAND
     assert band.sum() > 150
-    assert _rms(phi_nodes[band] - d[band]) < 0.05 * H
+    assert _rms(phi_nodes[band] - d[band]) < 1e-4 * H
     random_points, _ = _ellipsoid_band_points(SEMI)
-    phi = ellipsoid.evaluate(random_points)[0]
-    assert _rms(phi - ellipsoid_distance_bruteforce(random_points, SEMI)) < 0.05 * H
+    reference = ellipsoid_distance_bruteforce(random_points, SEMI)
+    assert _rms(exact.evaluate(random_points)[0] - reference) < 0.05 * H  # 0.031 h
+    assert _rms(ellipsoid.evaluate(random_points)[0] - reference) < 0.02 * H  # compensated: 0.012 h
 
 
 def test_rotated_translated_ellipsoid_from_implicit():
@@ -122,14 +135,14 @@ def test_rotated_translated_ellipsoid_from_implicit():
                                 centre - 13 * H, centre + 13 * H, H)
     points, body = _ellipsoid_band_points(SEMI, centre, rotation, n=300, seed=3)
     phi = ls.evaluate(points)[0]
-    assert _rms(phi - ellipsoid_distance_bruteforce(body, SEMI)) < 0.05 * H
+    assert _rms(phi - ellipsoid_distance_bruteforce(body, SEMI)) < 0.02 * H  # 0.014 h (0.038 h uncompensated)
 
 
 def test_superellipsoid_with_unit_exponents_is_the_ellipsoid():
     ls = LevelSet.superellipsoid(SEMI, (1.0, 1.0), H)
     points, body = _ellipsoid_band_points(SEMI, n=300, seed=5)
     phi = ls.evaluate(points)[0]
-    assert _rms(phi - ellipsoid_distance_bruteforce(body, SEMI)) < 0.05 * H
+    assert _rms(phi - ellipsoid_distance_bruteforce(body, SEMI)) < 0.02 * H  # 0.012 h (0.034 h uncompensated)
 
 
 def test_superellipsoid_half_vanishes_on_the_analytic_surface(superellipsoid_half):
@@ -137,16 +150,20 @@ def test_superellipsoid_half_vanishes_on_the_analytic_surface(superellipsoid_hal
     points, _ = superellipsoid_surface(SEMI, (0.5, 0.5), 4000)
     np.testing.assert_allclose(superellipsoid_function(points, SEMI, (0.5, 0.5)), 1.0, rtol=1e-12)
     phi, _ = superellipsoid_half.evaluate(points)
-    # trilinear interpolation error on its rounded edges (radius ~2h) reaches about 0.08h
-    assert _rms(phi) < 0.05 * H
-    assert np.abs(phi).max() < 0.1 * H
+    # compensated: 0.007 h RMS, at most 0.044 h on its rounded edges (radius ~2h), where plain
+    # distance samples are off by up to 0.08 h (0.023 h RMS, mean 0.015 h)
+    assert _rms(phi) < 0.015 * H
+    assert abs(np.mean(phi)) < 0.003 * H
+    assert np.abs(phi).max() < 0.06 * H
 
 
-def test_superellipsoid_half_grid_is_a_distance(superellipsoid_half, superellipsoid_surface_sample):
+def test_superellipsoid_half_grid_is_a_distance(superellipsoid_half_distance, superellipsoid_surface_sample):
+    # the distance the constructor computes (compensate=False: the nodes hold it as it is)
+    grid = superellipsoid_half_distance
     ref = superellipsoid_surface_sample
     assert ref.max_spacing < 0.07 * H  # so the reference is good to ~1e-3 h
-    d = ref.signed_distance(superellipsoid_half.grid_points()).reshape(superellipsoid_half.dims)
-    phi = superellipsoid_half.phi.astype(np.float64)
+    d = ref.signed_distance(grid.grid_points()).reshape(grid.dims)
+    phi = grid.phi.astype(np.float64)
     band = np.abs(d) < BAND
     assert _rms(phi[band] - d[band]) < 0.05 * H
 
@@ -197,7 +214,9 @@ def test_from_partial_volume_mask(semi, spacing_zyx, seed):
     points = _subsample(ls.grid_points()[np.abs(ls.phi.reshape(-1)) < 3 * H], 300, seed)
     d = ellipsoid_distance_bruteforce(points - centre, semi)
     band = np.abs(d) < BAND
-    assert _rms(ls.evaluate(points[band])[0] - d[band]) < 0.15 * H
+    # 0.03-0.05 voxel (0.04-0.08 without the corrections of volume and interpolation); the noise of
+    # the iso-surface of a partial-volume field sampled at the voxels
+    assert _rms(ls.evaluate(points[band])[0] - d[band]) < 0.08 * H
 
 
 def test_binary_mask_distance_transform_is_worse_than_from_mask():
@@ -235,7 +254,7 @@ def test_from_mask_places_the_grain_in_the_scan_frame():
 
 # ----------------------------------------------------------------------------- meshes
 def test_from_mesh_icosphere():
-    ls = LevelSet.from_mesh(trimesh.creation.icosphere(subdivisions=4, radius=10 * H), H)
+    ls = LevelSet.from_mesh(trimesh.creation.icosphere(subdivisions=4, radius=10 * H), H, compensate=False)
     _, err = _band_nodes(ls, lambda p: sphere_signed_distance(p, 10 * H))
     assert _rms(err) < 0.2 * H
     assert _rms(err) < 0.02 * H  # the facets lie within 0.01 h of the sphere
@@ -256,10 +275,19 @@ def test_from_mesh_rotated_box_and_stl_file(tmp_path):
     box.export(path)
     reference = lambda p: box_signed_distance(p, extents, rotation, centre)  # noqa: E731
     for source in (box, path, str(path)):
-        ls = LevelSet.from_mesh(source, H)
+        ls = LevelSet.from_mesh(source, H, compensate=False)
         _, err = _band_nodes(ls, reference)
-        assert _rms(err) < 0.2 * H
         assert np.abs(err).max() < 1e-3 * H  # a box mesh is the box itself
+    # at points of the box surface, plain distance samples put the interpolated surface 0.04 h
+    # inside on average (0.07 h within 1.5 h of an edge, nothing on the faces); compensated, the
+    # mean is 0.004 h, and the trilinear surface of an edge, sharper than the grid can hold,
+    # alternates between inside and up to about h/6 outside it
+    points, _ = trimesh.sample.sample_surface(box, 20000, seed=1)
+    plain = LevelSet.from_mesh(box, H, compensate=False).evaluate(points)[0]
+    compensated = LevelSet.from_mesh(box, H).evaluate(points)[0]
+    assert abs(np.mean(compensated)) < 0.2 * np.mean(plain)
+    assert _rms(compensated) < _rms(plain)
+    assert compensated.min() > -0.2 * H
 
 
 # ----------------------------------------------------------------------------- trilinear kernel
@@ -363,16 +391,21 @@ def test_grid_geometry_and_immutability(ellipsoid):
 
 
 def test_to_mesh_is_the_closed_zero_surface(sphere):
+    volume = 4 / 3 * np.pi * 1000 * H**3
+    # on a grid of plain distance samples the vertices (linear interpolation along the cell edges)
+    # lie inside the sphere and the chords inside them: 0.6 % of the volume
+    plain = LevelSet.sphere(10 * H, H, compensate=False).to_mesh()
+    assert plain.volume == pytest.approx(0.994 * volume, rel=0.001)
+    # on the compensated grid the vertices lie on the trilinear zero set, which follows the sphere
     mesh = sphere.to_mesh()
     assert mesh.is_watertight and mesh.volume > 0
     np.testing.assert_allclose(np.linalg.norm(mesh.vertices, axis=1), 10 * H, atol=0.03 * H)
-    volume = 4 / 3 * np.pi * 1000 * H**3
-    assert mesh.volume == pytest.approx(volume, rel=0.01)
-    # refined by cubic interpolation: vertices on the sphere, chords 4x closer
+    assert mesh.volume == pytest.approx(volume, rel=0.003)
+    # refined by cubic interpolation of the smooth field: vertices on the sphere, chords 4x closer
     fine = sphere.to_mesh(oversample=2)
     assert fine.is_watertight and len(fine.faces) > 3 * len(mesh.faces)
     np.testing.assert_allclose(np.linalg.norm(fine.vertices, axis=1), 10 * H, atol=0.01 * H)
-    assert abs(fine.volume / volume - 1) < 0.3 * abs(mesh.volume / volume - 1)
+    assert abs(fine.volume / volume - 1) < 0.3 * abs(plain.volume / volume - 1)
     with pytest.raises(ShapeError, match="oversample must be a positive integer; got 0"):
         sphere.to_mesh(oversample=0)
 

@@ -191,8 +191,9 @@ def test_axis_permuted_grid_is_reindexed_exactly():
     # exact re-indexing: the body grid holds the same values, transposed
     np.testing.assert_array_equal(np.sort(shape.level_set.phi.ravel()), np.sort(ls.phi.ravel()))
     assert shape.level_set.dims == (ls.dims[1], ls.dims[2], ls.dims[0])
-    points = np.array([[12.0, 0, 0], [0, 8.0, 0], [0, 0, 5.0], [-12.0, 0, 0], [0, 0, -6.5]])
-    np.testing.assert_allclose(shape.level_set.evaluate(points)[0], [0, 0, 0, 0, 1.5], atol=1e-5)
+    points = np.array([[12.0, 0, 0], [0, 8.0, 0], [0, 0, 5.0], [-12.0, 0, 0], [0, 0, -6.5], [0.3, -2.2, 1.7]])
+    np.testing.assert_allclose(shape.level_set.evaluate(points)[0], ls.evaluate(shape.pose.apply(points))[0],
+                               atol=1e-6)
 
 
 def test_sphere_shape_keeps_the_input_axes():
@@ -208,15 +209,26 @@ def test_sphere_shape_keeps_the_input_axes():
 def test_too_small_and_too_coarse_shapes():
     with pytest.raises(ShapeError, match="below 8 grid cells .*zero-volume or one-voxel shapes"):
         Shape.from_level_set(LevelSet.sphere(1.0 * H, H))
-    # a sphere of radius 2h: marching cubes of its grid holds 15 % less volume
-    with pytest.warns(UserWarning, match=r"shape tiny: marching-cubes volume differs .* by -1\d\.\d%.*too coarse"):
+    # a sphere of radius 2h keeps its volume (the compensated trilinear body), and marching cubes
+    # of its grid, whose vertices lie on that body, is within 3 % of it: no warning (with plain
+    # distance samples the body is smaller by h^2 / (2 R^2) = 12.5 % of the volume)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
         shape = Shape.from_level_set(LevelSet.sphere(2.0 * H, H), 50, name="tiny")
+    assert shape.volume == pytest.approx(4 / 3 * np.pi * 8 * H**3, rel=0.01)
+    assert Shape.from_level_set(LevelSet.sphere(2.0 * H, H, compensate=False), 50).volume == pytest.approx(
+        0.875 * 4 / 3 * np.pi * 8 * H**3, rel=0.01)
     # mass_check is the relative difference of the grid's marching-cubes volume
     mesh_volume = abs(shape.surface_mesh(oversample=1).volume)
     assert shape.descriptors["mass_check"] == pytest.approx(mesh_volume / shape.volume - 1, abs=1e-9)
+    assert -0.03 < shape.descriptors["mass_check"] < 0
+    # a field that is not a distance (ten times too steep outside a sphere of radius 3h): its
+    # smoothed-Heaviside volume and its marching-cubes volume disagree, which is reported
+    ls = LevelSet.sphere(3.0 * H, H)
+    broken = LevelSet(np.where(ls.phi > 0, 10 * ls.phi, ls.phi), ls.origin, H)
+    with pytest.warns(UserWarning, match=r"shape broken: marching-cubes volume differs .* by -1\d\.\d%.*too coarse"):
+        shape = Shape.from_level_set(broken, 50, name="broken")
     assert shape.descriptors["mass_check"] < -MASS_CHECK_TOLERANCE
-    # the exported surface (twice-refined cubic interpolation) is much closer to the volume
-    assert abs(shape.surface_mesh().volume / shape.volume - 1) < 0.3 * abs(shape.descriptors["mass_check"])
     # a well-resolved grain does not warn, and its check is small
     with warnings.catch_warnings():
         warnings.simplefilter("error")

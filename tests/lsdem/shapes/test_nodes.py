@@ -84,18 +84,20 @@ def test_area_weights_are_local(sphere, torus):
 
 # ----------------------------------------------------------------------------- positions and normals
 def test_nodes_lie_on_the_analytic_surface(sphere, ellipsoid, torus):
-    # The nodes sit on the zero set of the trilinear field, which lies inside a convex surface by
-    # about h^2 kappa / 8 per axis. Criterion: |d| < 0.05h at every node of the sphere (kappa =
-    # 0.1/h) and of the torus (kappa <= 0.25/h); for the ellipsoid, whose rim has a radius of
-    # curvature of 2.1h, at 95 % of the nodes, and |d| < 0.1h at all of them.
+    # The nodes sit on the zero set of the trilinear field. With plain distance samples it lies
+    # inside a convex surface by h^2/12 times the laplacian on average (up to 0.025 h on the
+    # sphere, 0.043 h on the torus, 0.073 h on the rim of the ellipsoid, whose radius of curvature
+    # is 2.1 h); the grids are compensated for that, which leaves a residual of zero mean over each
+    # cell. Measured: at most 0.014 h (sphere), 0.021 h (torus), 0.030 h (ellipsoid, 98 % of the
+    # nodes within 0.02 h).
     d_sphere = sphere_signed_distance(sphere.nodes, 10 * H)
-    assert np.abs(d_sphere).max() < 0.05 * H
+    assert np.abs(d_sphere).max() < 0.025 * H
     axis = np.argmax(torus.inertia)
     body = torus.nodes[:, [a for a in range(3) if a != axis] + [axis]]
-    assert np.abs(torus_signed_distance(body, R_TORUS, r_TORUS)).max() < 0.05 * H
+    assert np.abs(torus_signed_distance(body, R_TORUS, r_TORUS)).max() < 0.035 * H
     d_ellipsoid = np.abs(ellipsoid_distance_bruteforce(ellipsoid.nodes, SEMI))
-    assert np.mean(d_ellipsoid < 0.05 * H) > 0.95
-    assert d_ellipsoid.max() < 0.1 * H
+    assert np.mean(d_ellipsoid < 0.025 * H) > 0.95
+    assert d_ellipsoid.max() < 0.05 * H
     # and they cover the whole surface: no direction is left far from a node
     assert np.abs(sphere.nodes).max(axis=0) == pytest.approx(10 * H, abs=0.5 * H)
 
