@@ -74,9 +74,16 @@ def _load() -> str:
 
 
 def _row(s) -> dict:
-    return {"f1_75": s["f1"][0.75], "f1_90": s["f1"][0.9], "are": s["adapted_rand_error"],
-            "over": s["oversegmented"], "under": s["undersegmented_truth"], "n": s["n_truth"],
-            "d50": 100 * s["d50"]["rel_error"], "vol": 100 * s["volume_rel_error_median"]}
+    return {
+        "f1_75": s["f1"][0.75],
+        "f1_90": s["f1"][0.9],
+        "are": s["adapted_rand_error"],
+        "over": s["oversegmented"],
+        "under": s["undersegmented_truth"],
+        "n": s["n_truth"],
+        "d50": 100 * s["d50"]["rel_error"],
+        "vol": 100 * s["volume_rel_error_median"],
+    }
 
 
 def accuracy(size, n_grains, seeds, clf):
@@ -109,17 +116,29 @@ def timing(sizes, blocks, clf):
     rows = []
     rng = np.random.default_rng(0)
     for n in sizes:
-        ph = make_phantom((n,) * 3, n_grains=int(300 * (n / 128) ** 3), seed=int(rng.integers(1000, 2000)),
-                          noise=0.10, rings=0.10)
+        ph = make_phantom(
+            (n,) * 3, n_grains=int(300 * (n / 128) ** 3), seed=int(rng.integers(1000, 2000)), noise=0.10, rings=0.10
+        )
         data = ph.volume.data
         for block in blocks:
+
             def features(data=data, block=block):
                 for item in feature_blocks(data.astype(np.float32), clf.config, block):
                     del item  # one block's features alive at a time, as in predict_proba
+
             t_feat, m_feat = _traced(features)
             t_inf, m_inf = _traced(lambda ph=ph, block=block: clf.predict_proba(ph.volume, block=block))
-            rows.append({"size": n, "block": block, "t_feat": t_feat, "m_feat": m_feat, "t_inf": t_inf, "m_inf": m_inf,
-                         "out": 3 * 4 * n ** 3})
+            rows.append(
+                {
+                    "size": n,
+                    "block": block,
+                    "t_feat": t_feat,
+                    "m_feat": m_feat,
+                    "t_inf": t_inf,
+                    "m_inf": m_inf,
+                    "out": 3 * 4 * n**3,
+                }
+            )
             print(f"  timed {n}^3 block {block}", file=sys.stderr, flush=True)
     return rows
 
@@ -127,8 +146,12 @@ def timing(sizes, blocks, clf):
 def train_time() -> float:
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "ml.train_default", "--output", str(Path(tmp) / "x.pt")], check=True,
-                       capture_output=True, cwd=Path(__file__).resolve().parents[1])
+        subprocess.run(
+            [sys.executable, "-m", "ml.train_default", "--output", str(Path(tmp) / "x.pt")],
+            check=True,
+            capture_output=True,
+            cwd=Path(__file__).resolve().parents[1],
+        )
         return time.perf_counter() - t0
 
 
@@ -151,33 +174,42 @@ def main(argv=None):
     print("# Classifier path vs classical path\n")
     print(f"- machine: {_machine()}, {platform.python_version()}, {datetime.date.today().isoformat()}")
     print(f"- load at start: {_load()}")
-    print(f"- phantoms {args.size}^3, {args.grains} grains requested (sizes 12-40 voxels), seeds {args.seeds} "
-          "(held out); default model, features "
-          f"{cfg.n_features} channels at scales {list(cfg.scales)}, halo {cfg.halo} voxels\n")
+    print(
+        f"- phantoms {args.size}^3, {args.grains} grains requested (sizes 12-40 voxels), seeds {args.seeds} "
+        "(held out); default model, features "
+        f"{cfg.n_features} channels at scales {list(cfg.scales)}, halo {cfg.halo} voxels\n"
+    )
 
     rows, ious = ([], []) if args.no_accuracy else accuracy(args.size, args.grains, args.seeds, clf)
-    print("| condition | seed | path | grains | F1@0.75 | F1@0.9 | ARE | over | under | D50 err % | "
-          "median vol err % |")
+    print("| condition | seed | path | grains | F1@0.75 | F1@0.9 | ARE | over | under | D50 err % | median vol err % |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name, seed, path, r in rows:
-        print(f"| {name} | {seed} | {path} | {r['n']} | {r['f1_75']:.3f} | {r['f1_90']:.3f} | {r['are']:.3f} | "
-              f"{r['over']} | {r['under']} | {r['d50']:+.1f} | {r['vol']:.1f} |")
+        print(
+            f"| {name} | {seed} | {path} | {r['n']} | {r['f1_75']:.3f} | {r['f1_90']:.3f} | {r['are']:.3f} | "
+            f"{r['over']} | {r['under']} | {r['d50']:+.1f} | {r['vol']:.1f} |"
+        )
     print("\nPer-class IoU of the default model (argmax) against the truth's classes:\n")
     print("| condition | seed | background | interior | boundary | mean entropy |")
     print("|---|---|---|---|---|---|")
     for name, seed, iou, h in ious:
-        print(f"| {name} | {seed} | {iou['background']:.3f} | {iou['interior']:.3f} | {iou['boundary']:.3f} | "
-              f"{h:.3f} |")
+        print(
+            f"| {name} | {seed} | {iou['background']:.3f} | {iou['interior']:.3f} | {iou['boundary']:.3f} | {h:.3f} |"
+        )
 
     if args.timing_sizes:
-        print(f"\nCPU cost (features: {cfg.n_features} channels; inference = features + network; peak = "
-              "tracemalloc peak of numpy allocations, the output array included):\n")
-        print("| volume | block | features s | features peak MB | inference s | inference peak MB | "
-              "of which output MB |")
+        print(
+            f"\nCPU cost (features: {cfg.n_features} channels; inference = features + network; peak = "
+            "tracemalloc peak of numpy allocations, the output array included):\n"
+        )
+        print(
+            "| volume | block | features s | features peak MB | inference s | inference peak MB | of which output MB |"
+        )
         print("|---|---|---|---|---|---|---|")
         for r in timing(args.timing_sizes, args.blocks, clf):
-            print(f"| {r['size']}^3 | {r['block']} | {r['t_feat']:.1f} | {r['m_feat'] / 1e6:.0f} | {r['t_inf']:.1f} | "
-                  f"{r['m_inf'] / 1e6:.0f} | {r['out'] / 1e6:.0f} |")
+            print(
+                f"| {r['size']}^3 | {r['block']} | {r['t_feat']:.1f} | {r['m_feat'] / 1e6:.0f} | {r['t_inf']:.1f} | "
+                f"{r['m_inf'] / 1e6:.0f} | {r['out'] / 1e6:.0f} |"
+            )
     if not args.no_train:
         print(f"\nTraining the default model (`python -m ml.train_default`): {train_time():.0f} s wall")
     print(f"\n- load at end: {_load()}")

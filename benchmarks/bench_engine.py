@@ -66,6 +66,7 @@ def library(kind: str, n_shapes: int = 8, seed: int = 7):
     if kind == "sphere":
         return pack([Shape.from_level_set(LevelSet.sphere(0.5, 0.05), 1000, seed=1)])
     from scipy.special import beta
+
     rng = np.random.default_rng(seed)
     shapes = []
     while len(shapes) < n_shapes:
@@ -90,7 +91,7 @@ def material(friction=0.5, rolling=0.0, name="g"):
 def box_of(pk, n):
     rb = float(pk.bounding_radius.max())
     width = 20.0 * rb * np.sqrt(n / 1000.0)
-    height = n * 4.0 / 3.0 * np.pi * float(np.mean(pk.bounding_radius ** 3)) / (PHI0 * width * width)
+    height = n * 4.0 / 3.0 * np.pi * float(np.mean(pk.bounding_radius**3)) / (PHI0 * width * width)
     return np.array([width, width, height])
 
 
@@ -98,14 +99,22 @@ def scene(pk, n, friction=0.5, rolling=0.0, particles=None, materials=None, pair
     upper = box_of(pk, n)
     while particles is None:
         try:
-            particles = place_random(pk.bounding_radius, n, (0, 0, 0), upper, seed=seed, material="g",
-                                     max_attempts=20000)
+            particles = place_random(
+                pk.bounding_radius, n, (0, 0, 0), upper, seed=seed, material="g", max_attempts=20000
+            )
         except SceneError:  # narrow boxes (small N) jam earlier: give the cloud 10% more height
             upper = upper * [1.0, 1.0, 1.1]
     mats = (material(friction, rolling),) if materials is None else materials
     w = (Wall("box", "g", lower=(0, 0, 0), upper=tuple(upper + [0, 0, 2 * upper[2]])),) if walls else ()
-    return Scene(particles, mats, walls=w, material_pairs=pairs, gravity=(0, 0, -9.81),
-                 time_step=TimeStep(safety=SAFETY), options=EngineOptions(overlap_tolerance=0.2))
+    return Scene(
+        particles,
+        mats,
+        walls=w,
+        material_pairs=pairs,
+        gravity=(0, 0, -9.81),
+        time_step=TimeStep(safety=SAFETY),
+        options=EngineOptions(overlap_tolerance=0.2),
+    )
 
 
 def settle_time(pk, n):
@@ -124,8 +133,13 @@ def settled(kind, n, settle=None):
         sim = Simulation(scene(pk, n), pk, parallel=True)
         sim.run(settle)
         st = sim.state
-        d = {"shape_id": st.shape_id, "position": st.position, "quaternion": st.quaternion,
-             "velocity": st.velocity, "omega": sim.angular_velocity()}
+        d = {
+            "shape_id": st.shape_id,
+            "position": st.position,
+            "quaternion": st.quaternion,
+            "velocity": st.velocity,
+            "omega": sim.angular_velocity(),
+        }
         CACHE.mkdir(parents=True, exist_ok=True)
         np.savez(path, **d)
     parts = Particles(d["shape_id"], d["position"], d["quaternion"], d["velocity"], d["omega"], "g")
@@ -158,8 +172,10 @@ def load():
 def section_target(args):
     threads = numba.config.NUMBA_NUM_THREADS
     print(f"\n### Dense settling packing, N = {args.sizes[0]}, 1000 nodes, h = d/20\n")
-    print("| grains | N | contacts/grain | pairs | neighbour builds / 100 steps | us/grain-step (1 thread) "
-          f"| us/grain-step ({threads} threads) | speed-up | load before/after |")
+    print(
+        "| grains | N | contacts/grain | pairs | neighbour builds / 100 steps | us/grain-step (1 thread) "
+        f"| us/grain-step ({threads} threads) | speed-up | load before/after |"
+    )
     print("|---|---|---|---|---|---|---|---|---|")
     for kind in args.kinds:
         n = args.sizes[0]
@@ -172,9 +188,11 @@ def section_target(args):
             per[t] = timed(sim, args.steps)
             builds = (sim.neighbours.builds - b0) / (3 * args.steps + 3) * 100
         numba.set_num_threads(threads)
-        print(f"| {kind} | {n} | {2 * sim.contact_count() / n:.2f} | {len(sim.pair_i)} | {builds:.1f} "
-              f"| {per[1] / n * 1e6:.2f} | {per[threads] / n * 1e6:.2f} | {per[1] / per[threads]:.2f} "
-              f"| {l0:.2f} / {load():.2f} |")
+        print(
+            f"| {kind} | {n} | {2 * sim.contact_count() / n:.2f} | {len(sim.pair_i)} | {builds:.1f} "
+            f"| {per[1] / n * 1e6:.2f} | {per[threads] / n * 1e6:.2f} | {per[1] / per[threads]:.2f} "
+            f"| {l0:.2f} / {load():.2f} |"
+        )
 
 
 def tiled_simulation(kind, n, parallel=False):
@@ -193,14 +211,28 @@ def tiled_simulation(kind, n, parallel=False):
     for ix in range(tiles[0]):
         for iy in range(tiles[1]):
             shift = np.array([ix * box[0], iy * box[1], 0.0])
-            copies.append(Particles(parts.shape_id, parts.position + shift, parts.orientation, parts.velocity,
-                                    parts.angular_velocity, "g"))
+            copies.append(
+                Particles(
+                    parts.shape_id,
+                    parts.position + shift,
+                    parts.orientation,
+                    parts.velocity,
+                    parts.angular_velocity,
+                    "g",
+                )
+            )
     allp = copies[0]
     for c in copies[1:]:
         allp = allp.concat(c)
     upper = (tiles[0] * box[0], tiles[1] * box[1], 3 * box[2])
-    sc = Scene(allp, (material(),), walls=(Wall("box", "g", lower=(0, 0, 0), upper=upper),),
-               gravity=(0, 0, -9.81), time_step=TimeStep(safety=SAFETY), options=EngineOptions(overlap_tolerance=0.2))
+    sc = Scene(
+        allp,
+        (material(),),
+        walls=(Wall("box", "g", lower=(0, 0, 0), upper=upper),),
+        gravity=(0, 0, -9.81),
+        time_step=TimeStep(safety=SAFETY),
+        options=EngineOptions(overlap_tolerance=0.2),
+    )
     return Simulation(sc, pk, parallel=parallel)
 
 
@@ -215,8 +247,10 @@ def section_scaling(args):
             t = timed(sim, max(10, args.steps * 1000 // n))
             ns.append(sim.state.n)
             ts.append(t)
-            print(f"| {kind} | {sim.state.n} | {2 * sim.contact_count() / sim.state.n:.2f} | {t:.3e} "
-                  f"| {t / sim.state.n * 1e6:.2f} |")
+            print(
+                f"| {kind} | {sim.state.n} | {2 * sim.contact_count() / sim.state.n:.2f} | {t:.3e} "
+                f"| {t / sim.state.n * 1e6:.2f} |"
+            )
         if len(ns) > 1:
             slope = np.polyfit(np.log(ns), np.log(ts), 1)[0]
             print(f"| {kind} | log-log slope | | {slope:.3f} | |")
@@ -225,8 +259,10 @@ def section_scaling(args):
 def section_optional(args):
     n = args.sizes[0]
     kind = "sphere"
-    print(f"\n### Cost of unused optional parts (sphere, N = {n}, 1 thread, best of 3 x {args.steps} steps, "
-          "interleaved twice)\n")
+    print(
+        f"\n### Cost of unused optional parts (sphere, N = {n}, 1 thread, best of 3 x {args.steps} steps, "
+        "interleaved twice)\n"
+    )
     pk, parts = settled(kind, n)
     # A scene that uses no friction, rolling resistance or walls runs the shipped contact loop
     # with those parts skipped by flags. Its cost is compared with the same scene on a copy of
@@ -239,7 +275,11 @@ def section_optional(args):
         "frictionless scene, shipped loop": (frictionless, None, {}),
         "frictionless scene, friction compiled out": (frictionless, dict(friction=False), {}),
         "frictionless scene, rolling compiled out": (frictionless, dict(rolling=False), {}),
-        "frictionless scene, friction and rolling compiled out": (frictionless, dict(friction=False, rolling=False), {}),
+        "frictionless scene, friction and rolling compiled out": (
+            frictionless,
+            dict(friction=False, rolling=False),
+            {},
+        ),
         "no walls, shipped loop": (no_walls, None, {}),
         "no walls, walls compiled out": (no_walls, dict(walls=False), {}),
         "friction block run with mu = 0": (frictionless, None, {"friction": True}),
@@ -297,8 +337,10 @@ def section_profile(args):
         loop = acc["contact loop"] / steps
         t_touch = _loop_subset(sim, touching)
         t_cull = _loop_subset(sim, ~touching)
-        print(f"\n### Profile of one step ({kind}, N = {n}, 1 thread, {steps} steps, "
-              f"{int(touching.sum())} touching of {len(touching)} candidate pairs)\n")
+        print(
+            f"\n### Profile of one step ({kind}, N = {n}, 1 thread, {steps} steps, "
+            f"{int(touching.sum())} touching of {len(touching)} candidate pairs)\n"
+        )
         print("| part | us/step | share |")
         print("|---|---|---|")
         for name, v in sorted(acc.items(), key=lambda kv: -kv[1]):
@@ -329,8 +371,19 @@ def export_yade(path, n):
     sim = simulation("sphere", n)
     pk = sim.packed
     upper = box_of(pk, n) + [0, 0, 2 * box_of(pk, n)[2]]
-    np.savez(path, position=sim.state.position, radius=0.5, spacing=0.05, n_nodes=1000, density=2650.0,
-             kn=KN, friction=0.5, dt=sim.dt, lower=np.zeros(3), upper=upper)
+    np.savez(
+        path,
+        position=sim.state.position,
+        radius=0.5,
+        spacing=0.05,
+        n_nodes=1000,
+        density=2650.0,
+        kn=KN,
+        friction=0.5,
+        dt=sim.dt,
+        lower=np.zeros(3),
+        upper=upper,
+    )
     print(f"wrote {path}: {sim.state.n} spheres, dt = {sim.dt:.4g} s")
 
 
@@ -339,16 +392,22 @@ def main():
     ap.add_argument("--sizes", type=int, nargs="+", default=[1000])
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--kinds", nargs="+", default=["sphere", "ct"])
-    ap.add_argument("--sections", nargs="+", default=["target", "optional", "profile"],
-                    choices=["target", "scaling", "optional", "profile"])
+    ap.add_argument(
+        "--sections",
+        nargs="+",
+        default=["target", "optional", "profile"],
+        choices=["target", "scaling", "optional", "profile"],
+    )
     ap.add_argument("--export-yade", metavar="NPZ")
     args = ap.parse_args()
     if args.export_yade:
         export_yade(args.export_yade, args.sizes[0])
         return
     up = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
-    print(f"Machine: {machine()}; numba {numba.__version__}, {numba.config.NUMBA_NUM_THREADS} threads; "
-          f"date: {datetime.date.today().isoformat()}; uptime before: {up}")
+    print(
+        f"Machine: {machine()}; numba {numba.__version__}, {numba.config.NUMBA_NUM_THREADS} threads; "
+        f"date: {datetime.date.today().isoformat()}; uptime before: {up}"
+    )
     for name in args.sections:
         globals()[f"section_{name}"](args)
     up = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()

@@ -89,8 +89,14 @@ def _stage(fn):
 
 def _scores(labels, truth) -> dict:
     s = compare_labels(labels, truth)
-    return {"found": f"{s['n_pred']} / {s['n_truth']}", "f1_75": s["f1"][0.75], "f1_9": s["f1"][0.9],
-            "are": s["adapted_rand_error"], "under": s["undersegmented"], "over": s["oversegmented"]}
+    return {
+        "found": f"{s['n_pred']} / {s['n_truth']}",
+        "f1_75": s["f1"][0.75],
+        "f1_9": s["f1"][0.9],
+        "are": s["adapted_rand_error"],
+        "under": s["undersegmented"],
+        "over": s["oversegmented"],
+    }
 
 
 def run(size: int, workers: int, seed: int = 0, extract: bool = True, quality: bool = False) -> dict:
@@ -110,14 +116,24 @@ def run(size: int, workers: int, seed: int = 0, extract: bool = True, quality: b
         else:
             lib, t_ext, m_ext = (), float("nan"), float("nan")
     children = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024
-    return {"size": size, "grains_true": int(ph.labels.max()), "grains_found": seg.n_grains, "shapes": len(lib),
-            "input_MB": nbytes / 2**20, "input_dtype": str(clean.data.dtype),
-            "seconds": {"read": t_read, "preprocess": t_pre, "segment": t_seg, "extract": t_ext},
-            "peak_x_input": {"read": m_read / nbytes, "preprocess": m_pre / nbytes, "segment": m_seg / nbytes,
-                             "extract": max(m_ext, children) / nbytes},
-            "segment_rss_x_input": None if rss_seg is None else rss_seg / nbytes,
-            "segment_steps": [(name, sec, peak / nbytes) for name, sec, peak in steps],
-            "quality": _scores(seg.labels, ph.labels) if quality else None}
+    return {
+        "size": size,
+        "grains_true": int(ph.labels.max()),
+        "grains_found": seg.n_grains,
+        "shapes": len(lib),
+        "input_MB": nbytes / 2**20,
+        "input_dtype": str(clean.data.dtype),
+        "seconds": {"read": t_read, "preprocess": t_pre, "segment": t_seg, "extract": t_ext},
+        "peak_x_input": {
+            "read": m_read / nbytes,
+            "preprocess": m_pre / nbytes,
+            "segment": m_seg / nbytes,
+            "extract": max(m_ext, children) / nbytes,
+        },
+        "segment_rss_x_input": None if rss_seg is None else rss_seg / nbytes,
+        "segment_steps": [(name, sec, peak / nbytes) for name, sec, peak in steps],
+        "quality": _scores(seg.labels, ph.labels) if quality else None,
+    }
 
 
 def _warm_up():
@@ -135,19 +151,26 @@ def main(argv=None):
     args = parser.parse_args(argv)
     _warm_up()
     rows = [run(s, args.workers, extract=not args.no_extract, quality=args.quality) for s in args.sizes]
-    print("| scan | grains (true / found / shapes) | input MB | read s | preprocess s | segment s | extract s "
-          "| peak / input: read, preprocess, segment, extract |")
+    print(
+        "| scan | grains (true / found / shapes) | input MB | read s | preprocess s | segment s | extract s "
+        "| peak / input: read, preprocess, segment, extract |"
+    )
     print("| --- | --- | ---: | ---: | ---: | ---: | ---: | --- |")
     for r in rows:
         s, m = r["seconds"], r["peak_x_input"]
         ext_s, ext_m = ("-", "-") if args.no_extract else (f"{s['extract']:.1f}", f"{m['extract']:.1f}")
-        print(f"| {r['size']}^3 | {r['grains_true']} / {r['grains_found']} / {r['shapes']} | {r['input_MB']:.0f} "
-              f"| {s['read']:.2f} | {s['preprocess']:.1f} | {s['segment']:.1f} | {ext_s} "
-              f"| {m['read']:.2f}, {m['preprocess']:.1f}, {m['segment']:.1f}, {ext_m} |")
+        print(
+            f"| {r['size']}^3 | {r['grains_true']} / {r['grains_found']} / {r['shapes']} | {r['input_MB']:.0f} "
+            f"| {s['read']:.2f} | {s['preprocess']:.1f} | {s['segment']:.1f} | {ext_s} "
+            f"| {m['read']:.2f}, {m['preprocess']:.1f}, {m['segment']:.1f}, {ext_m} |"
+        )
     print()
     names = [name for name, _, _ in rows[0]["segment_steps"]]
-    print("| scan | input | segment: resident-set growth / input | " + " | ".join(f"{n} s, peak / input" for n in names)
-          + " |")
+    print(
+        "| scan | input | segment: resident-set growth / input | "
+        + " | ".join(f"{n} s, peak / input" for n in names)
+        + " |"
+    )
     print("| --- | --- | ---: | " + " | ".join("---:" for _ in names) + " |")
     for r in rows:
         rss = r["segment_rss_x_input"]
@@ -163,8 +186,10 @@ def main(argv=None):
         print("| scan | grains found / true | F1@0.75 | F1@0.9 | adapted Rand error | over | under |")
         print("| --- | --- | ---: | ---: | ---: | ---: | ---: |")
         for name, q in quality:
-            print(f"| {name} | {q['found']} | {q['f1_75']:.3f} | {q['f1_9']:.3f} | {q['are']:.3f} | {q['over']} "
-                  f"| {q['under']} |")
+            print(
+                f"| {name} | {q['found']} | {q['f1_75']:.3f} | {q['f1_9']:.3f} | {q['are']:.3f} | {q['over']} "
+                f"| {q['under']} |"
+            )
 
 
 if __name__ == "__main__":

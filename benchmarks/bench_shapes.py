@@ -150,8 +150,8 @@ def bench_evaluation(n_points: int, rng) -> list[tuple]:
     normals_jitter = rng.normal(0.0, 0.5 * ls.spacing, (n_points, 1))
     pick = rng.integers(0, shape.n_nodes, n_points)
     sets = {
-        "near the surface (nodes + N(0, 0.5h) along the normal)":
-            shape.nodes[pick] + normals_jitter * shape.node_normals[pick],
+        "near the surface (nodes + N(0, 0.5h) along the normal)": shape.nodes[pick]
+        + normals_jitter * shape.node_normals[pick],
         "scattered in the grid box": ls.origin + rng.uniform(0, 1, (n_points, 3)) * (ls.upper - ls.origin),
         "outside the grid (lower-bound branch)": rng.normal(0.0, 1.0, (n_points, 3)) * 3 * np.ptp(ls.upper - ls.origin),
     }
@@ -180,9 +180,11 @@ def bench_build(n_grains: int, n_memory: int, rng):
     timer = StageTimer()
     timer.wrap(lsdem.shapes.levelset, "signed_distance_to_mesh", "from_mask: distance to the surface (open3d)")
     timer.wrap(LevelSet, "from_mask", "from_mask: smoothing + marching cubes")
-    for attribute, stage in (("_volume_offset", "from_mask: volume offset (root solve)"),
-                             ("curvature_shift", "from_mask: smoothing correction"),
-                             ("compensate_interpolation", "compensation of the trilinear bias")):
+    for attribute, stage in (
+        ("_volume_offset", "from_mask: volume offset (root solve)"),
+        ("curvature_shift", "from_mask: smoothing correction"),
+        ("compensate_interpolation", "compensation of the trilinear bias"),
+    ):
         if hasattr(lsdem.shapes.levelset, attribute):  # (absent from earlier revisions)
             timer.wrap(lsdem.shapes.levelset, attribute, stage)
     timer.wrap(lsdem.shapes.shape, "level_set_mass_properties", "shape: mass properties (x2)")
@@ -214,15 +216,32 @@ def bench_build(n_grains: int, n_memory: int, rng):
         del shape
     tracemalloc.stop()
     maxrss_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # kB on Linux
-    return dict(masks=masks, shapes=shapes, t_masks=t_masks, t_total=t_total, per_grain=np.array(per_grain),
-                stages=dict(timer.own), calls=dict(timer.calls), peaks=np.array(peaks), maxrss_mib=maxrss_mib)
+    return dict(
+        masks=masks,
+        shapes=shapes,
+        t_masks=t_masks,
+        t_total=t_total,
+        per_grain=np.array(per_grain),
+        stages=dict(timer.own),
+        calls=dict(timer.calls),
+        peaks=np.array(peaks),
+        maxrss_mib=maxrss_mib,
+    )
 
 
 # ----------------------------------------------------------------------------- 4. fidelity
 #: Grains of the mask table: (semi-axes in voxels of the smallest size, exponents (e1, e2)).
-FIDELITY_GRAINS = [((3.0, 3.0, 3.0), (1.0, 1.0)), ((4.5, 3.5, 3.0), (1.0, 1.0)), ((6.0, 4.0, 3.0), (1.0, 1.0)),
-                   ((4.0, 3.5, 3.0), (0.5, 0.5)), ((12.0, 8.0, 5.0), (1.0, 1.0)), ((12.0, 8.0, 5.0), (0.5, 0.5)),
-                   ((12.0, 8.0, 5.0), (1.5, 1.2)), ((24.0, 16.0, 10.0), (1.0, 1.0)), ((20.0, 12.0, 8.0), (0.3, 0.8))]
+FIDELITY_GRAINS = [
+    ((3.0, 3.0, 3.0), (1.0, 1.0)),
+    ((4.5, 3.5, 3.0), (1.0, 1.0)),
+    ((6.0, 4.0, 3.0), (1.0, 1.0)),
+    ((4.0, 3.5, 3.0), (0.5, 0.5)),
+    ((12.0, 8.0, 5.0), (1.0, 1.0)),
+    ((12.0, 8.0, 5.0), (0.5, 0.5)),
+    ((12.0, 8.0, 5.0), (1.5, 1.2)),
+    ((24.0, 16.0, 10.0), (1.0, 1.0)),
+    ((20.0, 12.0, 8.0), (0.3, 0.8)),
+]
 
 #: Semi-axes of the ellipsoid of the interpolation tables (D is its equivalent diameter).
 FIDELITY_ELLIPSOID = np.array([1.5, 1.0, 0.6])
@@ -247,19 +266,28 @@ def fidelity_masks(spacing_zyx, repeats: int = 2):
     ref = _references()
     rows = []
     for k, (semi, exponents) in enumerate(FIDELITY_GRAINS):
-        volume, inertia = ref.superellipsoid_volume(semi, exponents), np.sort(ref.superellipsoid_inertia(semi, exponents))
+        volume, inertia = (
+            ref.superellipsoid_volume(semi, exponents),
+            np.sort(ref.superellipsoid_inertia(semi, exponents)),
+        )
         worst = np.zeros(5)
         for r in range(repeats):
             rotation = ref.random_rotation(100 + 10 * k + r)
-            mask, centre = ref.rotated_superellipsoid_mask(semi, exponents, rotation, spacing_zyx, seed=k + 7 * r,
-                                                           supersample=8 if max(semi) < 8 else 4)
+            mask, centre = ref.rotated_superellipsoid_mask(
+                semi, exponents, rotation, spacing_zyx, seed=k + 7 * r, supersample=8 if max(semi) < 8 else 4
+            )
             ls = LevelSet.from_mask(mask, spacing_zyx)
             props = level_set_mass_properties(ls)
             moments = props.principal()[0]
             points, _ = ref.superellipsoid_surface(semi, exponents, 4000)
             phi = ls.evaluate(points @ rotation.T + centre)[0] / min(spacing_zyx)
-            errors = [mask.sum() * np.prod(spacing_zyx) / volume - 1, props.volume / volume - 1,
-                      np.abs(moments / inertia - 1).max(), np.sqrt(np.mean(phi**2)), phi.mean()]
+            errors = [
+                mask.sum() * np.prod(spacing_zyx) / volume - 1,
+                props.volume / volume - 1,
+                np.abs(moments / inertia - 1).max(),
+                np.sqrt(np.mean(phi**2)),
+                phi.mean(),
+            ]
             worst = np.where(np.abs(errors) > np.abs(worst), errors, worst)
         rows.append((semi, exponents, *worst))
     return rows
@@ -278,11 +306,17 @@ def _sphere_constructors(h):
 
     return {
         "sphere (closed form)": lambda: (LevelSet.sphere(1.0, h), np.zeros(3)),
-        "from_implicit": lambda: (LevelSet.from_implicit(lambda p: np.linalg.norm(p - centre, axis=-1) - 1.0,
-                                                         centre - 1.05, centre + 1.05, h), centre),
+        "from_implicit": lambda: (
+            LevelSet.from_implicit(
+                lambda p: np.linalg.norm(p - centre, axis=-1) - 1.0, centre - 1.05, centre + 1.05, h
+            ),
+            centre,
+        ),
         "superellipsoid (1, 1)": lambda: (LevelSet.superellipsoid((1.0, 1.0, 1.0), (1.0, 1.0), h), np.zeros(3)),
         "from_mesh (icosphere, 6 subdivisions)": lambda: (
-            LevelSet.from_mesh(trimesh.creation.icosphere(subdivisions=6, radius=1.0), h), np.zeros(3)),
+            LevelSet.from_mesh(trimesh.creation.icosphere(subdivisions=6, radius=1.0), h),
+            np.zeros(3),
+        ),
         "from_mask (partial volume, 4^3 samples)": mask,
     }
 
@@ -327,8 +361,10 @@ def fidelity_interpolation(cells=(10, 20, 40), n_points: int = 20000):
     directions = ref.fibonacci_sphere(n_points)
     semi = FIDELITY_ELLIPSOID
     d_ellipsoid = 2 * np.prod(semi) ** (1 / 3)
-    for body, diameter, constructors in (("sphere", 2.0, _sphere_constructors),
-                                         ("ellipsoid", d_ellipsoid, _ellipsoid_constructors)):
+    for body, diameter, constructors in (
+        ("sphere", 2.0, _sphere_constructors),
+        ("ellipsoid", d_ellipsoid, _ellipsoid_constructors),
+    ):
         if body == "sphere":
             volume, inertia = 4 / 3 * np.pi, np.full(3, 8 * np.pi / 15)
         else:
@@ -345,8 +381,18 @@ def fidelity_interpolation(cells=(10, 20, 40), n_points: int = 20000):
                 centre, rotation = (pose, np.eye(3)) if body == "sphere" else pose
                 phi = ls.evaluate(surface @ rotation.T + centre)[0] / h
                 props = level_set_mass_properties(ls)
-                rows.append((body, name, n, phi.mean(), np.sqrt(np.mean(phi**2)), props.volume / volume - 1,
-                             np.abs(props.principal()[0] / inertia - 1).max(), seconds))
+                rows.append(
+                    (
+                        body,
+                        name,
+                        n,
+                        phi.mean(),
+                        np.sqrt(np.mean(phi**2)),
+                        props.volume / volume - 1,
+                        np.abs(props.principal()[0] / inertia - 1).max(),
+                        seconds,
+                    )
+                )
     return rows
 
 
@@ -385,21 +431,27 @@ def report_fidelity():
         print("| semi-axes (voxels) | exponents | mask volume | volume | worst moment | RMS phi | mean phi |")
         print("|---|---|---:|---:|---:|---:|---:|")
         for semi, exponents, pv, vol, mom, rms, mean in fidelity_masks(spacing_zyx):
-            print(f"| {semi} | {exponents} | {100 * pv:+.3f} % | {100 * vol:+.3f} % | {100 * mom:.2f} % | "
-                  f"{rms:.3f} | {mean:+.3f} |")
+            print(
+                f"| {semi} | {exponents} | {100 * pv:+.3f} % | {100 * vol:+.3f} % | {100 * mom:.2f} % | "
+                f"{rms:.3f} | {mean:+.3f} |"
+            )
         print()
     print("## Interpolated phi on the true surface, mass properties, construction time\n")
     print("| body | constructor | D/h | mean phi / h | RMS phi / h | volume | worst moment | build (s) |")
     print("|---|---|---:|---:|---:|---:|---:|---:|")
     for body, name, n, mean, rms, vol, mom, seconds in fidelity_interpolation():
-        print(f"| {body} | {name} | {n} | {mean:+.4f} | {rms:.4f} | {100 * vol:+.3f} % | {100 * mom:.3f} % | "
-              f"{seconds:.3f} |")
+        print(
+            f"| {body} | {name} | {n} | {mean:+.4f} | {rms:.4f} | {100 * vol:+.3f} % | {100 * mom:.3f} % | "
+            f"{seconds:.3f} |"
+        )
     print("\n## Plane contact at an overlap of 0.02 D (24 directions): relative errors\n")
     print("| body | D/h | deepest point: mean [min, max] | volume below the plane: mean [min, max] |")
     print("|---|---:|---|---|")
     for body, n, dm, dlo, dhi, vm, vlo, vhi in fidelity_plane():
-        print(f"| {body} | {n} | {100 * dm:+.1f} % [{100 * dlo:+.1f}, {100 * dhi:+.1f}] | "
-              f"{100 * vm:+.2f} % [{100 * vlo:+.2f}, {100 * vhi:+.2f}] |")
+        print(
+            f"| {body} | {n} | {100 * dm:+.1f} % [{100 * dlo:+.1f}, {100 * dhi:+.1f}] | "
+            f"{100 * vm:+.2f} % [{100 * vlo:+.2f}, {100 * vhi:+.2f}] |"
+        )
 
 
 # ----------------------------------------------------------------------------- report
@@ -418,13 +470,17 @@ def main():
         report_fidelity()
         return
 
-    print(f"# Shape layer benchmark\n\n- date: {datetime.date.today().isoformat()}\n- CPU: {cpu_model()}"
-          f"\n- Numba threads: {numba.get_num_threads()}; numpy {np.__version__}, numba {numba.__version__}, "
-          f"lsdem {lsdem.__version__}, Python {platform.python_version()}\n")
+    print(
+        f"# Shape layer benchmark\n\n- date: {datetime.date.today().isoformat()}\n- CPU: {cpu_model()}"
+        f"\n- Numba threads: {numba.get_num_threads()}; numpy {np.__version__}, numba {numba.__version__}, "
+        f"lsdem {lsdem.__version__}, Python {platform.python_version()}\n"
+    )
 
     rows, dims = bench_evaluation(args.points, rng)
-    print(f"## phi + grad phi, one core ({args.points:,} points, grid {dims[0]}x{dims[1]}x{dims[2]}, "
-          "best of 5; target >= 20 M points/s)\n")
+    print(
+        f"## phi + grad phi, one core ({args.points:,} points, grid {dims[0]}x{dims[1]}x{dims[2]}, "
+        "best of 5; target >= 20 M points/s)\n"
+    )
     print("| points | kernel (M points/s) | LevelSet.evaluate (M points/s) |\n|---|---:|---:|")
     for name, kernel, wrapper in rows:
         print(f"| {name} | {kernel:.1f} | {wrapper:.1f} |")
@@ -432,15 +488,19 @@ def main():
     b = bench_build(args.grains, min(args.memory_grains, args.grains), rng)
     shapes = b["shapes"]
     sizes = [m.shape[0] for m in b["masks"]]
-    print(f"\n## Building {len(shapes)} grains from partial-volume masks "
-          f"({min(sizes)}-{max(sizes)} voxels per side, default 500 nodes)\n")
+    print(
+        f"\n## Building {len(shapes)} grains from partial-volume masks "
+        f"({min(sizes)}-{max(sizes)} voxels per side, default 500 nodes)\n"
+    )
     pg = b["per_grain"]
     print("| quantity | value |\n|---|---:|")
     print(f"| total (from_mask + from_level_set) | {b['t_total']:.1f} s |")
     print(f"| per grain: mean / median / max | {pg.mean():.3f} / {np.median(pg):.3f} / {pg.max():.3f} s |")
     print(f"| (making the masks, not included) | {b['t_masks']:.1f} s |")
-    print(f"| peak traced memory while building one grain (tracemalloc, mean / max of {len(b['peaks'])}) "
-          f"| {b['peaks'].mean() / 2**20:.1f} / {b['peaks'].max() / 2**20:.1f} MiB |")
+    print(
+        f"| peak traced memory while building one grain (tracemalloc, mean / max of {len(b['peaks'])}) "
+        f"| {b['peaks'].mean() / 2**20:.1f} / {b['peaks'].max() / 2**20:.1f} MiB |"
+    )
     retained = sum(s.level_set.nbytes + s.nodes.nbytes + s.node_areas.nbytes + s.node_normals.nbytes for s in shapes)
     print(f"| arrays held by the {len(shapes)} shapes | {retained / 2**20:.1f} MiB |")
     print(f"| process maximum resident set size (getrusage) | {b['maxrss_mib']:.0f} MiB |")
@@ -449,10 +509,14 @@ def main():
     print("| stage | calls | total (s) | per grain (ms) | share |\n|---|---:|---:|---:|---:|")
     total = sum(b["stages"].values())
     for stage, seconds in sorted(b["stages"].items(), key=lambda kv: -kv[1]):
-        print(f"| {stage} | {b['calls'][stage]} | {seconds:.2f} | {1000 * seconds / len(shapes):.1f} | "
-              f"{100 * seconds / total:.0f} % |")
-    print(f"| other (Shape bookkeeping, checks) | | {b['t_total'] - total:.2f} | "
-          f"{1000 * (b['t_total'] - total) / len(shapes):.1f} | |")
+        print(
+            f"| {stage} | {b['calls'][stage]} | {seconds:.2f} | {1000 * seconds / len(shapes):.1f} | "
+            f"{100 * seconds / total:.0f} % |"
+        )
+    print(
+        f"| other (Shape bookkeeping, checks) | | {b['t_total'] - total:.2f} | "
+        f"{1000 * (b['t_total'] - total) / len(shapes):.1f} | |"
+    )
 
     packed = pack(shapes)
     phi_bytes = packed.phi.nbytes
@@ -460,14 +524,20 @@ def main():
     print(f"\n## Packed library of the {len(shapes)} grains\n")
     print("| quantity | value |\n|---|---:|")
     print(f"| total | {packed.nbytes / 2**20:.2f} MiB |")
-    print(f"| bytes per shape: all / grids / nodes | {packed.nbytes / len(shapes):,.0f} / "
-          f"{phi_bytes / len(shapes):,.0f} / {node_bytes / len(shapes):,.0f} |")
+    print(
+        f"| bytes per shape: all / grids / nodes | {packed.nbytes / len(shapes):,.0f} / "
+        f"{phi_bytes / len(shapes):,.0f} / {node_bytes / len(shapes):,.0f} |"
+    )
     dims = packed.grid_dims
-    print(f"| grid nodes per shape: mean (min-max) | {dims.prod(axis=1).mean():,.0f} "
-          f"({dims.prod(axis=1).min():,}-{dims.prod(axis=1).max():,}) |")
+    print(
+        f"| grid nodes per shape: mean (min-max) | {dims.prod(axis=1).mean():,.0f} "
+        f"({dims.prod(axis=1).min():,}-{dims.prod(axis=1).max():,}) |"
+    )
     checks = np.array([s.descriptors["mass_check"] for s in shapes])
-    print(f"| marching-cubes volume check: mean / worst | {100 * checks.mean():.2f} % / "
-          f"{100 * checks[np.argmax(np.abs(checks))]:.2f} % |")
+    print(
+        f"| marching-cubes volume check: mean / worst | {100 * checks.mean():.2f} % / "
+        f"{100 * checks[np.argmax(np.abs(checks))]:.2f} % |"
+    )
 
 
 if __name__ == "__main__":

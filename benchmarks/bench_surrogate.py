@@ -92,12 +92,17 @@ def held_out(packed, with_sim=False):
 def section_gate(args, packed, sur):
     dep, sampled, _ = held_out(packed)
     print(f"\n### Gate at the calibrated threshold {sur.threshold:.4g} (delta = {sur.delta} min(R_A, R_B))\n")
-    print("| held-out data | pairs | candidates | contacts | misses | miss rate | 95 % upper bound | "
-          "misses, gap < delta | skipped of candidates | skippable (gap >= delta) |")
+    print(
+        "| held-out data | pairs | candidates | contacts | misses | miss rate | 95 % upper bound | "
+        "misses, gap < delta | skipped of candidates | skippable (gap >= delta) |"
+    )
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
-    rows = [("deposit, settling states", dep.subset(dep.source == SETTLING)),
-            ("deposit, compressed states", dep.subset(dep.source == COMPRESSED)),
-            ("deposit, all 15 states", dep), ("sampled pairs", sampled)]
+    rows = [
+        ("deposit, settling states", dep.subset(dep.source == SETTLING)),
+        ("deposit, compressed states", dep.subset(dep.source == COMPRESSED)),
+        ("deposit, all 15 states", dep),
+        ("sampled pairs", sampled),
+    ]
     deepest = []
     for label, data in rows:
         p = kernel_probability(sur, data)
@@ -106,15 +111,19 @@ def section_gate(args, packed, sur):
         if missed.any():
             rmin = np.minimum(packed.bounding_radius[data.shape_a], packed.bounding_radius[data.shape_b])
             deepest.append(f"{label}: {float((data.overlap[missed] / rmin[missed]).max()):.2g}")
-        print(f"| {label} | {m['n_pairs']} | {m['n_candidates']} | {m['n_contacts']} | {m['misses']} | "
-              f"{m['miss_rate']:.2e} | {m['miss_rate_upper95']:.2e} | {m['misses_near']} of {m['n_near']} | "
-              f"{m['skipped']:.1%} | {m['skippable']:.1%} |")
+        print(
+            f"| {label} | {m['n_pairs']} | {m['n_candidates']} | {m['n_contacts']} | {m['misses']} | "
+            f"{m['miss_rate']:.2e} | {m['miss_rate_upper95']:.2e} | {m['misses_near']} of {m['n_near']} | "
+            f"{m['skipped']:.1%} | {m['skippable']:.1%} |"
+        )
     if deepest:
         print("\nDeepest missed contact, overlap / min(R_A, R_B): " + "; ".join(deepest) + ".")
     cal = sur.metadata.get("calibration", {})
     if cal:
-        print(f"\nCalibration deposit (seed 2): {cal['n_contacts']} contacts, {cal['misses']} misses by construction, "
-              f"skipped {cal['skipped']:.1%} of {cal['n_candidates']} candidates.")
+        print(
+            f"\nCalibration deposit (seed 2): {cal['n_contacts']} contacts, {cal['misses']} misses by construction, "
+            f"skipped {cal['skipped']:.1%} of {cal['n_candidates']} candidates."
+        )
     # where the skipped fraction is lost: probabilities of the skippable pairs
     data = concat([dep, sampled])
     p = kernel_probability(sur, data)
@@ -169,6 +178,7 @@ def section_timing(args, packed, sur):
         def f():
             sim.pairs.pair_skip[:] = masks[k]
             sim.contact_loop(sim.dt)
+
         return f
 
     calls = {k: loop(k) for k in subsets}
@@ -182,8 +192,10 @@ def section_timing(args, packed, sur):
     def row(label, key, pairs):
         print(f"| {label} | {best[key] / max(pairs, 1) * 1e6:.2f} | {pairs} | {best[key] * 1e6:.0f} |")
 
-    print(f"\n### Cost per candidate pair (held-out deposit, last compressed state: {n} grains, {nc} candidate "
-          f"particle pairs, {count['touch']} touching; 1 thread, best of {args.repeats} interleaved rounds)\n")
+    print(
+        f"\n### Cost per candidate pair (held-out deposit, last compressed state: {n} grains, {nc} candidate "
+        f"particle pairs, {count['touch']} touching; 1 thread, best of {args.repeats} interleaved rounds)\n"
+    )
     print("| what | us per pair | pairs | us total |")
     print("|---|---:|---:|---:|")
     row("(a) surrogate kernel", "gate", nc)
@@ -191,17 +203,22 @@ def section_timing(args, packed, sur):
     row("(c) narrow phase, every candidate pair", "all", nc)
     row("(d) narrow phase, pairs in contact", "touch", count["touch"])
     row("(e) narrow phase, the pairs the gate skips (what it saves)", "skipped", count["skipped"])
-    print(f"| gate + exact check of the {count['kept']} pairs not skipped | "
-          f"{(best['gate'] + best['kept']) / nc * 1e6:.2f} | {nc} | {(best['gate'] + best['kept']) * 1e6:.0f} |")
-    print(f"\nSkipped {count['skipped'] / nc:.1%} of the candidates here ({missed} of them touching); narrow phase "
-          f"with the gate / without: {(best['gate'] + best['kept']) / best['all']:.2f}; break-even kernel cost "
-          f"{best['skipped'] / nc * 1e6:.2f} us per candidate pair.")
+    print(
+        f"| gate + exact check of the {count['kept']} pairs not skipped | "
+        f"{(best['gate'] + best['kept']) / nc * 1e6:.2f} | {nc} | {(best['gate'] + best['kept']) * 1e6:.0f} |"
+    )
+    print(
+        f"\nSkipped {count['skipped'] / nc:.1%} of the candidates here ({missed} of them touching); narrow phase "
+        f"with the gate / without: {(best['gate'] + best['kept']) / best['all']:.2f}; break-even kernel cost "
+        f"{best['skipped'] / nc * 1e6:.2f} us per candidate pair."
+    )
 
 
 def _regression_data(packed):
     sampled = cached("surrogate_train_sampled_0.npz", lambda: sample_pairs(packed, 30000, seed=0), packed)
-    dep = cached("surrogate_train_deposit_1.npz",
-                 lambda: harvest_deposit(packed, DepositConfig(n_grains=200, seed=1)), packed)
+    dep = cached(
+        "surrogate_train_deposit_1.npz", lambda: harvest_deposit(packed, DepositConfig(n_grains=200, seed=1)), packed
+    )
     return concat([sampled, dep])
 
 
@@ -220,17 +237,21 @@ def section_regression(args, packed, sur, model=None):
         err = (pred["overlap"] - c.overlap) / rmin
         angle = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", pred["normal"], c.normal), -1, 1)))
         perr = np.linalg.norm(pred["point"] - c.point, axis=1) / rmin
-        print(f"{label}: {len(c)} pairs; normal angle error median {np.median(angle):.1f} deg, 90 % "
-              f"{np.percentile(angle, 90):.1f} deg, 99 % {np.percentile(angle, 99):.1f} deg; contact point error "
-              f"median {np.median(perr):.3f}, 90 % {np.percentile(perr, 90):.3f} (units of min(R_A, R_B))\n")
+        print(
+            f"{label}: {len(c)} pairs; normal angle error median {np.median(angle):.1f} deg, 90 % "
+            f"{np.percentile(angle, 90):.1f} deg, 99 % {np.percentile(angle, 99):.1f} deg; contact point error "
+            f"median {np.median(perr):.3f}, 90 % {np.percentile(perr, 90):.3f} (units of min(R_A, R_B))\n"
+        )
         print("| overlap / min(R_A, R_B) | pairs | median abs error | 90 % abs error | median relative error |")
         print("|---|---:|---:|---:|---:|")
         for lo, hi in ((0, 0.002), (0.002, 0.005), (0.005, 0.01), (0.01, 0.02), (0.02, 0.05), (0.05, np.inf)):
             m = (ratio >= lo) & (ratio < hi)
             if m.sum() < 5:
                 continue
-            print(f"| [{lo:g}, {hi:g}) | {int(m.sum())} | {np.median(np.abs(err[m])):.4f} | "
-                  f"{np.percentile(np.abs(err[m]), 90):.4f} | {np.median(np.abs(err[m]) / ratio[m]):.0%} |")
+            print(
+                f"| [{lo:g}, {hi:g}) | {int(m.sum())} | {np.median(np.abs(err[m])):.4f} | "
+                f"{np.percentile(np.abs(err[m]), 90):.4f} | {np.median(np.abs(err[m]) / ratio[m]):.0%} |"
+            )
         print()
     return model
 
@@ -297,23 +318,40 @@ def section_collision(args, packed, sur, model=None):
 
     def learned(x):
         geo = pair_gap(packed, sa, zero, ra, sb, x, rb)  # contact detection stays exact
-        pairs = PairSet(shape_a=sa, shape_b=sb, pos_a=zero, pos_b=x, rot_a=ra, rot_b=rb, gap=geo.gap,
-                        overlap=geo.overlap, normal=geo.normal, point=geo.point, source=np.zeros(n, np.int64),
-                        group=np.zeros(n, np.int64), spheres_overlap=np.ones(n, bool), provenance={})
+        pairs = PairSet(
+            shape_a=sa,
+            shape_b=sb,
+            pos_a=zero,
+            pos_b=x,
+            rot_a=ra,
+            rot_b=rb,
+            gap=geo.gap,
+            overlap=geo.overlap,
+            normal=geo.normal,
+            point=geo.point,
+            source=np.zeros(n, np.int64),
+            group=np.zeros(n, np.int64),
+            spheres_overlap=np.ones(n, bool),
+            provenance={},
+        )
         pred = predict_contact(model, pairs, packed)
         ov = np.where(geo.contact, np.maximum(pred["overlap"], 0.0), 0.0)
         return ov, np.where(geo.contact[:, None], pred["normal"], 0.0)
 
     e_exact = _collide(packed, sa, ra, sb, rb, u, exact)
     e_learned = _collide(packed, sa, ra, sb, rb, u, learned)
-    print(f"\n### Two-body collisions, {n} random pairs and orientations, frozen rotation, linear elastic law "
-          "(no damping: exact energy ratio 1), 60 steps per collision time\n")
+    print(
+        f"\n### Two-body collisions, {n} random pairs and orientations, frozen rotation, linear elastic law "
+        "(no damping: exact energy ratio 1), 60 steps per collision time\n"
+    )
     print("| forces from | finished | final / initial energy: median | 5 % | 95 % | max abs(ratio - 1) |")
     print("|---|---:|---:|---:|---:|---:|")
     for label, e in (("exact oracle (depth, normal)", e_exact), ("regression heads (overlap, normal)", e_learned)):
         ok = np.isfinite(e)
-        print(f"| {label} | {int(ok.sum())} | {np.median(e[ok]):.3f} | {np.percentile(e[ok], 5):.3f} | "
-              f"{np.percentile(e[ok], 95):.3f} | {np.max(np.abs(e[ok] - 1)):.3f} |")
+        print(
+            f"| {label} | {int(ok.sum())} | {np.median(e[ok]):.3f} | {np.percentile(e[ok], 5):.3f} | "
+            f"{np.percentile(e[ok], 95):.3f} | {np.max(np.abs(e[ok] - 1)):.3f} |"
+        )
     return model
 
 
@@ -328,8 +366,10 @@ def main(argv=None):
     CACHE.mkdir(parents=True, exist_ok=True)
     packed = lsdem.ParticleLibrary.load(LIBRARY).packed
     sur = load_surrogate(args.surrogate, packed)
-    print(f"Machine: {machine()}; {datetime.date.today()}; numba threads {os.environ.get('NUMBA_NUM_THREADS', 'all')}; "
-          f"load {os.getloadavg()[0]:.1f}")
+    print(
+        f"Machine: {machine()}; {datetime.date.today()}; numba threads {os.environ.get('NUMBA_NUM_THREADS', 'all')}; "
+        f"load {os.getloadavg()[0]:.1f}"
+    )
     model = None
     for name in args.sections:
         if name in ("regression", "collision"):

@@ -89,16 +89,23 @@ class Timed:
 
 def run(scene, packed, surrogate, duration, audit=None):
     if audit is not None:
-        scene = dataclasses.replace(scene, options=dataclasses.replace(scene.options, surrogate_audit=audit,
-                                                                       surrogate_miss_budget=0.999))
+        scene = dataclasses.replace(
+            scene, options=dataclasses.replace(scene.options, surrogate_audit=audit, surrogate_miss_budget=0.999)
+        )
     sim = Simulation(scene, packed, parallel=False, surrogate=surrogate)
     timer = Timed(sim)
     t = time.perf_counter()
     res = sim.run(duration)
     wall = time.perf_counter() - t
     m = measure(sim)
-    return sim, {"steps": res.steps, "step_ms": 1e3 * wall / res.steps, "narrow_ms": 1e3 * timer.seconds / res.steps,
-                 "phi": m["packing_fraction"], "z": m["coordination"], "gate": res.surrogate}
+    return sim, {
+        "steps": res.steps,
+        "step_ms": 1e3 * wall / res.steps,
+        "narrow_ms": 1e3 * timer.seconds / res.steps,
+        "phi": m["packing_fraction"],
+        "z": m["coordination"],
+        "gate": res.surrogate,
+    }
 
 
 def perturbed(scene, packed):
@@ -125,8 +132,9 @@ def narrow_phase_now(sim_exact, sim_gate, repeats=5):
         for name, sim in (("exact", sim_exact), ("gated", g)):
             t = time.perf_counter()
             if sim.gate is not None:
-                sim.gate.decide(sim.state.position, sim.rot, sim.state.shape_id, sim.pair_i, sim.pair_j,
-                                sim.pairs.pair_skip)
+                sim.gate.decide(
+                    sim.state.position, sim.rot, sim.state.shape_id, sim.pair_i, sim.pair_j, sim.pairs.pair_skip
+                )
             sim.contact_loop(sim.dt)
             best[name] = min(best[name], time.perf_counter() - t)
     skipped = int(g.pairs.pair_skip.sum())
@@ -144,13 +152,19 @@ def main():
     lib = lsdem.ParticleLibrary.load(args.library)
     packed = lib.packed
     sur = load_surrogate(args.surrogate, packed)
-    print(f"Machine: {machine(load=True)}; numba {numba.__version__}, {numba.get_num_threads()} thread(s); "
-          f"{datetime.date.today()}")
-    print(f"Library {args.library} ({packed.n_shapes} shapes, {np.diff(packed.node_start).mean():.0f} nodes "
-          f"per grain); surrogate threshold {sur.threshold:.3g}, delta {sur.delta:g} R_min; {args.count} grains, "
-          f"{args.time} s of settling\n")
-    print("| seed | run | steps | packing fraction | coordination | step ms | narrow phase ms | candidates skipped: "
-          "proven apart + by the surrogate | audited | misses |")
+    print(
+        f"Machine: {machine(load=True)}; numba {numba.__version__}, {numba.get_num_threads()} thread(s); "
+        f"{datetime.date.today()}"
+    )
+    print(
+        f"Library {args.library} ({packed.n_shapes} shapes, {np.diff(packed.node_start).mean():.0f} nodes "
+        f"per grain); surrogate threshold {sur.threshold:.3g}, delta {sur.delta:g} R_min; {args.count} grains, "
+        f"{args.time} s of settling\n"
+    )
+    print(
+        "| seed | run | steps | packing fraction | coordination | step ms | narrow phase ms | candidates skipped: "
+        "proven apart + by the surrogate | audited | misses |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|")
     rows = []
     for seed in args.seeds:
@@ -163,24 +177,30 @@ def main():
         for name, r in (("exact", ex), ("gated", gt), ("shadow", sh), ("perturbed", pt)):
             g = r["gate"] or {}
             skipped = f"{g['proven_fraction']:.3f} + {g['skipped_fraction']:.3f}" if g else "-"
-            print(f"| {seed} | {name} | {r['steps']} | {r['phi']:.4f} | {r['z']:.3f} | {r['step_ms']:.2f} | "
-                  f"{r['narrow_ms']:.2f} | {skipped} | {g.get('audited', '-')} | "
-                  f"{g.get('misses', '-')}{'' if g.get('active', True) else ' (switched off)'} |")
+            print(
+                f"| {seed} | {name} | {r['steps']} | {r['phi']:.4f} | {r['z']:.3f} | {r['step_ms']:.2f} | "
+                f"{r['narrow_ms']:.2f} | {skipped} | {g.get('audited', '-')} | "
+                f"{g.get('misses', '-')}{'' if g.get('active', True) else ' (switched off)'} |"
+            )
         best, skipped, n_pairs = narrow_phase_now(ex_sim, gt_sim)
-        print(f"|  | narrow phase at the end state, best of 5: exact {1e3 * best['exact']:.2f} ms, gated "
-              f"{1e3 * best['gated']:.2f} ms ({skipped} of {n_pairs} pairs skipped) | | | | | | | | |")
+        print(
+            f"|  | narrow phase at the end state, best of 5: exact {1e3 * best['exact']:.2f} ms, gated "
+            f"{1e3 * best['gated']:.2f} ms ({skipped} of {n_pairs} pairs skipped) | | | | | | | | |"
+        )
     d_phi = [abs(g["phi"] - e["phi"]) for e, g, _, _ in rows]
     d_z = [abs(g["z"] - e["z"]) for e, g, _, _ in rows]
     p_phi = [abs(p["phi"] - e["phi"]) for e, _, _, p in rows]
     p_z = [abs(p["z"] - e["z"]) for e, _, _, p in rows]
     same = all(sh["phi"] == e["phi"] and sh["z"] == e["z"] for e, _, sh, _ in rows)
-    print(f"\nLargest |packing fraction difference| gated - exact {max(d_phi):.4f} (target 0.005); largest "
-          f"|coordination difference| {max(d_z):.3f} (target 0.1); perturbed - exact: {max(p_phi):.4f} and "
-          f"{max(p_z):.3f}; audit misses (5 %) {sum(g['gate']['misses'] for _, g, _, _ in rows)}; every "
-          f"would-be miss (shadow runs, which {'equal' if same else 'DIFFER from'} the exact runs) "
-          f"{sum(sh['gate']['misses'] for _, _, sh, _ in rows)}; narrow phase gated/exact "
-          f"{np.mean([g['narrow_ms'] / e['narrow_ms'] for e, g, _, _ in rows]):.3f}, whole step "
-          f"{np.mean([g['step_ms'] / e['step_ms'] for e, g, _, _ in rows]):.3f}")
+    print(
+        f"\nLargest |packing fraction difference| gated - exact {max(d_phi):.4f} (target 0.005); largest "
+        f"|coordination difference| {max(d_z):.3f} (target 0.1); perturbed - exact: {max(p_phi):.4f} and "
+        f"{max(p_z):.3f}; audit misses (5 %) {sum(g['gate']['misses'] for _, g, _, _ in rows)}; every "
+        f"would-be miss (shadow runs, which {'equal' if same else 'DIFFER from'} the exact runs) "
+        f"{sum(sh['gate']['misses'] for _, _, sh, _ in rows)}; narrow phase gated/exact "
+        f"{np.mean([g['narrow_ms'] / e['narrow_ms'] for e, g, _, _ in rows]):.3f}, whole step "
+        f"{np.mean([g['step_ms'] / e['step_ms'] for e, g, _, _ in rows]):.3f}"
+    )
 
 
 if __name__ == "__main__":

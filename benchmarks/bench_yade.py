@@ -54,15 +54,20 @@ from yade.wrapper import (
 def main(path, steps=50, warm=20):
     d = numpy.load(path)
     kn = float(d["kn"])
-    O.materials.append(FrictMat(density=float(d["density"]), frictionAngle=math.atan(float(d["friction"])),
-                                label="g"))
+    O.materials.append(FrictMat(density=float(d["density"]), frictionAngle=math.atan(float(d["friction"])), label="g"))
     O.engines = [
         ForceResetter(),
         InsertionSortCollider([Bo1_LevelSet_Aabb(), Bo1_Wall_Aabb()], verletDist=0),
-        InteractionLoop([Ig2_LevelSet_LevelSet_ScGeom(), Ig2_Wall_LevelSet_ScGeom()],
-                        [Ip2_FrictMat_FrictMat_FrictPhys(kn=MatchMaker(algo="val", val=kn),
-                                                         ks=MatchMaker(algo="val", val=0.5 * kn))],
-                        [Law2_ScGeom_FrictPhys_CundallStrack(sphericalBodies=False)], label="iloop"),
+        InteractionLoop(
+            [Ig2_LevelSet_LevelSet_ScGeom(), Ig2_Wall_LevelSet_ScGeom()],
+            [
+                Ip2_FrictMat_FrictMat_FrictPhys(
+                    kn=MatchMaker(algo="val", val=kn), ks=MatchMaker(algo="val", val=0.5 * kn)
+                )
+            ],
+            [Law2_ScGeom_FrictPhys_CundallStrack(sphericalBodies=False)],
+            label="iloop",
+        ),
         NewtonIntegrator(damping=0.3, gravity=(0, 0, -9.81), label="newton"),
     ]
     t0 = time.time()
@@ -70,15 +75,20 @@ def main(path, steps=50, warm=20):
     proto = levelSetBody("sphere", radius=r, spacing=h, nSurfNodes=nn, nodesPath=2)
     grid, field = proto.shape.lsGrid, proto.shape.distField
     for x in d["position"]:
-        O.bodies.append(levelSetBody(center=tuple(float(v) for v in x), grid=grid, distField=field,
-                                     nSurfNodes=nn, nodesPath=2, dynamic=True))
+        O.bodies.append(
+            levelSetBody(
+                center=tuple(float(v) for v in x), grid=grid, distField=field, nSurfNodes=nn, nodesPath=2, dynamic=True
+            )
+        )
     n = len(O.bodies)
     lo, hi = d["lower"], d["upper"]
     for axis in range(3):
         O.bodies.append(wall(float(lo[axis]), axis))
         O.bodies.append(wall(float(hi[axis]), axis))
-    print(f"built {n} LevelSet spheres ({len(proto.shape.surfNodes)} nodes, grid "
-          f"{tuple(proto.shape.lsGrid.nGP)}) in {time.time() - t0:.1f} s")
+    print(
+        f"built {n} LevelSet spheres ({len(proto.shape.surfNodes)} nodes, grid "
+        f"{tuple(proto.shape.lsGrid.nGP)}) in {time.time() - t0:.1f} s"
+    )
     O.dt = float(d["dt"])
     O.run(warm, True)
     O.timingEnabled = True
@@ -88,9 +98,11 @@ def main(path, steps=50, warm=20):
         O.run(steps, True)
         best = min(best, (time.time() - t) / steps)
     inter = sum(1 for i in O.interactions if i.isReal)
-    print(f"YADE {n} LevelSet spheres: {best * 1e3:.3f} ms/step, {best / n * 1e6:.2f} us/grain-step, "
-          f"{inter} real interactions ({2 * inter / n:.2f} per grain), threads "
-          f"{os.environ.get('OMP_NUM_THREADS', 'yade -j')}")
+    print(
+        f"YADE {n} LevelSet spheres: {best * 1e3:.3f} ms/step, {best / n * 1e6:.2f} us/grain-step, "
+        f"{inter} real interactions ({2 * inter / n:.2f} per grain), threads "
+        f"{os.environ.get('OMP_NUM_THREADS', 'yade -j')}"
+    )
     timing.stats()
 
 

@@ -74,16 +74,22 @@ def settle(models, n_grains, steps_per_tc, seed, duration_factor=2.0):
     width = max(10.0 * d50, 6.0 * rb)
     fill = float(np.mean(4.0 / 3.0 * math.pi * pk.bounding_radius**3)) * n_grains / 0.30
     height = fill / (width - 2 * rb) ** 2 + 2 * rb
-    parts = place_random(pk.bounding_radius, n_grains, (0, 0, 0), (width, width, height), seed=seed,
-                         material="g", max_attempts=20000)
+    parts = place_random(
+        pk.bounding_radius, n_grains, (0, 0, 0), (width, width, height), seed=seed, material="g", max_attempts=20000
+    )
     g = 9.81
     v = math.sqrt(2 * g * height)
     m50 = 2650.0 * math.pi * d50**3 / 6.0
     kn = m50 * v * v / (0.1 * d50) ** 2
     mat = Material("g", density=2650.0, kn=kn, restitution=0.3, friction=0.5)
-    scene = Scene(parts, (mat,), walls=(Wall("box", "g", lower=(0, 0, 0), upper=(width, width, 3 * height)),),
-                  gravity=(0, 0, -g), time_step=TimeStep(safety=1.0 / steps_per_tc),
-                  options=EngineOptions(overlap_tolerance=0.2))
+    scene = Scene(
+        parts,
+        (mat,),
+        walls=(Wall("box", "g", lower=(0, 0, 0), upper=(width, width, 3 * height)),),
+        gravity=(0, 0, -g),
+        time_step=TimeStep(safety=1.0 / steps_per_tc),
+        options=EngineOptions(overlap_tolerance=0.2),
+    )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         sim = Simulation(scene, pk, parallel=False)
@@ -98,9 +104,15 @@ def settle(models, n_grains, steps_per_tc, seed, duration_factor=2.0):
     hi = np.array([width - d50, width - d50, max(0.5 * upper[2], d50)])
     phi = packing_fraction(pk, st.position, st.quaternion, st.shape_id, lo, hi)
     z = coordination(sim.contacts(), st.n)["mean"]
-    return {"packing_fraction": float(phi), "coordination": float(z),
-            "energy_error": float(abs(res.energy.relative_error)), "steps": int(res.steps),
-            "us_per_step": 1e6 * wall / (res.steps * n_grains), "wall_s": wall, "bed_height_d50": float(upper[2] / d50)}
+    return {
+        "packing_fraction": float(phi),
+        "coordination": float(z),
+        "energy_error": float(abs(res.energy.relative_error)),
+        "steps": int(res.steps),
+        "us_per_step": 1e6 * wall / (res.steps * n_grains),
+        "wall_s": wall,
+        "bed_height_d50": float(upper[2] / d50),
+    }
 
 
 def macroscopic(grains, combos, reference, n_grains, say):
@@ -110,8 +122,10 @@ def macroscopic(grains, combos, reference, n_grains, say):
         r = settle(models, n_grains, 25, seed=1)
         r.update({"cells": c, "n_nodes": n, "seed": 1})
         out.append(r)
-        say(f"settle D/h={c} n={n}: phi {r['packing_fraction']:.4f} Z {r['coordination']:.3f} "
-            f"E err {100 * r['energy_error']:.2f} % {r['us_per_step']:.1f} us/grain-step ({r['wall_s']:.0f} s)")
+        say(
+            f"settle D/h={c} n={n}: phi {r['packing_fraction']:.4f} Z {r['coordination']:.3f} "
+            f"E err {100 * r['energy_error']:.2f} % {r['us_per_step']:.1f} us/grain-step ({r['wall_s']:.0f} s)"
+        )
     models = [S.build_model(g, reference[0], reference[1], seed=0) for g in grains]
     r = settle(models, n_grains, 25, seed=2)
     r.update({"cells": reference[0], "n_nodes": reference[1], "seed": 2})
@@ -151,18 +165,33 @@ def error_model(results: dict, macro: list) -> dict:
             for q in GEOMETRY:
                 table[q][i, j] = r.errors[q]
             rest[i, j, k] = r.errors["restitution"]
-        kinds[kind] = {"reference": res["reference"], "analytic": kind != "ct", "cells": cells, "nodes": nodes,
-                       "steps_per_tc": steps, **{q: table[q].tolist() for q in GEOMETRY},
-                       "restitution": rest.tolist()}
-    return {"version": 1, "date": datetime.date.today().isoformat(), "machine": machine(load=True),
-            "source": "benchmarks/study_resolution.py", "overlap": S.OVERLAP, "law": "linear", "kinds": kinds}
+        kinds[kind] = {
+            "reference": res["reference"],
+            "analytic": kind != "ct",
+            "cells": cells,
+            "nodes": nodes,
+            "steps_per_tc": steps,
+            **{q: table[q].tolist() for q in GEOMETRY},
+            "restitution": rest.tolist(),
+        }
+    return {
+        "version": 1,
+        "date": datetime.date.today().isoformat(),
+        "machine": machine(load=True),
+        "source": "benchmarks/study_resolution.py",
+        "overlap": S.OVERLAP,
+        "law": "linear",
+        "kinds": kinds,
+    }
 
 
 # ---------------------------------------------------------------------------------------- plots
 def plot_force_vs_nodes(results, path):
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     kinds = list(results)
     fig, axes = plt.subplots(2, len(kinds), figsize=(3.3 * len(kinds), 5.2), squeeze=False)
     for col, kind in enumerate(kinds):
@@ -195,8 +224,10 @@ def plot_force_vs_nodes(results, path):
 
 def plot_macro(macro, energy, path):
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, axes = plt.subplots(1, 3, figsize=(10, 3))
     ref = [m for m in macro if m["seed"] == 2][0]
     main = [m for m in macro if m["seed"] == 1]
@@ -224,8 +255,11 @@ def plot_macro(macro, energy, path):
 
 def study_grains(n_ct):
     lib = lsdem.ParticleLibrary.load(LIBRARY)
-    return {"sphere": [S.sphere_grain()], "ellipsoid": [S.ellipsoid_grain(3.0)],
-            "ct": S.library_grains(lib, n_ct, seed=0)}
+    return {
+        "sphere": [S.sphere_grain()],
+        "ellipsoid": [S.ellipsoid_grain(3.0)],
+        "ct": S.library_grains(lib, n_ct, seed=0),
+    }
 
 
 def recost(out, say):
@@ -264,8 +298,9 @@ def plots(results, macro, energy, out):
 
 
 def _row(d: dict) -> S.Row:
-    return S.Row(d["grain"], d["cells"], d["n_nodes"], d["steps_per_tc"], d["errors"], d["us_per_step"],
-                 d["bytes_per_grain"])
+    return S.Row(
+        d["grain"], d["cells"], d["n_nodes"], d["steps_per_tc"], d["errors"], d["us_per_step"], d["bytes_per_grain"]
+    )
 
 
 # ---------------------------------------------------------------------------------------- markdown
@@ -275,25 +310,35 @@ def markdown(doc: dict, steps_per_tc: float = 25.0) -> str:
     pct = lambda v: f"{100 * v:.2g}"  # noqa: E731
     out = []
     for kind, res in doc["results"].items():
-        out.append(f"\n**{kind}** (reference D/h, nodes, t_c/dt = {tuple(res['reference'])}; errors in %; "
-                   f"t_c/dt = {steps_per_tc:g} for the restitution)\n")
-        out.append("| D/h | nodes | volume | inertia | distance | F plane | T plane | F pair | T pair | restitution "
-                   "| us/grain-step | kB/grain |")
+        out.append(
+            f"\n**{kind}** (reference D/h, nodes, t_c/dt = {tuple(res['reference'])}; errors in %; "
+            f"t_c/dt = {steps_per_tc:g} for the restitution)\n"
+        )
+        out.append(
+            "| D/h | nodes | volume | inertia | distance | F plane | T plane | F pair | T pair | restitution "
+            "| us/grain-step | kB/grain |"
+        )
         out.append("| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
         for r in res["rows"]:
             if r["steps_per_tc"] != steps_per_tc:
                 continue
             e = r["errors"]
-            out.append(f"| {r['cells']:g} | {r['n_nodes']} | " + " | ".join(pct(e[q]) for q in S.QUANTITIES)
-                       + f" | {r['us_per_step']:.0f} | {r['bytes_per_grain'] / 1024:.0f} |")
+            out.append(
+                f"| {r['cells']:g} | {r['n_nodes']} | "
+                + " | ".join(pct(e[q]) for q in S.QUANTITIES)
+                + f" | {r['us_per_step']:.0f} | {r['bytes_per_grain'] / 1024:.0f} |"
+            )
     out.append("\n**Restitution error (%) against t_c/dt** (D/h = 20)\n")
     steps = sorted({r["steps_per_tc"] for r in next(iter(doc["results"].values()))["rows"]})
     out.append("| grain | nodes | " + " | ".join(f"t_c/{s:g}" for s in steps) + " |")
     out.append("| --- | ---: |" + " ---: |" * len(steps))
     for kind, res in doc["results"].items():
         for n in sorted({r["n_nodes"] for r in res["rows"]}):
-            vals = {r["steps_per_tc"]: r["errors"]["restitution"] for r in res["rows"]
-                    if r["cells"] == 20 and r["n_nodes"] == n}
+            vals = {
+                r["steps_per_tc"]: r["errors"]["restitution"]
+                for r in res["rows"]
+                if r["cells"] == 20 and r["n_nodes"] == n
+            }
             if vals:
                 out.append(f"| {kind} | {n} | " + " | ".join(pct(vals[s]) for s in steps) + " |")
     out.append("\n**Pair force / pair torque error (%), linear and volumetric law**\n")
@@ -304,19 +349,27 @@ def markdown(doc: dict, steps_per_tc: float = 25.0) -> str:
         for key in sorted(lin, key=lambda k: (float(k.split("/")[0]), int(k.split("/")[1]))):
             c, n = key.split("/")
             v = vol.get(key, {})
-            out.append(f"| {kind} | {c} | {n} | {pct(lin[key]['force_pair'])} | {pct(lin[key]['torque_pair'])} | "
-                       f"{pct(v.get('force_pair', float('nan')))} | {pct(v.get('torque_pair', float('nan')))} |")
+            out.append(
+                f"| {kind} | {c} | {n} | {pct(lin[key]['force_pair'])} | {pct(lin[key]['torque_pair'])} | "
+                f"{pct(v.get('force_pair', float('nan')))} | {pct(v.get('torque_pair', float('nan')))} |"
+            )
     if doc.get("macroscopic"):
-        out.append("\n**Settling of CT grains** (errors against the reference, seed 1; seed 2 is the reference's "
-                   "own scatter)\n")
-        out.append("| D/h | nodes | seed | packing fraction | error % | coordination | error % | energy balance % "
-                   "| us/grain-step |")
+        out.append(
+            "\n**Settling of CT grains** (errors against the reference, seed 1; seed 2 is the reference's "
+            "own scatter)\n"
+        )
+        out.append(
+            "| D/h | nodes | seed | packing fraction | error % | coordination | error % | energy balance % "
+            "| us/grain-step |"
+        )
         out.append("| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
         for m in doc["macroscopic"]:
-            out.append(f"| {m['cells']:g} | {m['n_nodes']} | {m['seed']} | {m['packing_fraction']:.4f} | "
-                       f"{pct(m['packing_fraction_error'])} | {m['coordination']:.3f} | "
-                       f"{pct(m['coordination_error'])} | "
-                       f"{pct(m['energy_error'])} | {m['us_per_step']:.1f} |")
+            out.append(
+                f"| {m['cells']:g} | {m['n_nodes']} | {m['seed']} | {m['packing_fraction']:.4f} | "
+                f"{pct(m['packing_fraction_error'])} | {m['coordination']:.3f} | "
+                f"{pct(m['coordination_error'])} | "
+                f"{pct(m['energy_error'])} | {m['us_per_step']:.1f} |"
+            )
         out.append("\n**Energy balance error of a settling run against t_c/dt** (D/h = 20, 300 nodes)\n")
         out.append("| t_c/dt | " + " | ".join(f"{e['steps_per_tc']:g}" for e in doc["energy_vs_dt"]) + " |")
         out.append("| --- |" + " ---: |" * len(doc["energy_vs_dt"]))
@@ -335,9 +388,12 @@ def main(argv=None):
     ap.add_argument("--skip-macro", action="store_true")
     ap.add_argument("--markdown", action="store_true", help="Print the markdown tables of OUTPUT/study.json and stop.")
     ap.add_argument("--replot", action="store_true", help="Redraw the plots from OUTPUT/study.json and stop.")
-    ap.add_argument("--recost", action="store_true",
-                    help="Measure the run time per grain-step again (dense clusters) into OUTPUT/study.json, then "
-                         "redraw the plots.")
+    ap.add_argument(
+        "--recost",
+        action="store_true",
+        help="Measure the run time per grain-step again (dense clusters) into OUTPUT/study.json, then "
+        "redraw the plots.",
+    )
     args = ap.parse_args(argv)
     if args.markdown:
         print(markdown(json.loads((args.output / "study.json").read_text())))
@@ -370,8 +426,17 @@ def main(argv=None):
     ct = kinds["ct"]
     results = {}
     for kind, grains in kinds.items():
-        results[kind] = S.sweep(kind, grains, cells, nodes, steps, reference=reference, orientations=orientations,
-                                collisions=collisions, progress=say)
+        results[kind] = S.sweep(
+            kind,
+            grains,
+            cells,
+            nodes,
+            steps,
+            reference=reference,
+            orientations=orientations,
+            collisions=collisions,
+            progress=say,
+        )
         print(f"\n## {kind} (reference {results[kind]['reference']})\n")
         print(format_table(results[kind]["rows"]))
     macro, energy = [], []
@@ -381,12 +446,20 @@ def main(argv=None):
     out = args.output
     out.mkdir(parents=True, exist_ok=True)
     model = error_model(results, macro)
-    doc = {"date": datetime.date.today().isoformat(), "machine": machine(load=True), "numba_threads": os.environ.get(
-        "NUMBA_NUM_THREADS", "default"), "quick": args.quick, "seconds": time.perf_counter() - t_start,
+    doc = {
+        "date": datetime.date.today().isoformat(),
+        "machine": machine(load=True),
+        "numba_threads": os.environ.get("NUMBA_NUM_THREADS", "default"),
+        "quick": args.quick,
+        "seconds": time.perf_counter() - t_start,
         "grains": {k: [g.name for g in v] for k, v in kinds.items()},
-        "results": {k: {**{kk: vv for kk, vv in r.items() if kk != "rows"}, "rows": [x.as_dict() for x in r["rows"]]}
-                    for k, r in results.items()},
-        "macroscopic": macro, "energy_vs_dt": energy}
+        "results": {
+            k: {**{kk: vv for kk, vv in r.items() if kk != "rows"}, "rows": [x.as_dict() for x in r["rows"]]}
+            for k, r in results.items()
+        },
+        "macroscopic": macro,
+        "energy_vs_dt": energy,
+    }
     for name, data in (("study.json", doc), ("accuracy_model.json", model)):
         with atomic_path(out / name) as tmp:
             tmp.write_text(json.dumps(data, indent=1, default=float))
@@ -394,10 +467,12 @@ def main(argv=None):
     if macro:
         print("\n## macroscopic (CT grains)\n")
         for m in macro:
-            print(f"D/h {m['cells']:>4} nodes {m['n_nodes']:>5} seed {m['seed']}: phi {m['packing_fraction']:.4f} "
-                  f"({100 * m['packing_fraction_error']:.2f} %) Z {m['coordination']:.3f} "
-                  f"({100 * m['coordination_error']:.2f} %) energy {100 * m['energy_error']:.2f} % "
-                  f"{m['us_per_step']:.1f} us/grain-step")
+            print(
+                f"D/h {m['cells']:>4} nodes {m['n_nodes']:>5} seed {m['seed']}: phi {m['packing_fraction']:.4f} "
+                f"({100 * m['packing_fraction_error']:.2f} %) Z {m['coordination']:.3f} "
+                f"({100 * m['coordination_error']:.2f} %) energy {100 * m['energy_error']:.2f} % "
+                f"{m['us_per_step']:.1f} us/grain-step"
+            )
         for e in energy:
             print(f"t_c/dt {e['steps_per_tc']:>4}: energy balance error {100 * e['energy_error']:.3f} %")
     say(f"done; outputs in {out}")

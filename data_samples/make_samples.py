@@ -33,8 +33,15 @@ VOXEL_SIZE = 1e-5
 
 def make(name: str, spec: dict, seed: int, folder: Path = HERE):
     """Write ``<name>_scan.tif`` and ``<name>_truth.h5``; returns the phantom."""
-    ph = imaging.make_phantom(spec["shape"], n_grains=spec["n_grains"], size_range=spec["size_range"],
-                              blur=spec["blur"], noise=spec["noise"], spacing=VOXEL_SIZE, seed=seed)
+    ph = imaging.make_phantom(
+        spec["shape"],
+        n_grains=spec["n_grains"],
+        size_range=spec["size_range"],
+        blur=spec["blur"],
+        noise=spec["noise"],
+        spacing=VOXEL_SIZE,
+        seed=seed,
+    )
     imaging.write_volume(folder / f"{name}_scan.tif", ph.volume)
     imaging.write_labels(folder / f"{name}_truth.h5", ph.labels, spacing=ph.volume.spacing)
     return ph
@@ -51,8 +58,10 @@ def main(argv=None):
     lib.save(HERE / "sample_library.h5")
     for kind in ("deposit", "replay", "oedometer"):
         text = template_path(kind).read_text()
-        text = text.replace('library = "library.h5"          # relative to this file; `lsdem pipeline` uses its own library',
-                            'library = "sample_library.h5"')
+        text = text.replace(
+            'library = "library.h5"          # relative to this file; `lsdem pipeline` uses its own library',
+            'library = "sample_library.h5"',
+        )
         text = text.replace('library = "library.h5"', 'library = "sample_library.h5"')
         (HERE / f"{kind}.toml").write_text(text)
     print(f"sample: {int(ph.labels.max())} grains, library of {len(lib)} shapes; tiny: written")

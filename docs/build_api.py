@@ -45,8 +45,9 @@ def build(output: Path | str = ROOT / "docs" / "api", packages=PACKAGES) -> Path
     if str(ROOT) not in sys.path:
         sys.path.insert(0, str(ROOT))
     output = Path(output)
-    pdoc.render.configure(docformat="numpy", show_source=True,
-                          footer_text="lsdem: level-set DEM of granular materials from CT scans")
+    pdoc.render.configure(
+        docformat="numpy", show_source=True, footer_text="lsdem: level-set DEM of granular materials from CT scans"
+    )
     pdoc.pdoc(*modules(packages), output_directory=output)
     return output
 

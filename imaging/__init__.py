@@ -24,8 +24,22 @@ from .segment import Segmentation, segment
 from .volume import Volume
 
 __all__ = [
-    "Volume", "read_volume", "read_labels", "write_volume", "write_labels",
-    "segment", "Segmentation", "make_phantom", "Phantom", "Grain", "compare_labels",
-    "extract_library", "FeatureConfig", "compute_features",
-    "metrics", "preprocess", "ScanFormatError", "SegmentationError",
+    "Volume",
+    "read_volume",
+    "read_labels",
+    "write_volume",
+    "write_labels",
+    "segment",
+    "Segmentation",
+    "make_phantom",
+    "Phantom",
+    "Grain",
+    "compare_labels",
+    "extract_library",
+    "FeatureConfig",
+    "compute_features",
+    "metrics",
+    "preprocess",
+    "ScanFormatError",
+    "SegmentationError",
 ]

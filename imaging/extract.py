@@ -32,8 +32,8 @@ CROP_MARGIN = 3
 @dataclass(frozen=True)
 class _GrainJob:
     label: int
-    mask: np.ndarray          # partial-volume fractions, (z, y, x) crop
-    origin_zyx: np.ndarray    # physical position of the crop's voxel [0, 0, 0]
+    mask: np.ndarray  # partial-volume fractions, (z, y, x) crop
+    origin_zyx: np.ndarray  # physical position of the crop's voxel [0, 0, 0]
     cut: bool
 
 
@@ -69,17 +69,26 @@ def _partial_volume_mask(labels_crop, grey_crop, label, levels):
 def _build(job: _GrainJob, spacing_zyx, grid_spacing, n_nodes, node_spacing, seed):
     try:
         ls = lsdem.LevelSet.from_mask(job.mask, spacing_zyx, job.origin_zyx, spacing=grid_spacing)
-        shape = lsdem.Shape.from_level_set(ls, n_nodes, node_spacing=node_spacing, seed=seed,
-                                           name=f"label {job.label}")
+        shape = lsdem.Shape.from_level_set(ls, n_nodes, node_spacing=node_spacing, seed=seed, name=f"label {job.label}")
         return job.label, shape, None
     except ShapeError as exc:
         return job.label, None, str(exc)
 
 
-def extract_library(volume, labels: np.ndarray, *, grid_spacing: float | None = None,
-                    n_nodes: int | None = None, node_spacing: float | None = None,
-                    use_grey: bool = True, min_voxels: int = 27, exclude_cut: bool = False,
-                    workers: int | None = None, seed: int = 0, progress: bool = False):
+def extract_library(
+    volume,
+    labels: np.ndarray,
+    *,
+    grid_spacing: float | None = None,
+    n_nodes: int | None = None,
+    node_spacing: float | None = None,
+    use_grey: bool = True,
+    min_voxels: int = 27,
+    exclude_cut: bool = False,
+    workers: int | None = None,
+    seed: int = 0,
+    progress: bool = False,
+):
     """Turn every labelled grain into a level-set shape.
 
     Parameters
@@ -124,8 +133,7 @@ def extract_library(volume, labels: np.ndarray, *, grid_spacing: float | None = 
         raise ShapeError("the label volume holds no grain")
     levels = grey_levels(data, labels) if use_grey else None
     if levels is not None and not levels[0] > levels[1]:
-        warnings.warn("grains are not brighter than the pore space; sub-voxel boundaries disabled",
-                      stacklevel=2)
+        warnings.warn("grains are not brighter than the pore space; sub-voxel boundaries disabled", stacklevel=2)
         levels = None
     spacing = np.asarray(volume.spacing, dtype=np.float64)
     origin = np.asarray(volume.origin, dtype=np.float64)

@@ -88,7 +88,7 @@ def symmetric_eigenvalues(a11, a22, a33, a12, a13, a23) -> np.ndarray:
     p1 = a12 * a12 + a13 * a13 + a23 * a23
     p = np.sqrt((b11 * b11 + b22 * b22 + b33 * b33 + 2.0 * p1) / 6.0)
     safe = np.where(p > 0, p, 1.0)
-    det = (b11 * (b22 * b33 - a23 * a23) - a12 * (a12 * b33 - a23 * a13) + a13 * (a12 * a23 - b22 * a13))
+    det = b11 * (b22 * b33 - a23 * a23) - a12 * (a12 * b33 - a23 * a13) + a13 * (a12 * a23 - b22 * a13)
     r = np.clip(det / (2.0 * safe**3), -1.0, 1.0)
     phi = np.arccos(r) / 3.0
     e1 = q + 2.0 * p * np.cos(phi)
@@ -104,8 +104,9 @@ def _hessian(block, s):
 def _structure(block, s):
     g = [ndi.gaussian_filter(block, s, order=o, truncate=TRUNCATE) for o in ((1, 0, 0), (0, 1, 0), (0, 0, 1))]
     w = lambda a, b: ndi.gaussian_filter(a * b, s, truncate=TRUNCATE)  # noqa: E731
-    return symmetric_eigenvalues(w(g[0], g[0]), w(g[1], g[1]), w(g[2], g[2]), w(g[0], g[1]), w(g[0], g[2]),
-                                 w(g[1], g[2]))
+    return symmetric_eigenvalues(
+        w(g[0], g[0]), w(g[1], g[1]), w(g[2], g[2]), w(g[0], g[1]), w(g[0], g[2]), w(g[1], g[2])
+    )
 
 
 def _features_of(block: np.ndarray, config: FeatureConfig) -> np.ndarray:
@@ -123,9 +124,9 @@ def _features_of(block: np.ndarray, config: FeatureConfig) -> np.ndarray:
             elif k == "dog":
                 out[c] = smooth - ndi.gaussian_filter(block, DOG_RATIO * s, truncate=TRUNCATE)
             elif k == "hessian":
-                out[c:c + 3] = _hessian(block, s)
+                out[c : c + 3] = _hessian(block, s)
             elif k == "structure":
-                out[c:c + 3] = _structure(block, s)
+                out[c : c + 3] = _structure(block, s)
             c += _PER_KIND[k]
     return out
 

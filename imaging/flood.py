@@ -30,8 +30,16 @@ from scipy import ndimage
 
 from .errors import SegmentationError
 
-__all__ = ["quantum_for", "quantise", "h_maxima", "h_maxima_markers", "watershed", "label_sizes", "apply_table",
-           "clear_where"]
+__all__ = [
+    "quantum_for",
+    "quantise",
+    "h_maxima",
+    "h_maxima_markers",
+    "watershed",
+    "label_sizes",
+    "apply_table",
+    "clear_where",
+]
 
 _MAX_LEVEL = 65535
 
@@ -419,8 +427,9 @@ def watershed(levels: np.ndarray, markers: np.ndarray) -> np.ndarray:
         `markers`, flooded.
     """
     if levels.dtype != np.uint16 or markers.dtype != np.uint32:
-        raise SegmentationError(f"watershed needs uint16 levels and uint32 markers; got {levels.dtype}, "
-                                f"{markers.dtype}")
+        raise SegmentationError(
+            f"watershed needs uint16 levels and uint32 markers; got {levels.dtype}, {markers.dtype}"
+        )
     if levels.shape != markers.shape or levels.ndim != 3:
         raise SegmentationError(f"levels {levels.shape} and markers {markers.shape} must be one 3-D shape")
     index = np.int32 if levels.size < 2**31 else np.int64

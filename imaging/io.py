@@ -89,7 +89,8 @@ from .volume import Volume
 __all__ = ["read_volume", "read_labels", "write_volume", "write_labels", "SUPPORTED_DTYPES", "DEFAULT_SPACING"]
 
 SUPPORTED_DTYPES = tuple(
-    np.dtype(t) for t in ("uint8", "int8", "uint16", "int16", "uint32", "int32", "float32", "float64"))
+    np.dtype(t) for t in ("uint8", "int8", "uint16", "int16", "uint32", "int32", "float32", "float64")
+)
 
 #: Spacing used when neither the file nor the caller gives one (units "voxel").
 DEFAULT_SPACING = 1.0
@@ -100,11 +101,28 @@ _HDF5 = (".h5", ".hdf5", ".hdf")
 
 # Metres per unit, for units found in TIFF, ImageJ, HDF5 and JSON metadata.
 _UNIT_TO_M = {
-    "m": 1.0, "meter": 1.0, "metre": 1.0, "meters": 1.0, "metres": 1.0,
-    "cm": 1e-2, "centimeter": 1e-2, "mm": 1e-3, "millimeter": 1e-3, "millimetre": 1e-3,
-    "um": 1e-6, "\u00b5m": 1e-6, "\u03bcm": 1e-6, "\\u00b5m": 1e-6, "micron": 1e-6, "microns": 1e-6,
-    "micrometer": 1e-6, "micrometre": 1e-6, "nm": 1e-9, "nanometer": 1e-9,
-    "inch": 0.0254, "in": 0.0254,
+    "m": 1.0,
+    "meter": 1.0,
+    "metre": 1.0,
+    "meters": 1.0,
+    "metres": 1.0,
+    "cm": 1e-2,
+    "centimeter": 1e-2,
+    "mm": 1e-3,
+    "millimeter": 1e-3,
+    "millimetre": 1e-3,
+    "um": 1e-6,
+    "\u00b5m": 1e-6,
+    "\u03bcm": 1e-6,
+    "\\u00b5m": 1e-6,
+    "micron": 1e-6,
+    "microns": 1e-6,
+    "micrometer": 1e-6,
+    "micrometre": 1e-6,
+    "nm": 1e-9,
+    "nanometer": 1e-9,
+    "inch": 0.0254,
+    "in": 0.0254,
 }
 
 
@@ -260,8 +278,10 @@ def _read_raw(path: Path, shape, dtype, byte_order, mmap: bool):
     dtype = dtype if dtype is not None else header.get("dtype")
     byte_order = byte_order if byte_order is not None else header.get("byte_order", "little")
     if shape is None or dtype is None:
-        raise ScanFormatError(f"{data_path}: RAW needs shape and dtype, as arguments or in a JSON header "
-                              f"({data_path.with_suffix('.json').name})")
+        raise ScanFormatError(
+            f"{data_path}: RAW needs shape and dtype, as arguments or in a JSON header "
+            f"({data_path.with_suffix('.json').name})"
+        )
     try:
         shape = tuple(int(n) for n in shape)
     except (TypeError, ValueError) as exc:
@@ -278,12 +298,16 @@ def _read_raw(path: Path, shape, dtype, byte_order, mmap: bool):
     size = data_path.stat().st_size
     expected = offset + int(np.prod(shape)) * dt.itemsize
     if size < expected:
-        raise ScanFormatError(f"{data_path}: truncated: {size} bytes, expected {expected} for shape {shape} "
-                              f"of {dt.name}"
-                              f"{f' after {offset} header bytes' if offset else ''}")
+        raise ScanFormatError(
+            f"{data_path}: truncated: {size} bytes, expected {expected} for shape {shape} "
+            f"of {dt.name}"
+            f"{f' after {offset} header bytes' if offset else ''}"
+        )
     if size > expected:
-        raise ScanFormatError(f"{data_path}: {size - expected} bytes more than shape {shape} of {dt.name} "
-                              f"(offset {offset}) account for; wrong shape or dtype?")
+        raise ScanFormatError(
+            f"{data_path}: {size - expected} bytes more than shape {shape} of {dt.name} "
+            f"(offset {offset}) account for; wrong shape or dtype?"
+        )
     if mmap:
         data = np.memmap(data_path, dtype=dt, mode="r", offset=offset, shape=shape)
     else:
@@ -298,8 +322,12 @@ def _read_raw(path: Path, shape, dtype, byte_order, mmap: bool):
             stored = np.broadcast_to(np.asarray(header["spacing"], dtype=np.float64), (3,)) * factor
         if "origin" in header:
             origin = np.asarray(header["origin"], dtype=np.float64).reshape(3) * factor
-    meta = {"format": "raw", "memory_mapped": bool(mmap), "data_file": str(data_path),
-            "byte_order": {"<": "little", ">": "big"}.get(order, "native")}
+    meta = {
+        "format": "raw",
+        "memory_mapped": bool(mmap),
+        "data_file": str(data_path),
+        "byte_order": {"<": "little", ">": "big"}.get(order, "native"),
+    }
     if header_path is not None:
         meta["header"] = str(header_path)
     return data, stored, origin, meta
@@ -369,8 +397,9 @@ def _read_npy(path: Path, mmap: bool):
 # Public readers
 
 
-def read_volume(path, spacing=None, *, dataset=None, shape=None, dtype=None, byte_order=None,
-                mmap: bool = True) -> Volume:
+def read_volume(
+    path, spacing=None, *, dataset=None, shape=None, dtype=None, byte_order=None, mmap: bool = True
+) -> Volume:
     """Read a 3-D scan.
 
     Parameters
@@ -432,8 +461,10 @@ def read_volume(path, spacing=None, *, dataset=None, shape=None, dtype=None, byt
         if stored is not None:
             meta["spacing_in_file"] = stored.tolist()
             if not np.allclose(stored, voxel, rtol=1e-3):
-                warnings.warn(f"{path}: spacing {voxel.tolist()} m given, file says {stored.tolist()} m; "
-                              "using the given one", stacklevel=2)
+                warnings.warn(
+                    f"{path}: spacing {voxel.tolist()} m given, file says {stored.tolist()} m; using the given one",
+                    stacklevel=2,
+                )
     elif stored is not None:
         voxel = stored
         meta.update(units="m", spacing_source="file")
@@ -500,8 +531,14 @@ def _write_tiff(tmp, data, spacing, units, origin):
     if physical and data.dtype in (np.dtype(np.uint8), np.dtype(np.uint16), np.dtype(np.float32)):
         # ImageJ hyperstack: Fiji and ImageJ then show the calibration (micrometres).
         um = np.asarray(spacing) * _unit_factor(units) * 1e6
-        tifffile.imwrite(tmp, data, imagej=True, resolution=(1.0 / um[2], 1.0 / um[1]), photometric="minisblack",
-                         metadata={"spacing": float(um[0]), "unit": "um", "axes": "ZYX"})
+        tifffile.imwrite(
+            tmp,
+            data,
+            imagej=True,
+            resolution=(1.0 / um[2], 1.0 / um[1]),
+            photometric="minisblack",
+            metadata={"spacing": float(um[0]), "unit": "um", "axes": "ZYX"},
+        )
     else:
         metadata = {"axes": "ZYX"}
         if physical:

@@ -240,7 +240,10 @@ def compare_labels(pred, truth, *, spacing=1.0, significant: float = 0.1, thresh
 
     are, arp, arr = adapted_rand_error(t, p, ignore_labels=(0,))
     out["adapted_rand_error"], out["adapted_rand_precision"], out["adapted_rand_recall"] = (
-        float(are), float(arp), float(arr))
+        float(are),
+        float(arp),
+        float(arr),
+    )
     # variation_of_information returns (H(image1 | image0), H(image0 | image1)).
     split, merge = variation_of_information(t, p, ignore_labels=(0,))
     out["vi_split"], out["vi_merge"] = float(split), float(merge)

@@ -344,8 +344,21 @@ def pack_grains(
         usable = (u > s_min * r_in - depth_max) & ((u <= reach) | seed)
         placed = None
         for centre_zyx, free in zip(centres[usable][:trials], seed[usable][:trials]):
-            placed = _fit(proto, s_min, s_max, rotation, centre_zyx, union, shape, spacing, origin,
-                          unit, depth_max, overlap_fraction, contact=not free and len(grains) > 0)
+            placed = _fit(
+                proto,
+                s_min,
+                s_max,
+                rotation,
+                centre_zyx,
+                union,
+                shape,
+                spacing,
+                origin,
+                unit,
+                depth_max,
+                overlap_fraction,
+                contact=not free and len(grains) > 0,
+            )
             if placed is not None:
                 break
         if placed is None:
@@ -369,8 +382,9 @@ def pack_grains(
     return grains
 
 
-def _fit(proto, s_min, s_max, rotation, centre_zyx, union, shape, spacing, origin, unit, depth_max, frac_max,
-         contact=True):
+def _fit(
+    proto, s_min, s_max, rotation, centre_zyx, union, shape, spacing, origin, unit, depth_max, frac_max, contact=True
+):
     """Largest scale in [s_min, s_max] at which the grain fits at this centre, or None.
 
     With `contact`, a grain that fits at its largest size must also touch a grain already placed
@@ -535,8 +549,17 @@ def make_phantom(
     rng = np.random.default_rng(seed)
     origin = np.zeros(3)
     if grains is None:
-        grains = pack_grains(shape, spacing, origin, n_grains=n_grains, kinds=kinds, size_range=size_range,
-                             max_aspect=max_aspect, overlap=overlap, rng=rng)
+        grains = pack_grains(
+            shape,
+            spacing,
+            origin,
+            n_grains=n_grains,
+            kinds=kinds,
+            size_range=size_range,
+            max_aspect=max_aspect,
+            overlap=overlap,
+            rng=rng,
+        )
     grains = tuple(grains)
     fraction, labels = render_grains(grains, shape, spacing, origin, supersample=supersample)
 
@@ -567,9 +590,15 @@ def make_phantom(
             "units": "m",
             "spacing_source": "argument",
             "phantom": {
-                "seed": seed, "n_grains": len(grains), "blur": blur, "noise": noise,
-                "poisson_share": poisson_share, "rings": rings, "cupping": cupping,
-                "pore_value": pore_value, "grain_value": grain_value,
+                "seed": seed,
+                "n_grains": len(grains),
+                "blur": blur,
+                "noise": noise,
+                "poisson_share": poisson_share,
+                "rings": rings,
+                "cupping": cupping,
+                "pore_value": pore_value,
+                "grain_value": grain_value,
             },
         },
     )

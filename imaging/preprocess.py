@@ -19,8 +19,15 @@ from lsdem.errors import ShapeError
 from .volume import Volume
 
 __all__ = [
-    "IntensityMapping", "normalize_intensity", "denoise", "clahe", "resample_isotropic",
-    "crop", "cylinder_mask", "apply_mask", "crop_to_cylinder",
+    "IntensityMapping",
+    "normalize_intensity",
+    "denoise",
+    "clahe",
+    "resample_isotropic",
+    "crop",
+    "cylinder_mask",
+    "apply_mask",
+    "crop_to_cylinder",
 ]
 
 # Percentiles of volumes larger than this are taken on every k-th voxel (memory and time).
@@ -92,8 +99,9 @@ class IntensityMapping:
         return self.in_low + (v - self.out_low) * ((self.in_high - self.in_low) / (self.out_high - self.out_low))
 
 
-def normalize_intensity(volume: Volume, *, percentiles=(0.5, 99.5), out_range=(0.0, 1.0), clip: bool = True,
-                        mask=None) -> tuple[Volume, IntensityMapping]:
+def normalize_intensity(
+    volume: Volume, *, percentiles=(0.5, 99.5), out_range=(0.0, 1.0), clip: bool = True, mask=None
+) -> tuple[Volume, IntensityMapping]:
     """Map grey values linearly so that two percentiles land on `out_range`.
 
     Parameters
@@ -130,8 +138,9 @@ def normalize_intensity(volume: Volume, *, percentiles=(0.5, 99.5), out_range=(0
     return _derived(volume, mapping(volume.data), f"normalize_intensity{mapping.percentiles}"), mapping
 
 
-def denoise(volume: Volume, method: str = "median", *, size: int = 3, sigma: float | None = None,
-            strength: float | None = None) -> Volume:
+def denoise(
+    volume: Volume, method: str = "median", *, size: int = 3, sigma: float | None = None, strength: float | None = None
+) -> Volume:
     """Reduce noise.
 
     Parameters
@@ -177,8 +186,9 @@ def denoise(volume: Volume, method: str = "median", *, size: int = 3, sigma: flo
                 out[z] = cv2.bilateralFilter(grey[z], d=-1, sigmaColor=max(rng, 1e-6), sigmaSpace=s)
         else:
             hval = 0.8 * noise if strength is None else float(strength)
-            out = denoise_nl_means(grey, h=max(hval, 1e-6), sigma=noise, patch_size=3, patch_distance=3,
-                                   fast_mode=True, channel_axis=None).astype(np.float32)
+            out = denoise_nl_means(
+                grey, h=max(hval, 1e-6), sigma=noise, patch_size=3, patch_distance=3, fast_mode=True, channel_axis=None
+            ).astype(np.float32)
     else:
         raise ShapeError(f"unknown denoising method {method!r}; use median, gaussian, bilateral or nl_means")
     return _derived(volume, out, f"denoise({method})")
@@ -279,8 +289,12 @@ def crop(volume: Volume, roi) -> Volume:
     volume = _check_volume(volume)
     box = _roi_slices(roi, volume.shape)
     start = np.array([s.start for s in box], dtype=np.float64)
-    return _derived(volume, volume.data[box], f"crop{tuple((s.start, s.stop) for s in box)}",
-                    origin=volume.origin + start * volume.spacing)
+    return _derived(
+        volume,
+        volume.data[box],
+        f"crop{tuple((s.start, s.stop) for s in box)}",
+        origin=volume.origin + start * volume.spacing,
+    )
 
 
 def cylinder_mask(shape, radius: float | None = None, centre_yx=None) -> np.ndarray:

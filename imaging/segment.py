@@ -52,8 +52,18 @@ from . import flood
 from .errors import SegmentationError
 from .volume import Volume
 
-__all__ = ["Segmentation", "segment", "binarize", "solidity", "groove", "merge_fragments", "split_nonconvex",
-           "MAX_ENTROPY", "classifier_entropy", "classifier_confident"]
+__all__ = [
+    "Segmentation",
+    "segment",
+    "binarize",
+    "solidity",
+    "groove",
+    "merge_fragments",
+    "split_nonconvex",
+    "MAX_ENTROPY",
+    "classifier_entropy",
+    "classifier_confident",
+]
 
 #: Largest mean normalised class entropy (:func:`classifier_entropy`) at which a classifier is
 #: trusted on a scan. The default model scores about 0.07 on scans like its training phantoms;
@@ -185,7 +195,8 @@ def binarize(grey: np.ndarray, threshold="iso50") -> tuple[np.ndarray, float]:
         raise SegmentationError(f"no grain found: no voxel above the threshold {t:g} (max {grey.max():g})")
     if n == mask.size:
         raise SegmentationError(
-            f"every voxel is grain: all above the threshold {t:g} (min {grey.min():g}); no pore space")
+            f"every voxel is grain: all above the threshold {t:g} (min {grey.min():g}); no pore space"
+        )
     return mask, t
 
 
@@ -346,8 +357,9 @@ def _interface_ratio(area, size_a, size_b):
     return area / (np.pi * (3.0 * small / (4.0 * np.pi)) ** (2.0 / 3.0))
 
 
-def merge_fragments(labels, spacing=(1.0, 1.0, 1.0), *, interface_ratio: float = 0.5, max_groove: float = 0.15,
-                    max_rounds: int = 4):
+def merge_fragments(
+    labels, spacing=(1.0, 1.0, 1.0), *, interface_ratio: float = 0.5, max_groove: float = 0.15, max_rounds: int = 4
+):
     """Merge neighbouring regions that are pieces of one grain.
 
     Two face-adjacent regions merge when their interface is large (at least `interface_ratio`
@@ -410,8 +422,16 @@ def _merge_inplace(labels, spacing, interface_ratio, max_groove, max_rounds):
     return labels, merged
 
 
-def split_nonconvex(labels, distance, spacing=(1.0, 1.0, 1.0), *, max_solidity: float = 0.9, h: float = 1.0,
-                    min_size: int = 30, min_groove: float = 0.15):
+def split_nonconvex(
+    labels,
+    distance,
+    spacing=(1.0, 1.0, 1.0),
+    *,
+    max_solidity: float = 0.9,
+    h: float = 1.0,
+    min_size: int = 30,
+    min_groove: float = 0.15,
+):
     """Split regions that are several grains, judged by convexity.
 
     A region with :func:`solidity` below `max_solidity` is re-flooded (watershed of the
@@ -547,8 +567,22 @@ def _finish(labels, remove_border):
 # The two paths
 
 
-def _classical(grey, spacing, threshold, smooth, h, min_size, hole_size, merge, interface_ratio,
-               max_groove, split, split_solidity, mask, on_step=None):
+def _classical(
+    grey,
+    spacing,
+    threshold,
+    smooth,
+    h,
+    min_size,
+    hole_size,
+    merge,
+    interface_ratio,
+    max_groove,
+    split,
+    split_solidity,
+    mask,
+    on_step=None,
+):
     """The classical path; `on_step(name)`, when given, is called after each step (for
     benchmarks/bench_imaging.py's per-step breakdown)."""
     step = on_step if on_step is not None else (lambda name: None)
@@ -579,7 +613,8 @@ def _classical(grey, spacing, threshold, smooth, h, min_size, hole_size, merge, 
     info["n_split"], info["nonconvex_ids"] = 0, []
     if split:
         labels, info["n_split"], info["nonconvex_ids"] = _split_inplace(
-            labels, levels, quantum, spacing, split_solidity, h, min_size, max_groove)
+            labels, levels, quantum, spacing, split_solidity, h, min_size, max_groove
+        )
     step("repairs")
     return labels, info
 
@@ -604,7 +639,8 @@ def _check_probabilities(proba, shape) -> np.ndarray:
     p = np.asarray(proba, dtype=np.float32)
     if p.shape != (3,) + tuple(shape):
         raise SegmentationError(
-            f"classifier.predict_proba must return shape (3, z, y, x) = {(3,) + tuple(shape)}; got {p.shape}")
+            f"classifier.predict_proba must return shape (3, z, y, x) = {(3,) + tuple(shape)}; got {p.shape}"
+        )
     if not np.all(np.isfinite(p)):
         raise SegmentationError("classifier probabilities hold NaN or infinite values")
     if p.min() < -1e-3 or p.max() > 1 + 1e-3:
@@ -650,8 +686,9 @@ def _with_classifier(p, spacing, h, min_size, mask, merge, interface_ratio, max_
         raise SegmentationError("every voxel is grain according to the classifier; no pore space")
     core = grain & (interior > boundary)
     if not core.any():
-        raise SegmentationError("no grain found: no voxel where the classifier finds interior more likely "
-                                "than boundary")
+        raise SegmentationError(
+            "no grain found: no voxel where the classifier finds interior more likely than boundary"
+        )
     distance = ndimage.distance_transform_edt(core, sampling=spacing)
     ridge = ndimage.gaussian_filter(distance, sigma=1.0 / spacing) * core
     markers, n_markers = ndimage.label(h_maxima(ridge, h) & core, structure=np.ones((3, 3, 3)))
@@ -750,9 +787,17 @@ def segment(
     if min_size < 0 or hole_size < 0 or h <= 0:
         raise SegmentationError(f"min_size and hole_size must be >= 0 and h > 0; got {min_size}, {hole_size}, {h}")
     options = {
-        "threshold": threshold, "smooth": smooth, "h": h, "min_size": min_size, "hole_size": hole_size,
-        "merge": merge, "interface_ratio": interface_ratio, "max_groove": max_groove,
-        "split": split, "split_solidity": split_solidity, "remove_border": remove_border,
+        "threshold": threshold,
+        "smooth": smooth,
+        "h": h,
+        "min_size": min_size,
+        "hole_size": hole_size,
+        "merge": merge,
+        "interface_ratio": interface_ratio,
+        "max_groove": max_groove,
+        "split": split,
+        "split_solidity": split_solidity,
+        "remove_border": remove_border,
     }
     entropy = None
     if classifier is not None:
@@ -762,21 +807,46 @@ def segment(
     if entropy is not None and classifier_confident(entropy, max_entropy):
         labels, info = _with_classifier(proba, rel_spacing, h, min_size, mask, merge, interface_ratio, max_groove)
         path = "classifier"
-        reason = (f"classifier {type(classifier).__name__} is confident on this scan (mean normalised entropy "
-                  f"{entropy:.3f} <= {max_entropy}): markers in the cores of its interior class, watershed "
-                  "within its grain class")
-        options = {"h": h, "min_size": min_size, "merge": merge, "interface_ratio": interface_ratio,
-                   "max_groove": max_groove, "remove_border": remove_border, "max_entropy": max_entropy}
+        reason = (
+            f"classifier {type(classifier).__name__} is confident on this scan (mean normalised entropy "
+            f"{entropy:.3f} <= {max_entropy}): markers in the cores of its interior class, watershed "
+            "within its grain class"
+        )
+        options = {
+            "h": h,
+            "min_size": min_size,
+            "merge": merge,
+            "interface_ratio": interface_ratio,
+            "max_groove": max_groove,
+            "remove_border": remove_border,
+            "max_entropy": max_entropy,
+        }
     else:
-        labels, info = _classical(grey, rel_spacing, threshold, smooth, h, min_size, hole_size, merge,
-                                  interface_ratio, max_groove, split, split_solidity, mask, on_step)
+        labels, info = _classical(
+            grey,
+            rel_spacing,
+            threshold,
+            smooth,
+            h,
+            min_size,
+            hole_size,
+            merge,
+            interface_ratio,
+            max_groove,
+            split,
+            split_solidity,
+            mask,
+            on_step,
+        )
         path = "classical"
         if entropy is None:
             reason = "no classifier given: threshold, distance transform, marker watershed"
         else:
-            reason = (f"classifier {type(classifier).__name__} is not confident on this scan (mean normalised "
-                      f"entropy {entropy:.3f} > {max_entropy}): fell back to threshold, distance transform, "
-                      "marker watershed")
+            reason = (
+                f"classifier {type(classifier).__name__} is not confident on this scan (mean normalised "
+                f"entropy {entropy:.3f} > {max_entropy}): fell back to threshold, distance transform, "
+                "marker watershed"
+            )
     if entropy is not None:
         info["classifier_entropy"] = entropy
     labels, flags, removed = _finish(labels, remove_border)
@@ -784,6 +854,7 @@ def segment(
         on_step("finish")
     if labels.max() == 0:
         raise SegmentationError("no grain left after removing the grains cut by the border")
-    info.update({"n_grains": int(labels.max()), "n_border": int(flags.sum()), "n_border_removed": removed,
-                 "options": options})
+    info.update(
+        {"n_grains": int(labels.max()), "n_border": int(flags.sum()), "n_border_removed": removed, "options": options}
+    )
     return Segmentation(labels=labels, path_used=path, reason=reason, border_flags=flags, info=info)

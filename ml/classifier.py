@@ -60,9 +60,11 @@ def _check_volume(data, config: FeatureConfig, what: str = "volume") -> np.ndarr
         raise ModelError(f"{what} must hold numbers; got dtype {data.dtype}")
     support = filter_support(config)
     if min(data.shape) < support:
-        raise ModelError(f"{what} of shape {data.shape} is smaller than the filter support: the widest feature "
-                         f"filter (sigma {max(config.scales):g}) spans {support} voxels, so every axis needs at "
-                         f"least {support}; use a larger volume or features of smaller scales")
+        raise ModelError(
+            f"{what} of shape {data.shape} is smaller than the filter support: the widest feature "
+            f"filter (sigma {max(config.scales):g}) spans {support} voxels, so every axis needs at "
+            f"least {support}; use a larger volume or features of smaller scales"
+        )
     if data.dtype.kind == "f" and not np.all(np.isfinite(data)):
         raise ModelError(f"{what} holds NaN or infinite values")
     return data
@@ -86,8 +88,9 @@ def boundary_annotations(labels: np.ndarray, width: int = 1) -> np.ndarray:
 
 
 def _mlp(n_in: int, hidden: int, n_out: int) -> nn.Module:
-    return nn.Sequential(nn.Linear(n_in, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
-                         nn.Linear(hidden, n_out))
+    return nn.Sequential(
+        nn.Linear(n_in, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, n_out)
+    )
 
 
 @dataclass(eq=False)
@@ -146,8 +149,8 @@ class VoxelClassifier:
                 flat = feats.reshape(feats.shape[0], -1)
                 p = np.empty((len(CLASSES), flat.shape[1]), dtype=np.float32)
                 for start in range(0, flat.shape[1], MLP_CHUNK):
-                    x = torch.from_numpy(np.ascontiguousarray(flat[:, start:start + MLP_CHUNK].T))
-                    p[:, start:start + MLP_CHUNK] = torch.softmax(self.model((x - mean) / std), dim=1).numpy().T
+                    x = torch.from_numpy(np.ascontiguousarray(flat[:, start : start + MLP_CHUNK].T))
+                    p[:, start : start + MLP_CHUNK] = torch.softmax(self.model((x - mean) / std), dim=1).numpy().T
                 out[(slice(None),) + inner] = p.reshape((len(CLASSES),) + feats.shape[1:])
                 del feats, flat  # free this block's features before the next block's are computed
         return out
@@ -158,18 +161,26 @@ class VoxelClassifier:
             return
         ratio = np.asarray(spacing, float) / np.asarray(trained, float)
         if np.any(np.abs(np.log(ratio)) > np.log(1.5)):
-            warnings.warn(f"scan voxel size {list(np.asarray(spacing))} differs from the model's training "
-                          f"voxel size {trained} by more than 1.5x; features are scale dependent, consider "
-                          "resampling the scan or retraining", stacklevel=3)
+            warnings.warn(
+                f"scan voxel size {list(np.asarray(spacing))} differs from the model's training "
+                f"voxel size {trained} by more than 1.5x; features are scale dependent, consider "
+                "resampling the scan or retraining",
+                stacklevel=3,
+            )
 
     # ------------------------------------------------------------------ files
     def save(self, path) -> Path:
         """Write the model and its metadata (atomically)."""
         path = Path(path)
-        payload = {"format": FORMAT_NAME, "format_version": FORMAT_VERSION,
-                   "config": self.config.to_dict(), "state_dict": self.model.state_dict(),
-                   "feature_mean": self.feature_mean.tolist(), "feature_std": self.feature_std.tolist(),
-                   "meta": self.meta}
+        payload = {
+            "format": FORMAT_NAME,
+            "format_version": FORMAT_VERSION,
+            "config": self.config.to_dict(),
+            "state_dict": self.model.state_dict(),
+            "feature_mean": self.feature_mean.tolist(),
+            "feature_std": self.feature_std.tolist(),
+            "meta": self.meta,
+        }
         with atomic_path(path) as tmp:
             torch.save(payload, tmp)
         return path
@@ -187,8 +198,10 @@ class VoxelClassifier:
         if not isinstance(payload, dict) or payload.get("format") != FORMAT_NAME:
             raise ModelError(f"{path}: not a voxel classifier file")
         if payload.get("format_version") != FORMAT_VERSION:
-            raise ModelError(f"{path}: model format v{payload.get('format_version')} is not supported "
-                             f"(this lsdem reads v{FORMAT_VERSION}); retrain or convert it")
+            raise ModelError(
+                f"{path}: model format v{payload.get('format_version')} is not supported "
+                f"(this lsdem reads v{FORMAT_VERSION}); retrain or convert it"
+            )
         missing = [k for k in ("config", "state_dict", "feature_mean", "feature_std", "meta") if k not in payload]
         if missing:
             raise ModelError(f"{path}: model file lacks {', '.join(missing)} (truncated or written by another tool)")
@@ -216,8 +229,10 @@ def _check_annotations(annotations: np.ndarray, shape, what: str = "annotations"
         raise ModelError(f"{what} must be integer class ids; got dtype {a.dtype}")
     unknown = set(np.unique(a).tolist()) - set(range(len(CLASSES) + 1))
     if unknown:
-        raise ModelError(f"{what} hold unknown class ids {sorted(unknown)}; use 0 (unlabelled), "
-                         + ", ".join(f"{i + 1} ({c})" for i, c in enumerate(CLASSES)))
+        raise ModelError(
+            f"{what} hold unknown class ids {sorted(unknown)}; use 0 (unlabelled), "
+            + ", ".join(f"{i + 1} ({c})" for i, c in enumerate(CLASSES))
+        )
     if not np.any(a > 0):
         raise ModelError(f"{what} are empty: no voxel is labelled")
     return a
@@ -249,9 +264,18 @@ def gather_features(data: np.ndarray, flat_index: np.ndarray, config: FeatureCon
     return out
 
 
-def train_classifier(volumes, annotations, config: FeatureConfig = FeatureConfig(), *, hidden: int = 64,
-                     epochs: int = 40, per_class: int = 20000, seed: int = 0, progress: bool = False,
-                     provenance: dict | None = None) -> VoxelClassifier:
+def train_classifier(
+    volumes,
+    annotations,
+    config: FeatureConfig = FeatureConfig(),
+    *,
+    hidden: int = 64,
+    epochs: int = 40,
+    per_class: int = 20000,
+    seed: int = 0,
+    progress: bool = False,
+    provenance: dict | None = None,
+) -> VoxelClassifier:
     """Train a voxel classifier from (sparse) annotations.
 
     Parameters
@@ -280,8 +304,10 @@ def train_classifier(volumes, annotations, config: FeatureConfig = FeatureConfig
     if not isinstance(volumes, (list, tuple)):
         volumes, annotations = [volumes], [annotations]
     if not isinstance(annotations, (list, tuple)) or len(annotations) != len(volumes):
-        raise ModelError(f"need one annotation volume per training volume; got {len(volumes)} volumes and "
-                         f"{len(annotations) if isinstance(annotations, (list, tuple)) else 'a single'} annotations")
+        raise ModelError(
+            f"need one annotation volume per training volume; got {len(volumes)} volumes and "
+            f"{len(annotations) if isinstance(annotations, (list, tuple)) else 'a single'} annotations"
+        )
     if not volumes:
         raise ModelError("no training volume given")
     for name, value in (("hidden", hidden), ("epochs", epochs), ("per_class", per_class)):
@@ -301,14 +327,17 @@ def train_classifier(volumes, annotations, config: FeatureConfig = FeatureConfig
     y = np.concatenate(ys)
     present = np.unique(y)
     if present.size < 2:
-        raise ModelError(f"annotations label only {CLASSES[int(present[0])]}; label voxels of at least two of "
-                         f"the classes {', '.join(CLASSES)}")
+        raise ModelError(
+            f"annotations label only {CLASSES[int(present[0])]}; label voxels of at least two of "
+            f"the classes {', '.join(CLASSES)}"
+        )
     mean, std = x.mean(axis=0), x.std(axis=0) + 1e-6
     torch.manual_seed(seed)
     model = _mlp(config.n_features, hidden, len(CLASSES))
     counts = np.bincount(y, minlength=len(CLASSES)).astype(np.float64)
-    weight = torch.tensor(np.where(counts > 0, counts.sum() / np.maximum(counts, 1) / len(CLASSES), 0.0),
-                          dtype=torch.float32)
+    weight = torch.tensor(
+        np.where(counts > 0, counts.sum() / np.maximum(counts, 1) / len(CLASSES), 0.0), dtype=torch.float32
+    )
     loss_fn = nn.CrossEntropyLoss(weight=weight)
     opt = torch.optim.Adam(model.parameters(), lr=3e-3)
     xt = torch.from_numpy((x - mean) / std)
@@ -326,11 +355,18 @@ def train_classifier(volumes, annotations, config: FeatureConfig = FeatureConfig
                 opt.step()
             bar.advance(task)
     spacing = getattr(volumes[0], "spacing", None)
-    meta = {"classes": list(CLASSES), "hidden": hidden, "epochs": epochs, "seed": seed,
-            "n_training_voxels": int(len(y)), "class_counts": counts.tolist(),
-            "voxel_size": None if spacing is None else [float(s) for s in spacing],
-            "final_loss": float(loss.item()), "provenance": provenance or {},
-            "lsdem_version": lsdem.__version__}
+    meta = {
+        "classes": list(CLASSES),
+        "hidden": hidden,
+        "epochs": epochs,
+        "seed": seed,
+        "n_training_voxels": int(len(y)),
+        "class_counts": counts.tolist(),
+        "voxel_size": None if spacing is None else [float(s) for s in spacing],
+        "final_loss": float(loss.item()),
+        "provenance": provenance or {},
+        "lsdem_version": lsdem.__version__,
+    }
     return VoxelClassifier(config, model, mean.astype(np.float32), std.astype(np.float32), meta)
 
 
@@ -342,5 +378,9 @@ mean_entropy = classifier_entropy
 
 def class_iou(predicted: np.ndarray, truth: np.ndarray) -> dict:
     """Intersection over union of each class between two class maps (values 1..3)."""
-    return {c: float(np.sum((predicted == i + 1) & (truth == i + 1)) / max(np.sum((predicted == i + 1) | (truth == i + 1)), 1))
-            for i, c in enumerate(CLASSES)}
+    return {
+        c: float(
+            np.sum((predicted == i + 1) & (truth == i + 1)) / max(np.sum((predicted == i + 1) | (truth == i + 1)), 1)
+        )
+        for i, c in enumerate(CLASSES)
+    }

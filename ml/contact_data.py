@@ -95,8 +95,10 @@ class PairSet:
 
     def subset(self, index) -> PairSet:
         """The pairs ``index`` (boolean mask or integer indices)."""
-        return PairSet(**{f.name: getattr(self, f.name)[index] for f in fields(self) if f.name != "provenance"},
-                       provenance=self.provenance)
+        return PairSet(
+            **{f.name: getattr(self, f.name)[index] for f in fields(self) if f.name != "provenance"},
+            provenance=self.provenance,
+        )
 
     def save(self, path) -> Path:
         """Write to npz (atomically), provenance as JSON."""
@@ -117,16 +119,19 @@ class PairSet:
         if str(data.get("format", "")) != FORMAT_NAME:
             raise ModelError(f"{path}: not a contact pair data set (field 'format')")
         if int(data.get("format_version", -1)) != FORMAT_VERSION:
-            raise ModelError(f"{path}: field 'format_version' is {data.get('format_version')}; "
-                             f"this version reads {FORMAT_VERSION}")
+            raise ModelError(
+                f"{path}: field 'format_version' is {data.get('format_version')}; this version reads {FORMAT_VERSION}"
+            )
         names = [f.name for f in fields(cls) if f.name != "provenance"]
         missing = [n for n in names if n not in data]
         if missing:
             raise ModelError(f"{path}: fields {missing} are missing")
         out = cls(**{n: data[n] for n in names}, provenance=json.loads(str(data["provenance"])))
         if packed is not None and out.provenance.get("library_fingerprint") != library_fingerprint(packed):
-            raise ModelError(f"{path}: field 'provenance.library_fingerprint' does not match the library: the pairs "
-                             "were made for another library")
+            raise ModelError(
+                f"{path}: field 'provenance.library_fingerprint' does not match the library: the pairs "
+                "were made for another library"
+            )
         return out
 
 
@@ -146,15 +151,31 @@ def _label(packed, sa, xa, ra, sb, xb, rb, source, group, provenance) -> PairSet
     geo = pair_gap(packed, sa, xa, ra, sb, xb, rb)
     reach = packed.bounding_radius[sa] + packed.bounding_radius[sb]
     overlap = ((xa - xb) ** 2).sum(axis=1) < reach**2
-    return PairSet(shape_a=np.asarray(sa, np.int64), shape_b=np.asarray(sb, np.int64), pos_a=xa, pos_b=xb,
-                   rot_a=ra, rot_b=rb, gap=geo.gap, overlap=geo.overlap, normal=geo.normal, point=geo.point,
-                   source=np.full(len(sa), source, np.int64), group=np.asarray(group, np.int64),
-                   spheres_overlap=overlap, provenance=provenance)
+    return PairSet(
+        shape_a=np.asarray(sa, np.int64),
+        shape_b=np.asarray(sb, np.int64),
+        pos_a=xa,
+        pos_b=xb,
+        rot_a=ra,
+        rot_b=rb,
+        gap=geo.gap,
+        overlap=geo.overlap,
+        normal=geo.normal,
+        point=geo.point,
+        source=np.full(len(sa), source, np.int64),
+        group=np.asarray(group, np.int64),
+        spheres_overlap=overlap,
+        provenance=provenance,
+    )
 
 
 def _base_provenance(packed, source, **params):
-    return {"library_fingerprint": library_fingerprint(packed), "lsdem_version": lsdem.__version__,
-            "source": source, **params}
+    return {
+        "library_fingerprint": library_fingerprint(packed),
+        "lsdem_version": lsdem.__version__,
+        "source": source,
+        **params,
+    }
 
 
 def random_poses(packed, n: int, rng):
@@ -169,8 +190,9 @@ def random_poses(packed, n: int, rng):
     return sa, sb, ra, rb, u
 
 
-def sample_pairs(packed, n: int, *, seed: int = 0, gap_scale: float = 0.03, gap_range=(-0.03, 0.6),
-                 iterations: int = 16) -> PairSet:
+def sample_pairs(
+    packed, n: int, *, seed: int = 0, gap_scale: float = 0.03, gap_range=(-0.03, 0.6), iterations: int = 16
+) -> PairSet:
     """``n`` pairs of library shapes at relative poses concentrated near contact.
 
     Parameters
@@ -210,9 +232,16 @@ def sample_pairs(packed, n: int, *, seed: int = 0, gap_scale: float = 0.03, gap_
         lo = np.where(below, mid, lo)
         hi = np.where(below, hi, mid)
     d = 0.5 * (lo + hi)
-    prov = _base_provenance(packed, "sampled", n=n, seed=int(seed), gap_scale=gap_scale,
-                            gap_range=list(gap_range), iterations=int(iterations),
-                            targets="half Laplace(0, gap_scale), half uniform(gap_range), x min bounding radius")
+    prov = _base_provenance(
+        packed,
+        "sampled",
+        n=n,
+        seed=int(seed),
+        gap_scale=gap_scale,
+        gap_range=list(gap_range),
+        iterations=int(iterations),
+        targets="half Laplace(0, gap_scale), half uniform(gap_range), x min bounding radius",
+    )
     return _label(packed, sa, xa, ra, sb, u * d[:, None], rb, SAMPLED, np.full(n, -1), prov)
 
 
@@ -259,8 +288,18 @@ def _record(packed, sim, source, group, prov):
     sel = sim.pair_j < n
     i, j = sim.pair_i[sel], sim.pair_j[sel]
     rot = st.rotation_matrices()
-    return _label(packed, st.shape_id[i], st.position[i].copy(), rot[i], st.shape_id[j], st.position[j].copy(),
-                  rot[j], source, np.full(len(i), group), prov)
+    return _label(
+        packed,
+        st.shape_id[i],
+        st.position[i].copy(),
+        rot[i],
+        st.shape_id[j],
+        st.position[j].copy(),
+        rot[j],
+        source,
+        np.full(len(i), group),
+        prov,
+    )
 
 
 def deposit_scene(packed, config: DepositConfig) -> Scene:
@@ -277,8 +316,9 @@ def deposit_scene(packed, config: DepositConfig) -> Scene:
     while True:  # random sequential placement may jam: lower the fill as the pipeline does
         height = max(spheres / fill / width**2, 2.2 * float(r.max()))
         try:
-            parts = place_random(r, config.n_grains, [0, 0, 0], [width, width, height], shapes=ids,
-                                 seed=config.seed, material="grain")
+            parts = place_random(
+                r, config.n_grains, [0, 0, 0], [width, width, height], shapes=ids, seed=config.seed, material="grain"
+            )
             break
         except lsdem.SceneError:
             if fill <= 0.1:
@@ -289,14 +329,14 @@ def deposit_scene(packed, config: DepositConfig) -> Scene:
     layers = solid / 0.55 / width**2 / d50
     v = math.sqrt(2 * 9.81 * height)
     kn = max(m50 * 9.81 * max(layers, 1.0) / (0.001 * d50), m50 * v**2 / (0.1 * d50) ** 2)
-    mat = Material("grain", density=config.density, kn=kn, restitution=config.restitution,
-                   friction=config.friction)
+    mat = Material("grain", density=config.density, kn=kn, restitution=config.restitution, friction=config.friction)
     box = Wall("box", "grain", lower=(0.0, 0.0, 0.0), upper=(width, width, 1.5 * height), name="box")
     return Scene(parts, (mat,), walls=(box,), gravity=(0.0, 0.0, -9.81), time_step=TimeStep(safety=config.safety))
 
 
-def harvest_deposit(packed, config: DepositConfig = DepositConfig(), progress: bool = False,
-                    return_simulation: bool = False):
+def harvest_deposit(
+    packed, config: DepositConfig = DepositConfig(), progress: bool = False, return_simulation: bool = False
+):
     """Every particle pair of the neighbour list at several states of a settling (and then
     compressed) deposit, labelled by the oracle.
 
@@ -321,8 +361,10 @@ def harvest_deposit(packed, config: DepositConfig = DepositConfig(), progress: b
     group = 0
     n_compress = 0
     with Progress(disable=not progress, transient=True) as bar:
-        task = bar.add_task(f"deposit of {config.n_grains} grains (seed {config.seed})",
-                            total=n_settle + (n_settle // 4 if config.compress_strain > 0 else 0))
+        task = bar.add_task(
+            f"deposit of {config.n_grains} grains (seed {config.seed})",
+            total=n_settle + (n_settle // 4 if config.compress_strain > 0 else 0),
+        )
         sim.step(first)
         bar.advance(task, first)
         for _ in range(config.settle_states):
@@ -335,12 +377,25 @@ def harvest_deposit(packed, config: DepositConfig = DepositConfig(), progress: b
             top = float((st.position[:, 2] + packed.bounding_radius[st.shape_id]).max())
             n_compress = n_settle // 4
             speed = config.compress_strain * top / (n_compress * sim.dt)
-            lid = Wall("plane", "grain", point=(0.0, 0.0, top), normal=(0.0, 0.0, -1.0), velocity=(0.0, 0.0, -speed),
-                       name="lid")
-            parts = Particles.at(st.shape_id, st.position, orientation=st.quaternion, velocity=st.velocity,
-                                 angular_velocity=sim.angular_velocity(), material="grain")
-            comp = Scene(parts, scene.materials, walls=(*scene.walls, lid), gravity=scene.gravity,
-                         time_step=TimeStep(dt=sim.dt))
+            lid = Wall(
+                "plane",
+                "grain",
+                point=(0.0, 0.0, top),
+                normal=(0.0, 0.0, -1.0),
+                velocity=(0.0, 0.0, -speed),
+                name="lid",
+            )
+            parts = Particles.at(
+                st.shape_id,
+                st.position,
+                orientation=st.quaternion,
+                velocity=st.velocity,
+                angular_velocity=sim.angular_velocity(),
+                material="grain",
+            )
+            comp = Scene(
+                parts, scene.materials, walls=(*scene.walls, lid), gravity=scene.gravity, time_step=TimeStep(dt=sim.dt)
+            )
             sim = lsdem.Simulation(comp, packed)
             every = max(n_compress // config.compress_states, 1)
             for _ in range(config.compress_states):
@@ -350,7 +405,5 @@ def harvest_deposit(packed, config: DepositConfig = DepositConfig(), progress: b
                 group += 1
     prov["compress_steps"] = n_compress
     out = concat(sets)
-    out = PairSet(**{f.name: getattr(out, f.name) for f in fields(PairSet) if f.name != "provenance"},
-                  provenance=prov)
+    out = PairSet(**{f.name: getattr(out, f.name) for f in fields(PairSet) if f.name != "provenance"}, provenance=prov)
     return (out, sim) if return_simulation else out
-

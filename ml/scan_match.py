@@ -59,8 +59,7 @@ class ScanCharacteristics:
 
     def phantom_options(self) -> dict:
         """Keyword arguments of :func:`imaging.phantom.make_phantom` for a matching phantom."""
-        return {"pore_value": self.pore_value, "grain_value": self.grain_value, "noise": self.noise,
-                "blur": self.blur}
+        return {"pore_value": self.pore_value, "grain_value": self.grain_value, "noise": self.noise, "blur": self.blur}
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -116,8 +115,9 @@ def estimate_scan_characteristics(volume, max_voxels: int = 8_000_000, seed: int
             centres.append(float(d[sel].mean()))
             means.append(float(np.median(g[sel])))
     try:
-        (a, b, s), _ = curve_fit(_edge_profile, np.array(centres), np.array(means), p0=(pore, contrast, 1.0),
-                                 maxfev=5000)
+        (a, b, s), _ = curve_fit(
+            _edge_profile, np.array(centres), np.array(means), p0=(pore, contrast, 1.0), maxfev=5000
+        )
     except RuntimeError as exc:
         raise SegmentationError(f"cannot fit the edge profile of the scan: {exc}") from exc
     blur = float(np.sqrt(max(s * s - _INTRINSIC_VARIANCE, 0.0)))

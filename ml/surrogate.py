@@ -63,8 +63,9 @@ def pose_features(radius, support, sa, xa, ra, sb, xb, rb) -> np.ndarray:
     v = -np.einsum("prc,pr->pc", q, u)
     rho_a, rho_b = reach(support, sa, u), reach(support, sb, v)
     gap = (norm * s - rho_a - rho_b) / np.minimum(radius[sa], radius[sb])
-    return np.concatenate([r, norm[:, None], q[:, :, 0], q[:, :, 1], (rho_a / s)[:, None], (rho_b / s)[:, None],
-                           gap[:, None]], axis=1)
+    return np.concatenate(
+        [r, norm[:, None], q[:, :, 0], q[:, :, 1], (rho_a / s)[:, None], (rho_b / s)[:, None], gap[:, None]], axis=1
+    )
 
 
 def reach(support, shape, u) -> np.ndarray:
@@ -73,17 +74,19 @@ def reach(support, shape, u) -> np.ndarray:
     out = np.empty(len(u))
     for s in np.unique(shape):
         m = shape == s
-        out[m] = (u[m] @ points[start[s]:start[s + 1]].T).max(axis=1)
+        out[m] = (u[m] @ points[start[s] : start[s + 1]].T).max(axis=1)
     return out
 
 
 def pair_inputs(pairs: PairSet, packed) -> tuple[np.ndarray, np.ndarray]:
     """Pose features of (A, B) and of (B, A), each (P, 13), for the shapes of ``packed``."""
     radius, support = packed.bounding_radius, shape_support(packed)
-    ab = pose_features(radius, support, pairs.shape_a, pairs.pos_a, pairs.rot_a, pairs.shape_b, pairs.pos_b,
-                       pairs.rot_b)
-    ba = pose_features(radius, support, pairs.shape_b, pairs.pos_b, pairs.rot_b, pairs.shape_a, pairs.pos_a,
-                       pairs.rot_a)
+    ab = pose_features(
+        radius, support, pairs.shape_a, pairs.pos_a, pairs.rot_a, pairs.shape_b, pairs.pos_b, pairs.rot_b
+    )
+    ba = pose_features(
+        radius, support, pairs.shape_b, pairs.pos_b, pairs.rot_b, pairs.shape_a, pairs.pos_a, pairs.rot_a
+    )
     return ab, ba
 
 
@@ -178,8 +181,12 @@ class ContactRegressor(_PairNet):
 
 def _tensors(pairs, packed):
     ab, ba = pair_inputs(pairs, packed)
-    return (torch.from_numpy(ab.astype(np.float32)), torch.from_numpy(ba.astype(np.float32)),
-            torch.from_numpy(pairs.shape_a.astype(np.int64)), torch.from_numpy(pairs.shape_b.astype(np.int64)))
+    return (
+        torch.from_numpy(ab.astype(np.float32)),
+        torch.from_numpy(ba.astype(np.float32)),
+        torch.from_numpy(pairs.shape_a.astype(np.int64)),
+        torch.from_numpy(pairs.shape_b.astype(np.int64)),
+    )
 
 
 def gap_ratio(pairs: PairSet, radius) -> np.ndarray:
@@ -196,9 +203,21 @@ class TrainedGate:
     history: dict
 
 
-def train_gate(pairs: PairSet, packed, *, delta: float = DELTA, hidden=(32, 16), embed: int = 4, epochs: int = 40,
-               batch: int = 256, lr: float = 3e-3, contact_weight: float = 4.0, validation: float = 0.1,
-               seed: int = 0, progress: bool = False) -> TrainedGate:
+def train_gate(
+    pairs: PairSet,
+    packed,
+    *,
+    delta: float = DELTA,
+    hidden=(32, 16),
+    embed: int = 4,
+    epochs: int = 40,
+    batch: int = 256,
+    lr: float = 3e-3,
+    contact_weight: float = 4.0,
+    validation: float = 0.1,
+    seed: int = 0,
+    progress: bool = False,
+) -> TrainedGate:
     """Train the gate on labelled pairs (positives: ``gap < delta min(R_A, R_B)``).
 
     Parameters
@@ -273,9 +292,12 @@ def train_gate(pairs: PairSet, packed, *, delta: float = DELTA, hidden=(32, 16),
     with torch.no_grad():
         p = torch.sigmoid(model(xab[val_idx], xba[val_idx], sa[val_idx], sb[val_idx])).numpy()
     yv = y[is_val].astype(bool)
-    history["validation"] = {"n": int(is_val.sum()), "n_positive": int(yv.sum()),
-                             "accuracy_at_0.5": float(((p >= 0.5) == yv).mean()) if len(p) else math.nan,
-                             "auc": _auc(p, yv)}
+    history["validation"] = {
+        "n": int(is_val.sum()),
+        "n_positive": int(yv.sum()),
+        "accuracy_at_0.5": float(((p >= 0.5) == yv).mean()) if len(p) else math.nan,
+        "auc": _auc(p, yv),
+    }
     return TrainedGate(model=model, delta=float(delta), history=history)
 
 
@@ -284,6 +306,7 @@ def _auc(p, y) -> float:
     if y.all() or not y.any():
         return math.nan
     from scipy.stats import rankdata
+
     ranks = rankdata(p)
     n1 = int(y.sum())
     return float((ranks[y].sum() - n1 * (n1 + 1) / 2) / (n1 * (len(y) - n1)))
@@ -295,8 +318,12 @@ def gate_probability(model: ContactGate, pairs: PairSet, packed, double: bool = 
     dtype = torch.float64 if double else torch.float32
     m = copy.deepcopy(model).to(dtype) if double else model
     with torch.no_grad():
-        z = m(torch.from_numpy(ab).to(dtype), torch.from_numpy(ba).to(dtype),
-              torch.from_numpy(pairs.shape_a.astype(np.int64)), torch.from_numpy(pairs.shape_b.astype(np.int64)))
+        z = m(
+            torch.from_numpy(ab).to(dtype),
+            torch.from_numpy(ba).to(dtype),
+            torch.from_numpy(pairs.shape_a.astype(np.int64)),
+            torch.from_numpy(pairs.shape_b.astype(np.int64)),
+        )
     return torch.sigmoid(z).numpy().astype(np.float64)
 
 
@@ -332,12 +359,19 @@ def gate_metrics(probability, pairs: PairSet, radius, threshold: float, delta: f
     n_c = int(contact.sum())
     miss = int((safe & contact).sum())
     upper = float(beta_dist.ppf(0.95, miss + 1, max(n_c - miss, 1))) if n_c else math.nan
-    return {"n_pairs": int(len(pairs)), "n_candidates": int(cand.sum()), "n_contacts": n_c, "misses": miss,
-            "miss_rate": miss / n_c if n_c else math.nan, "miss_rate_upper95": upper,
-            "n_near": int(near.sum()), "misses_near": int((safe & near).sum()),
-            "miss_rate_delta": float((safe & near).sum() / max(near.sum(), 1)),
-            "skipped": float(safe[cand].mean()) if cand.any() else math.nan,
-            "skippable": float((~near[cand]).mean()) if cand.any() else math.nan}
+    return {
+        "n_pairs": int(len(pairs)),
+        "n_candidates": int(cand.sum()),
+        "n_contacts": n_c,
+        "misses": miss,
+        "miss_rate": miss / n_c if n_c else math.nan,
+        "miss_rate_upper95": upper,
+        "n_near": int(near.sum()),
+        "misses_near": int((safe & near).sum()),
+        "miss_rate_delta": float((safe & near).sum() / max(near.sum(), 1)),
+        "skipped": float(safe[cand].mean()) if cand.any() else math.nan,
+        "skippable": float((~near[cand]).mean()) if cand.any() else math.nan,
+    }
 
 
 # ---------------------------------------------------------------------------- export
@@ -358,11 +392,21 @@ def to_surrogate(trained: TrainedGate, packed, threshold: float, metadata: dict 
     meta = dict(metadata or {})
     meta.setdefault("hidden", list(model.hidden))
     meta.setdefault("embedding", int(model.embedding.weight.shape[1]))
-    return Surrogate(weights=weights, biases=biases, shape_table=table,
-                     bounding_radius=np.asarray(packed.bounding_radius, np.float64).copy(),
-                     support_start=support[0], support_points=support[1], feature_mean=mean,
-                     feature_std=std, threshold=float(threshold), delta=float(trained.delta),
-                     library_fingerprint=library_fingerprint(packed), lsdem_version=lsdem.__version__, metadata=meta)
+    return Surrogate(
+        weights=weights,
+        biases=biases,
+        shape_table=table,
+        bounding_radius=np.asarray(packed.bounding_radius, np.float64).copy(),
+        support_start=support[0],
+        support_points=support[1],
+        feature_mean=mean,
+        feature_std=std,
+        threshold=float(threshold),
+        delta=float(trained.delta),
+        library_fingerprint=library_fingerprint(packed),
+        lsdem_version=lsdem.__version__,
+        metadata=meta,
+    )
 
 
 def export_surrogate(trained: TrainedGate, packed, threshold: float, path, metadata: dict | None = None):
@@ -373,8 +417,18 @@ def export_surrogate(trained: TrainedGate, packed, threshold: float, path, metad
 # ---------------------------------------------------------------------------- regression (study)
 
 
-def train_regressor(pairs: PairSet, packed, *, hidden=(64, 64), embed: int = 4, epochs: int = 60, batch: int = 256,
-                    lr: float = 3e-3, seed: int = 0, progress: bool = False) -> ContactRegressor:
+def train_regressor(
+    pairs: PairSet,
+    packed,
+    *,
+    hidden=(64, 64),
+    embed: int = 4,
+    epochs: int = 60,
+    batch: int = 256,
+    lr: float = 3e-3,
+    seed: int = 0,
+    progress: bool = False,
+) -> ContactRegressor:
     """Train :class:`ContactRegressor` on the pairs in contact of ``pairs``."""
     from rich.progress import Progress
 
@@ -385,8 +439,9 @@ def train_regressor(pairs: PairSet, packed, *, hidden=(64, 64), embed: int = 4, 
     radius = packed.bounding_radius
     ab, _ = pair_inputs(c, packed)
     torch.manual_seed(seed)
-    model = ContactRegressor(shape_descriptors(packed), ab.mean(axis=0), ab.std(axis=0) + 1e-6, hidden=hidden,
-                             embed=embed)
+    model = ContactRegressor(
+        shape_descriptors(packed), ab.mean(axis=0), ab.std(axis=0) + 1e-6, hidden=hidden, embed=embed
+    )
     xab, xba, sa, sb = _tensors(c, packed)
     ov, nrm, pt = _regression_targets(c, radius)
     opt = torch.optim.Adam(model.parameters(), lr=lr)
@@ -400,8 +455,11 @@ def train_regressor(pairs: PairSet, packed, *, hidden=(64, 64), embed: int = 4, 
             for b in torch.randperm(len(ov), generator=gen).split(batch):
                 opt.zero_grad()
                 o, n, p = model(xab[b], xba[b], sa[b], sb[b])
-                loss = (((o - ov[b]) / scale) ** 2).mean() + (1.0 - (n * nrm[b]).sum(dim=1)).mean() \
+                loss = (
+                    (((o - ov[b]) / scale) ** 2).mean()
+                    + (1.0 - (n * nrm[b]).sum(dim=1)).mean()
                     + 100.0 * ((p - pt[b]) ** 2).sum(dim=1).mean()
+                )
                 loss.backward()
                 opt.step()
             sched.step()
@@ -415,8 +473,11 @@ def _regression_targets(pairs, radius):
     s = radius[pairs.shape_a] + radius[pairs.shape_b]
     n_a = np.einsum("pji,pj->pi", pairs.rot_a, pairs.normal)
     p_a = np.einsum("pji,pj->pi", pairs.rot_a, pairs.point - pairs.pos_a) / s[:, None]
-    return (torch.from_numpy((pairs.overlap / rmin).astype(np.float32)), torch.from_numpy(n_a.astype(np.float32)),
-            torch.from_numpy(p_a.astype(np.float32)))
+    return (
+        torch.from_numpy((pairs.overlap / rmin).astype(np.float32)),
+        torch.from_numpy(n_a.astype(np.float32)),
+        torch.from_numpy(p_a.astype(np.float32)),
+    )
 
 
 def predict_contact(model: ContactRegressor, pairs: PairSet, packed) -> dict:
@@ -427,5 +488,8 @@ def predict_contact(model: ContactRegressor, pairs: PairSet, packed) -> dict:
         o, n, p = (t.numpy().astype(np.float64) for t in model(xab, xba, sa, sb))
     rmin = np.minimum(radius[pairs.shape_a], radius[pairs.shape_b])
     s = radius[pairs.shape_a] + radius[pairs.shape_b]
-    return {"overlap": o * rmin, "normal": np.einsum("pij,pj->pi", pairs.rot_a, n),
-            "point": pairs.pos_a + np.einsum("pij,pj->pi", pairs.rot_a, p) * s[:, None]}
+    return {
+        "overlap": o * rmin,
+        "normal": np.einsum("pij,pj->pi", pairs.rot_a, n),
+        "point": pairs.pos_a + np.einsum("pij,pj->pi", pairs.rot_a, p) * s[:, None],
+    }

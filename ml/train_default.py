@@ -36,8 +36,9 @@ VALIDATION_PHANTOM = ((80, 80, 80), (12, 30), 0.8, 0.10, 0.05, 0.05)
 
 def _phantom(spec, seed):
     shape, sizes, blur, noise, rings, cupping = spec
-    return make_phantom(shape, n_grains=400, size_range=sizes, blur=blur, noise=noise, rings=rings,
-                        cupping=cupping, seed=seed)
+    return make_phantom(
+        shape, n_grains=400, size_range=sizes, blur=blur, noise=noise, rings=rings, cupping=cupping, seed=seed
+    )
 
 
 def default_model_path() -> Path:
@@ -52,17 +53,29 @@ def load_default_model() -> VoxelClassifier:
 
 def train_default(output: Path = DEFAULT_MODEL, seed: int = 0, progress: bool = True) -> VoxelClassifier:
     phantoms = [_phantom(spec, seed + i) for i, spec in enumerate(TRAINING_PHANTOMS)]
-    provenance = {"generator": "ml.train_default", "seed": seed,
-                  "phantoms": [dict(zip(("shape", "size_range", "blur", "noise", "rings", "cupping"), spec))
-                               for spec in TRAINING_PHANTOMS]}
-    clf = train_classifier([p.volume.data for p in phantoms], [boundary_annotations(p.labels) for p in phantoms],
-                           epochs=30, per_class=15000, seed=seed, progress=progress, provenance=provenance)
+    provenance = {
+        "generator": "ml.train_default",
+        "seed": seed,
+        "phantoms": [
+            dict(zip(("shape", "size_range", "blur", "noise", "rings", "cupping"), spec)) for spec in TRAINING_PHANTOMS
+        ],
+    }
+    clf = train_classifier(
+        [p.volume.data for p in phantoms],
+        [boundary_annotations(p.labels) for p in phantoms],
+        epochs=30,
+        per_class=15000,
+        seed=seed,
+        progress=progress,
+        provenance=provenance,
+    )
     held_out = _phantom(VALIDATION_PHANTOM, seed + 100)
     proba = clf.predict_proba(held_out.volume.data)
-    clf.meta["validation"] = {"phantom": dict(zip(("shape", "size_range", "blur", "noise", "rings", "cupping"),
-                                                  VALIDATION_PHANTOM)),
-                              "class_iou": class_iou(proba.argmax(axis=0) + 1, boundary_annotations(held_out.labels)),
-                              "mean_entropy": mean_entropy(proba)}
+    clf.meta["validation"] = {
+        "phantom": dict(zip(("shape", "size_range", "blur", "noise", "rings", "cupping"), VALIDATION_PHANTOM)),
+        "class_iou": class_iou(proba.argmax(axis=0) + 1, boundary_annotations(held_out.labels)),
+        "mean_entropy": mean_entropy(proba),
+    }
     clf.save(output)
     return clf
 

@@ -83,7 +83,8 @@ def estimate_size_range(volume, *, crop: int = SIZE_CROP) -> dict:
     if inside.size < MIN_GRAINS:
         raise SegmentationError(
             f"cannot estimate grain sizes: the central {data.shape} crop holds {inside.size} grains not cut by its "
-            f"border (need {MIN_GRAINS}); pass size_range=(smallest thickness, largest length) in voxels")
+            f"border (need {MIN_GRAINS}); pass size_range=(smallest thickness, largest length) in voxels"
+        )
     coords = np.indices(labels.shape).reshape(3, -1).T.astype(np.float64)
     flat = labels.ravel()
     keep = np.isin(flat, inside)
@@ -101,17 +102,30 @@ def estimate_size_range(volume, *, crop: int = SIZE_CROP) -> dict:
         voxels.append(len(p))
     lo = max(float(np.percentile(thickness, 5)), MIN_THICKNESS)
     hi = max(float(np.percentile(length, 95)), lo)
-    return {"size_range": (round(lo, 2), round(hi, 2)), "mean_grain_voxels": float(np.mean(voxels)),
-            "n_grains_measured": len(voxels), "crop_shape": list(data.shape)}
+    return {
+        "size_range": (round(lo, 2), round(hi, 2)),
+        "mean_grain_voxels": float(np.mean(voxels)),
+        "n_grains_measured": len(voxels),
+        "crop_shape": list(data.shape),
+    }
 
 
 def _phantom_seeds(seed: int, n: int) -> list[int]:
     return [int(s.generate_state(1)[0]) for s in np.random.SeedSequence(int(seed)).spawn(n)]
 
 
-def train_matched_classifier(target_volume, *, n_phantoms: int = 2, shape=(96, 96, 96), size_range=None,
-                             seed: int = 0, progress: bool = False, phantom_options: dict | None = None,
-                             config: FeatureConfig = FeatureConfig(), **train_options) -> VoxelClassifier:
+def train_matched_classifier(
+    target_volume,
+    *,
+    n_phantoms: int = 2,
+    shape=(96, 96, 96),
+    size_range=None,
+    seed: int = 0,
+    progress: bool = False,
+    phantom_options: dict | None = None,
+    config: FeatureConfig = FeatureConfig(),
+    **train_options,
+) -> VoxelClassifier:
     """Train a voxel classifier on phantoms matched to a target scan (see the module notes).
 
     Parameters
@@ -187,32 +201,51 @@ def train_matched_classifier(target_volume, *, n_phantoms: int = 2, shape=(96, 9
             size_range, size_source = (lo, hi), "given"
             mean_voxels = np.pi / 6.0 * (0.5 * (lo + hi)) ** 3 * 0.6  # a mid-sized, somewhat flat grain
         if size_range[1] > min(shape) / 1.5:
-            raise ModelError(f"phantom shape {shape} is too small for grains up to {size_range[1]:g} voxels long; "
-                             f"use axes of at least {int(np.ceil(1.5 * size_range[1]))} voxels")
+            raise ModelError(
+                f"phantom shape {shape} is too small for grains up to {size_range[1]:g} voxels long; "
+                f"use axes of at least {int(np.ceil(1.5 * size_range[1]))} voxels"
+            )
         bar.advance(task)
-        n_grains = int(np.clip(np.ceil(1.2 * chars.solid_fraction * np.prod(shape) / max(mean_voxels, 1.0)),
-                               10, MAX_PHANTOM_GRAINS))
+        n_grains = int(
+            np.clip(
+                np.ceil(1.2 * chars.solid_fraction * np.prod(shape) / max(mean_voxels, 1.0)), 10, MAX_PHANTOM_GRAINS
+            )
+        )
         dtype = data.dtype if data.dtype in _PHANTOM_DTYPES else np.dtype(np.float32)
-        options = {**chars.phantom_options(), "n_grains": n_grains, "size_range": tuple(size_range),
-                   "dtype": dtype, **phantom_options}
+        options = {
+            **chars.phantom_options(),
+            "n_grains": n_grains,
+            "size_range": tuple(size_range),
+            "dtype": dtype,
+            **phantom_options,
+        }
         volumes, annotations, records = [], [], []
         for s in _phantom_seeds(seed, n_phantoms):
             ph = make_phantom(shape, seed=s, **options)
             volumes.append(ph.volume.data)
             annotations.append(boundary_annotations(ph.labels))
-            records.append({"shape": list(shape), "seed": s, "n_grains_packed": len(ph.grains),
-                            **{k: (str(v) if k == "dtype" else v) for k, v in options.items()}})
+            records.append(
+                {
+                    "shape": list(shape),
+                    "seed": s,
+                    "n_grains_packed": len(ph.grains),
+                    **{k: (str(v) if k == "dtype" else v) for k, v in options.items()},
+                }
+            )
             bar.advance(task)
 
     provenance = {
         "generator": "ml.train_matched.train_matched_classifier",
         "target": {"source": meta.get("source"), "shape": list(data.shape), "dtype": str(data.dtype)},
         "characteristics": chars.to_dict(),
-        "size_range": list(size_range), "size_source": size_source,
-        "phantoms": records, "seed": int(seed),
+        "size_range": list(size_range),
+        "size_source": size_source,
+        "phantoms": records,
+        "seed": int(seed),
     }
-    clf = train_classifier(volumes, annotations, config, seed=seed, progress=progress, provenance=provenance,
-                           **train_options)
+    clf = train_classifier(
+        volumes, annotations, config, seed=seed, progress=progress, provenance=provenance, **train_options
+    )
     # Features are in voxels: the model fits scans of the target's voxel size.
     spacing = getattr(target_volume, "spacing", None)
     clf.meta["voxel_size"] = None if spacing is None else [float(v) for v in np.asarray(spacing)]

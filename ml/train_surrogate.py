@@ -41,9 +41,22 @@ def kernel_probability(sur, pairs: PairSet) -> np.ndarray:
     return out
 
 
-def build(library_path, out_path, *, samples: int = 30000, grains: int = 200, seed: int = 0, epochs: int = 40,
-          delta: float = DELTA, hidden=(32, 16), embed: int = 4, data_dir=None, reuse: bool = False,
-          progress: bool = True, log=print) -> dict:
+def build(
+    library_path,
+    out_path,
+    *,
+    samples: int = 30000,
+    grains: int = 200,
+    seed: int = 0,
+    epochs: int = 40,
+    delta: float = DELTA,
+    hidden=(32, 16),
+    embed: int = 4,
+    data_dir=None,
+    reuse: bool = False,
+    progress: bool = True,
+    log=print,
+) -> dict:
     """Data, training, calibration and export (see the module docstring). Returns the metrics."""
     t0 = time.perf_counter()
     lib = lsdem.ParticleLibrary.load(library_path)
@@ -64,31 +77,52 @@ def build(library_path, out_path, *, samples: int = 30000, grains: int = 200, se
         return data
 
     sampled = made("sampled.npz", lambda: sample_pairs(packed, samples, seed=seed), "sampled")
+
     def deposit(k):
         return lambda: harvest_deposit(packed, DepositConfig(n_grains=grains, seed=seed + k), progress=progress)
 
-    train_dep = made("deposit_train.npz", deposit(1),
-                     f"harvested for training (deposit of {grains} grains, seed {seed + 1})")
-    calib = made("deposit_calibration.npz", deposit(2),
-                 f"harvested for calibration (deposit of {grains} grains, seed {seed + 2})")
+    train_dep = made(
+        "deposit_train.npz", deposit(1), f"harvested for training (deposit of {grains} grains, seed {seed + 1})"
+    )
+    calib = made(
+        "deposit_calibration.npz",
+        deposit(2),
+        f"harvested for calibration (deposit of {grains} grains, seed {seed + 2})",
+    )
     train = concat([sampled, train_dep])
-    trained = train_gate(train, packed, delta=delta, hidden=hidden, embed=embed, epochs=epochs, seed=seed,
-                         progress=progress)
-    log(f"trained on {len(train)} pairs: validation {trained.history['validation']} "
-        f"[{time.perf_counter() - t0:.0f} s]")
+    trained = train_gate(
+        train, packed, delta=delta, hidden=hidden, embed=embed, epochs=epochs, seed=seed, progress=progress
+    )
+    log(f"trained on {len(train)} pairs: validation {trained.history['validation']} [{time.perf_counter() - t0:.0f} s]")
     provisional = to_surrogate(trained, packed, 0.5)
     p_cal = kernel_probability(provisional, calib)
     threshold = calibrate(p_cal, calib.contact)
     metrics = gate_metrics(p_cal, calib, packed.bounding_radius, threshold, delta)
     log(f"threshold {threshold:.4g}: on the calibration deposit {metrics}")
-    meta = {"provenance": {"library": str(library_path), "library_provenance": lib.provenance,
-                           "sampled": sampled.provenance, "train_deposit": train_dep.provenance,
-                           "calibration_deposit": calib.provenance},
-            "training": {"samples": samples, "grains": grains, "seed": seed, "epochs": epochs, "hidden": list(hidden),
-                         "embedding": embed, "delta": delta, "n_train": len(train),
-                         "train_loss": trained.history["train_loss"][-1], "val_loss": trained.history["val_loss"][-1]},
-            "validation": trained.history["validation"], "calibration": metrics,
-            "calibration_rule": "smallest calibration-contact probability, less 1 in logit"}
+    meta = {
+        "provenance": {
+            "library": str(library_path),
+            "library_provenance": lib.provenance,
+            "sampled": sampled.provenance,
+            "train_deposit": train_dep.provenance,
+            "calibration_deposit": calib.provenance,
+        },
+        "training": {
+            "samples": samples,
+            "grains": grains,
+            "seed": seed,
+            "epochs": epochs,
+            "hidden": list(hidden),
+            "embedding": embed,
+            "delta": delta,
+            "n_train": len(train),
+            "train_loss": trained.history["train_loss"][-1],
+            "val_loss": trained.history["val_loss"][-1],
+        },
+        "validation": trained.history["validation"],
+        "calibration": metrics,
+        "calibration_rule": "smallest calibration-contact probability, less 1 in logit",
+    }
     sur = to_surrogate(trained, packed, threshold, meta)
     save_surrogate(out_path, sur)
     log(f"wrote {out_path} [{time.perf_counter() - t0:.0f} s]")
@@ -103,17 +137,34 @@ def main(argv=None):
     ap.add_argument("--grains", type=int, default=200, help="grains per harvested deposit (default 200)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--epochs", type=int, default=40)
-    ap.add_argument("--delta", type=float, default=DELTA,
-                    help=f"margin as a fraction of the smaller bounding radius (default {DELTA})")
+    ap.add_argument(
+        "--delta",
+        type=float,
+        default=DELTA,
+        help=f"margin as a fraction of the smaller bounding radius (default {DELTA})",
+    )
     ap.add_argument("--hidden", type=int, nargs="+", default=[32, 16], help="hidden layer widths (default 32 16)")
     ap.add_argument("--data-dir", default=None, help="also keep the data sets (npz) in this folder")
-    ap.add_argument("--reuse-data", action="store_true",
-                    help="read the data sets of --data-dir where they exist instead of making them again")
+    ap.add_argument(
+        "--reuse-data",
+        action="store_true",
+        help="read the data sets of --data-dir where they exist instead of making them again",
+    )
     ap.add_argument("--quiet", action="store_true", help="no progress bars")
     args = ap.parse_args(argv)
-    build(args.library, args.output, samples=args.samples, grains=args.grains, seed=args.seed, epochs=args.epochs,
-          delta=args.delta, hidden=tuple(args.hidden), data_dir=args.data_dir, reuse=args.reuse_data,
-          progress=not args.quiet)
+    build(
+        args.library,
+        args.output,
+        samples=args.samples,
+        grains=args.grains,
+        seed=args.seed,
+        epochs=args.epochs,
+        delta=args.delta,
+        hidden=tuple(args.hidden),
+        data_dir=args.data_dir,
+        reuse=args.reuse_data,
+        progress=not args.quiet,
+    )
 
 
 if __name__ == "__main__":

@@ -19,5 +19,14 @@ from .scene_spec import SceneSpec, load_scene_file, template_path
 from .simulate import simulate
 from .stages import extract_scan, segment_scan
 
-__all__ = ["PipelineError", "run_pipeline", "write_report", "SceneSpec", "load_scene_file", "template_path",
-           "simulate", "segment_scan", "extract_scan"]
+__all__ = [
+    "PipelineError",
+    "run_pipeline",
+    "write_report",
+    "SceneSpec",
+    "load_scene_file",
+    "template_path",
+    "simulate",
+    "segment_scan",
+    "extract_scan",
+]

@@ -40,13 +40,27 @@ def suggest(rows: list, target: float, quantities=QUANTITIES, reference=None) ->
     The reference resolution itself is excluded for grains measured against it (its errors are
     zero by construction). None if no row meets the target.
     """
-    ok = [r for r in rows if worst_error(r, quantities) <= target
-          and (reference is None or (r.cells, r.n_nodes, r.steps_per_tc) != tuple(float(x) for x in reference))]
+    ok = [
+        r
+        for r in rows
+        if worst_error(r, quantities) <= target
+        and (reference is None or (r.cells, r.n_nodes, r.steps_per_tc) != tuple(float(x) for x in reference))
+    ]
     return min(ok, key=lambda r: (r.us_per_tc, worst_error(r, quantities))) if ok else None
 
 
-def advise(library_path, grains: int = 3, target: float = 0.05, seed: int = 0, cells=(10, 20), nodes=(100, 300, 1000),
-           steps=(25, 50, 100), reference=(30, 2000, 200), orientations: int = 4, progress=None) -> dict:
+def advise(
+    library_path,
+    grains: int = 3,
+    target: float = 0.05,
+    seed: int = 0,
+    cells=(10, 20),
+    nodes=(100, 300, 1000),
+    steps=(25, 50, 100),
+    reference=(30, 2000, 200),
+    orientations: int = 4,
+    progress=None,
+) -> dict:
     """Short version of the study on ``grains`` grains of a library file.
 
     The candidate steps start at ``t_c/25``: coarser ones pass the restitution check but not
@@ -63,14 +77,31 @@ def advise(library_path, grains: int = 3, target: float = 0.05, seed: int = 0, c
         ``suggestion`` (:class:`Row` or None), ``laws`` (force errors of both laws).
     """
     from lsdem import ParticleLibrary
+
     lib = ParticleLibrary.load(library_path)
     if not (isinstance(target, (int, float)) and math.isfinite(target) and target > 0):
         raise LsdemError(f"--target-error must be a positive number; got {target!r}")
     sample = library_grains(lib, grains, seed)
-    result = sweep("library", sample, cells, nodes, steps, reference=reference, orientations=orientations,
-                   collisions=1, cost_grains=64, progress=progress)
-    result.update({"library": str(library_path), "grains": [g.name for g in sample], "target": float(target),
-                   "suggestion": suggest(result["rows"], target, reference=reference)})
+    result = sweep(
+        "library",
+        sample,
+        cells,
+        nodes,
+        steps,
+        reference=reference,
+        orientations=orientations,
+        collisions=1,
+        cost_grains=64,
+        progress=progress,
+    )
+    result.update(
+        {
+            "library": str(library_path),
+            "grains": [g.name for g in sample],
+            "target": float(target),
+            "suggestion": suggest(result["rows"], target, reference=reference),
+        }
+    )
     return result
 
 
@@ -89,10 +120,12 @@ def format_table(rows: list, quantities=QUANTITIES) -> str:
 def plot_error_vs_time(rows: list, path, quantities=QUANTITIES, title: str = "", suggestion: Row | None = None):
     """Error of each quantity against run time per collision time, Pareto front marked; PNG."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     from lsdem.atomic import atomic_path
+
     n = len(quantities)
     ncol = 4
     nrow = math.ceil(n / ncol)
@@ -111,8 +144,14 @@ def plot_error_vs_time(rows: list, path, quantities=QUANTITIES, title: str = "",
             front = idx[pareto_front(cost[idx], err[idx])]
             ax.plot(cost[front], err[front], "k-", lw=1, label="Pareto front")
         if suggestion is not None:
-            ax.scatter([suggestion.us_per_tc], [max(suggestion.errors[q], 1e-6)], s=60, facecolors="none",
-                       edgecolors="r", label="suggested")
+            ax.scatter(
+                [suggestion.us_per_tc],
+                [max(suggestion.errors[q], 1e-6)],
+                s=60,
+                facecolors="none",
+                edgecolors="r",
+                label="suggested",
+            )
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_title(q, fontsize=9)

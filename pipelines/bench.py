@@ -73,8 +73,12 @@ def step_time(per_side: int = 5, n_nodes: int = 500, steps: int = 100) -> dict:
     sim = lsdem.Simulation(scene, packed)
     sim.step(2)  # compile and build the neighbour list outside the timing
     seconds = _best(lambda: sim.step(steps), 2)
-    return {"grains": len(pos), "nodes": n_nodes, "contacts": sim.contact_count(),
-            "us_per_grain_step": 1e6 * seconds / (steps * len(pos))}
+    return {
+        "grains": len(pos),
+        "nodes": n_nodes,
+        "contacts": sim.contact_count(),
+        "us_per_grain_step": 1e6 * seconds / (steps * len(pos)),
+    }
 
 
 def extraction_time(diameter_voxels: int = 30) -> float:
@@ -97,5 +101,9 @@ def run_bench(quick: bool = False) -> dict:
     cpu = platform.processor() or platform.machine()
     with contextlib.suppress(OSError, StopIteration), open("/proc/cpuinfo") as fh:
         cpu = next(line.split(":", 1)[1].strip() for line in fh if line.startswith("model name"))
-    return {"machine": f"{cpu}, {os.cpu_count()} cores", "lookups_per_s": lookups, "step": step,
-            "extract_s_per_grain": extract}
+    return {
+        "machine": f"{cpu}, {os.cpu_count()} cores",
+        "lookups_per_s": lookups,
+        "step": step,
+        "extract_s_per_grain": extract,
+    }

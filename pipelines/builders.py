@@ -79,8 +79,13 @@ def scales(library, density: float, gravity, shape_ids=None) -> Scales:
     vol = packed.volume[ids]
     d = (6.0 * vol / math.pi) ** (1.0 / 3.0)
     d50 = float(np.median(d))
-    return Scales(d50, density * math.pi * d50**3 / 6.0, float(density * vol.sum()), float(vol.sum()),
-                  float(np.linalg.norm(gravity)))
+    return Scales(
+        d50,
+        density * math.pi * d50**3 / 6.0,
+        float(density * vol.sum()),
+        float(vol.sum()),
+        float(np.linalg.norm(gravity)),
+    )
 
 
 def auto_stiffness(sc: Scales, layers: float, impact_speed: float) -> tuple[float, str]:
@@ -88,8 +93,9 @@ def auto_stiffness(sc: Scales, layers: float, impact_speed: float) -> tuple[floa
     static = sc.m50 * max(sc.g, 1e-12) * max(layers, 1.0) / (STATIC_OVERLAP * sc.d50)
     impact = sc.m50 * impact_speed**2 / (IMPACT_OVERLAP * sc.d50) ** 2
     if static >= impact:
-        return static, (f"weight of {max(layers, 1.0):.1f} layers compresses a contact by "
-                        f"{100 * STATIC_OVERLAP:g} % of D50")
+        return static, (
+            f"weight of {max(layers, 1.0):.1f} layers compresses a contact by {100 * STATIC_OVERLAP:g} % of D50"
+        )
     return impact, f"impact at {impact_speed:.3g} m/s overlaps by {100 * IMPACT_OVERLAP:g} % of D50"
 
 
@@ -106,9 +112,11 @@ def relax_stiffness(kn_linear: float, sc: Scales) -> tuple[float, str]:
     """
     delta = RELAX_REFERENCE_OVERLAP * sc.d50
     k = kn_linear / (math.pi * 0.25 * sc.d50 * delta)
-    return k, (f"volumetric law (a potential: the energy balance is meaningful from overlapping starts); "
-               f"contact stiffness of two D50 spheres {kn_linear:.3g} N/m at an overlap of "
-               f"{100 * RELAX_REFERENCE_OVERLAP:g} % of D50")
+    return k, (
+        f"volumetric law (a potential: the energy balance is meaningful from overlapping starts); "
+        f"contact stiffness of two D50 spheres {kn_linear:.3g} N/m at an overlap of "
+        f"{100 * RELAX_REFERENCE_OVERLAP:g} % of D50"
+    )
 
 
 def material(spec, kn: float, **overrides) -> Material:
@@ -178,24 +186,42 @@ def deposit_layout(library, spec, sc: Scales) -> Layout:
             break
         except lsdem.SceneError as exc:
             if fill - 0.05 < PLACEMENT_FILL_MIN - 1e-12:
-                raise PipelineError(f"{spec.source}: deposit: {exc} (box width {width:.3g} m, bounding spheres "
-                                    f"filling {100 * fill:g} % of the placement region)") from None
+                raise PipelineError(
+                    f"{spec.source}: deposit: {exc} (box width {width:.3g} m, bounding spheres "
+                    f"filling {100 * fill:g} % of the placement region)"
+                ) from None
             fill = round(fill - 0.05, 10)
     layers = solid / BED_FRACTION / width**2 / sc.d50
     upper = np.array([width, width, 1.5 * height])
-    return Layout(parts, np.zeros(3), upper, height, layers,
-                  {"count": count_note, "box_width": f"{width:.4g} m ({width_note})",
-                   "placement_height": f"{height:.4g} m (bounding spheres fill {100 * fill:g} %"
-                                       + (")" if fill == PLACEMENT_FILL else
-                                          f"; {100 * PLACEMENT_FILL:g} % left no free spot)")})
+    return Layout(
+        parts,
+        np.zeros(3),
+        upper,
+        height,
+        layers,
+        {
+            "count": count_note,
+            "box_width": f"{width:.4g} m ({width_note})",
+            "placement_height": f"{height:.4g} m (bounding spheres fill {100 * fill:g} %"
+            + (")" if fill == PLACEMENT_FILL else f"; {100 * PLACEMENT_FILL:g} % left no free spot)"),
+        },
+    )
 
 
 def _place(radius, order, width, height, seed):
     """Grains ``order`` (largest first) placed one by one without bounding-sphere overlap."""
     parts = None
     for k, i in enumerate(order):
-        more = place_random(radius, 1, [0.0, 0.0, 0.0], [width, width, height], shapes=[int(i)],
-                            seed=seed * 100003 + k, material=MATERIAL, existing=parts)
+        more = place_random(
+            radius,
+            1,
+            [0.0, 0.0, 0.0],
+            [width, width, height],
+            shapes=[int(i)],
+            seed=seed * 100003 + k,
+            material=MATERIAL,
+            existing=parts,
+        )
         parts = more if parts is None else parts.concat(more)
     return parts
 
@@ -212,18 +238,39 @@ def replay_layout(library, spec, sc: Scales) -> Layout:
     upper[2] = lower[2] + 1.5 * (upper[2] - lower[2])
     parts = Particles.at(np.arange(len(library)), pos, orientation=quat, material=MATERIAL)
     layers = (upper[2] - lower[2]) / 1.5 / sc.d50
-    return Layout(parts, lower, upper, 2.0 * sc.d50, layers,
-                  {"count": f"every scanned grain at its scan pose ({len(library)})",
-                   "box": "encloses the grains' bounding spheres (1.5 times as high)"})
+    return Layout(
+        parts,
+        lower,
+        upper,
+        2.0 * sc.d50,
+        layers,
+        {
+            "count": f"every scanned grain at its scan pose ({len(library)})",
+            "box": "encloses the grains' bounding spheres (1.5 times as high)",
+        },
+    )
 
 
-def box_scene(layout: Layout, mat: Material, gravity, safety: float, particles=None, walls=(),
-              overlap_tolerance: float | None = None) -> Scene:
+def box_scene(
+    layout: Layout,
+    mat: Material,
+    gravity,
+    safety: float,
+    particles=None,
+    walls=(),
+    overlap_tolerance: float | None = None,
+) -> Scene:
     """A scene of the layout's particles (or ``particles``) in its box, plus extra ``walls``."""
     opts = EngineOptions() if overlap_tolerance is None else EngineOptions(overlap_tolerance=overlap_tolerance)
     box = Wall("box", MATERIAL, lower=tuple(layout.lower), upper=tuple(layout.upper), name="box")
-    return Scene(particles if particles is not None else layout.particles, (mat,), walls=(box, *walls),
-                 gravity=tuple(gravity), time_step=TimeStep(safety=safety), options=opts)
+    return Scene(
+        particles if particles is not None else layout.particles,
+        (mat,),
+        walls=(box, *walls),
+        gravity=tuple(gravity),
+        time_step=TimeStep(safety=safety),
+        options=opts,
+    )
 
 
 def at_rest(sim) -> Particles:
@@ -282,13 +329,25 @@ class Setup:
         """The layout's box (lower, upper) (m)."""
         return self.layout.lower, self.layout.upper
 
-    def scene(self, particles=None, material: Material | None = None, gravity=None, walls=(),
-              overlap_tolerance: float | None = None) -> Scene:
+    def scene(
+        self,
+        particles=None,
+        material: Material | None = None,
+        gravity=None,
+        walls=(),
+        overlap_tolerance: float | None = None,
+    ) -> Scene:
         """A :func:`box_scene` of the layout: the scene's material, gravity and time step unless
         given (``particles`` default: the layout's)."""
-        return box_scene(self.layout, self.material if material is None else material,
-                         self.spec.gravity if gravity is None else gravity, self.safety, particles=particles,
-                         walls=walls, overlap_tolerance=overlap_tolerance)
+        return box_scene(
+            self.layout,
+            self.material if material is None else material,
+            self.spec.gravity if gravity is None else gravity,
+            self.safety,
+            particles=particles,
+            walls=walls,
+            overlap_tolerance=overlap_tolerance,
+        )
 
 
 def setup(spec, library, layout) -> Setup:
@@ -309,10 +368,26 @@ def setup(spec, library, layout) -> Setup:
         kn, kn_why = auto_stiffness(sc, lay.layers, math.sqrt(2.0 * sc.g * lay.drop_height))
     else:
         kn, kn_why = float(spec.material["kn"]), "given"
-    chosen = {"kn": {"value": kn, "why": kn_why}, "d50": sc.d50, "layout": lay.notes,
-              "settle_max_time": settle_time, "frame_interval": interval}
-    return Setup(spec, library, sc, lay, material(spec, kn), kn_why, float(spec.sections["time_step"]["safety"]),
-                 settle_time, interval, fall, chosen)
+    chosen = {
+        "kn": {"value": kn, "why": kn_why},
+        "d50": sc.d50,
+        "layout": lay.notes,
+        "settle_max_time": settle_time,
+        "frame_interval": interval,
+    }
+    return Setup(
+        spec,
+        library,
+        sc,
+        lay,
+        material(spec, kn),
+        kn_why,
+        float(spec.sections["time_step"]["safety"]),
+        settle_time,
+        interval,
+        fall,
+        chosen,
+    )
 
 
 def custom_scene(spec, packed) -> Scene:

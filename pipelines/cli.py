@@ -21,25 +21,33 @@ from lsdem.errors import LsdemError
 # an old system TBB only makes numba use its OpenMP or workqueue threading layer instead
 warnings.filterwarnings("ignore", message="The TBB threading layer requires TBB version")
 
-app = typer.Typer(name="lsdem", no_args_is_help=True, add_completion=False, rich_markup_mode="markdown",
-                  help="Level-set DEM of granular materials from X-ray CT scans: segment a scan, extract "
-                       "level-set grains, simulate packings of them, and report.")
-library_app = typer.Typer(no_args_is_help=True, rich_markup_mode="markdown",
-                          help="Study a particle library: statistics, comparison, mesh export.")
+app = typer.Typer(
+    name="lsdem",
+    no_args_is_help=True,
+    add_completion=False,
+    rich_markup_mode="markdown",
+    help="Level-set DEM of granular materials from X-ray CT scans: segment a scan, extract "
+    "level-set grains, simulate packings of them, and report.",
+)
+library_app = typer.Typer(
+    no_args_is_help=True,
+    rich_markup_mode="markdown",
+    help="Study a particle library: statistics, comparison, mesh export.",
+)
 app.add_typer(library_app, name="library")
 
 # Options shared between commands, each defined once (the default stands in each signature).
 Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="Print only errors and the final result.")]
 Verbose = Annotated[bool, typer.Option("--verbose", "-v", help="Print every choice and stage in detail.")]
-VoxelSize = Annotated[float | None, typer.Option(
-    help="Voxel size in metres (default: from the file, else 10 um).")]
+VoxelSize = Annotated[float | None, typer.Option(help="Voxel size in metres (default: from the file, else 10 um).")]
 Crop = Annotated[str | None, typer.Option(help="Region z0:z1,y0:y1,x0:x1 in voxels.")]
 Model = Annotated[str | None, typer.Option("--model", help="Classifier model file (default: the shipped model).")]
 Classical = Annotated[bool, typer.Option("--classical", help="Use the classical segmentation path (no classifier).")]
 Classifier = Annotated[bool, typer.Option("--classifier", help="Use the classifier whatever its confidence.")]
 ClassifierBudget = Annotated[float, typer.Option(help="Seconds the classifier may take in automatic mode.")]
-Threshold = Annotated[str | None, typer.Option(
-    help="Classical threshold: iso50 (default), otsu, multiotsu or a grey value.")]
+Threshold = Annotated[
+    str | None, typer.Option(help="Classical threshold: iso50 (default), otsu, multiotsu or a grey value.")
+]
 GridSpacing = Annotated[float | None, typer.Option(help="Level-set grid spacing in metres (default: chosen).")]
 Nodes = Annotated[int | None, typer.Option(help="Surface nodes per grain (default: chosen).")]
 Workers = Annotated[int | None, typer.Option(help="Processes for the grain extraction (default: all cores).")]
@@ -47,6 +55,7 @@ Workers = Annotated[int | None, typer.Option(help="Processes for the grain extra
 
 def _reporter(quiet: bool, verbose: bool):
     from .console import Reporter
+
     return Reporter(quiet=quiet, verbose=verbose)
 
 
@@ -90,9 +99,15 @@ def _segmentation_mode(classical: bool, classifier: bool) -> str:
 def segment(
     scan: Path = typer.Argument(..., help="Scan file or folder of TIFF slices (TIFF, RAW+JSON, HDF5, NPY)."),
     output: Path = typer.Option(..., "--output", "-o", help="Label file: .npy, .tif or .h5 (dataset `labels`)."),
-    model: Model = None, classical: Classical = False, classifier: Classifier = False,
-    classifier_budget: ClassifierBudget = 30.0, threshold: Threshold = None, crop: Crop = None,
-    voxel_size: VoxelSize = None, quiet: Quiet = False, verbose: Verbose = False,
+    model: Model = None,
+    classical: Classical = False,
+    classifier: Classifier = False,
+    classifier_budget: ClassifierBudget = 30.0,
+    threshold: Threshold = None,
+    crop: Crop = None,
+    voxel_size: VoxelSize = None,
+    quiet: Quiet = False,
+    verbose: Verbose = False,
 ):
     """Segment a scan into grains and write the label volume.
 
@@ -107,10 +122,19 @@ def segment(
     from .scan import parse_crop
     from .segmentation import parse_threshold
     from .stages import segment_scan
+
     mode = _segmentation_mode(classical, classifier)
-    seg = segment_scan(scan, output, voxel_size=voxel_size, crop=parse_crop(crop), segmentation=mode, model=model,
-                       classifier_budget=classifier_budget, threshold=parse_threshold(threshold),
-                       reporter=_reporter(quiet, verbose))
+    seg = segment_scan(
+        scan,
+        output,
+        voxel_size=voxel_size,
+        crop=parse_crop(crop),
+        segmentation=mode,
+        model=model,
+        classifier_budget=classifier_budget,
+        threshold=parse_threshold(threshold),
+        reporter=_reporter(quiet, verbose),
+    )
     _out(f"{seg.n_grains} grains ({seg.path_used}) written to {output}", quiet)
 
 
@@ -121,8 +145,13 @@ def extract(
     scan: Path = typer.Argument(..., help="The scan the labels belong to."),
     labels: Path = typer.Argument(..., help="Label file (.npy, .tif, .h5)."),
     output: Path = typer.Option(..., "--output", "-o", help="Particle-library file (.h5)."),
-    voxel_size: VoxelSize = None, crop: Crop = None, grid_spacing: GridSpacing = None, nodes: Nodes = None,
-    workers: Workers = None, quiet: Quiet = False, verbose: Verbose = False,
+    voxel_size: VoxelSize = None,
+    crop: Crop = None,
+    grid_spacing: GridSpacing = None,
+    nodes: Nodes = None,
+    workers: Workers = None,
+    quiet: Quiet = False,
+    verbose: Verbose = False,
 ):
     """Turn every labelled grain into a level-set shape and write the particle library.
 
@@ -136,14 +165,25 @@ def extract(
     """
     from .scan import parse_crop
     from .stages import extract_scan
-    lib = extract_scan(scan, labels, output, voxel_size=voxel_size, crop=parse_crop(crop), grid_spacing=grid_spacing,
-                       n_nodes=nodes, workers=workers, reporter=_reporter(quiet, verbose))
+
+    lib = extract_scan(
+        scan,
+        labels,
+        output,
+        voxel_size=voxel_size,
+        crop=parse_crop(crop),
+        grid_spacing=grid_spacing,
+        n_nodes=nodes,
+        workers=workers,
+        reporter=_reporter(quiet, verbose),
+    )
     _out(f"{len(lib)} shapes written to {output}", quiet)
 
 
 # ------------------------------------------------------------------------------------------ library
 def _load_library(path: Path):
     import lsdem
+
     return lsdem.ParticleLibrary.load(path)
 
 
@@ -167,10 +207,12 @@ def library_stats(
 
 def _stats_text(stats: dict) -> str:
     sd = stats["size_distribution"]
-    lines = [f"grains: {stats['count']}",
-             f"D10 / D50 / D60: {sd['D10']:.4g} / {sd['D50']:.4g} / {sd['D60']:.4g}  Cu {sd['Cu']:.3g}  Cc {sd['Cc']:.3g}",
-             f"shape polydispersity: {stats['shape_polydispersity']:.4f}  size polydispersity: "
-             f"{stats['size_polydispersity']:.4f}"]
+    lines = [
+        f"grains: {stats['count']}",
+        f"D10 / D50 / D60: {sd['D10']:.4g} / {sd['D50']:.4g} / {sd['D60']:.4g}  Cu {sd['Cu']:.3g}  Cc {sd['Cc']:.3g}",
+        f"shape polydispersity: {stats['shape_polydispersity']:.4f}  size polydispersity: "
+        f"{stats['size_polydispersity']:.4f}",
+    ]
     for name in ("sphericity", "elongation", "flatness", "convexity", "roundness"):
         d = stats["descriptors"][name]
         lines.append(f"{name:>11}: mean {d['mean']:.4f}  std {d['std']:.4f}  q05-q95 {d['q05']:.3f}-{d['q95']:.3f}")
@@ -192,6 +234,7 @@ def library_compare(
         lsdem library compare scanned.h5 other.h5
     """
     import lsdem
+
     result = lsdem.compare_libraries(_load_library(first), _load_library(second))
     if as_json:
         typer.echo(json.dumps(result, indent=2, default=float))
@@ -199,8 +242,10 @@ def library_compare(
     typer.echo(f"{'descriptor':>22} {'area metric':>12} {'KS':>7} {'p':>8} {'mean A':>11} {'mean B':>11}")
     for name, d in result.items():
         if "ks" in d:
-            typer.echo(f"{name:>22} {d['area_metric']:12.4g} {d['ks']:7.3f} {d['ks_pvalue']:8.3g} "
-                       f"{d['mean_a']:11.4g} {d['mean_b']:11.4g}")
+            typer.echo(
+                f"{name:>22} {d['area_metric']:12.4g} {d['ks']:7.3f} {d['ks_pvalue']:8.3g} "
+                f"{d['mean_a']:11.4g} {d['mean_b']:11.4g}"
+            )
     typer.echo(f"{'size (by mass)':>22} {result['size_by_mass']['area_metric']:12.4g}")
 
 
@@ -233,7 +278,8 @@ def simulate(
     scene: Path = typer.Argument(..., help="Scene file (TOML): kind, library, material, phases."),
     output: Path = typer.Option(..., "--output", "-o", help="Run folder."),
     library: Path | None = typer.Option(None, help="Library to use instead of the scene's."),
-    quiet: Quiet = False, verbose: Verbose = False,
+    quiet: Quiet = False,
+    verbose: Verbose = False,
 ):
     """Run a scene on a particle library; writes trajectories, surfaces and series to the run folder.
 
@@ -247,9 +293,13 @@ def simulate(
         lsdem simulate my_scene.toml -o runs/mine --library other_library.h5
     """
     from .simulate import simulate_file
+
     summary = simulate_file(scene, output, library=library, reporter=_reporter(quiet, verbose))
-    _out(f"simulated {summary['n_particles']} grains ({summary['kind']}); energy balance error "
-         f"{100 * summary['energy_relative_error']:.2f} %; outputs in {output}", quiet)
+    _out(
+        f"simulated {summary['n_particles']} grains ({summary['kind']}); energy balance error "
+        f"{100 * summary['energy_relative_error']:.2f} %; outputs in {output}",
+        quiet,
+    )
 
 
 # ------------------------------------------------------------------------------------------ pipeline
@@ -259,12 +309,20 @@ def pipeline(
     scan: Path = typer.Argument(..., help="Scan file or folder of TIFF slices."),
     output: Path = typer.Option(..., "--output", "-o", help="Run folder (resumed if it holds an earlier run)."),
     scene: str = typer.Option("deposit", help="deposit, replay, oedometer, or a scene file."),
-    voxel_size: VoxelSize = None, classical: Classical = False, classifier: Classifier = False, model: Model = None,
-    classifier_budget: ClassifierBudget = 30.0, threshold: Threshold = None, crop: Crop = None,
+    voxel_size: VoxelSize = None,
+    classical: Classical = False,
+    classifier: Classifier = False,
+    model: Model = None,
+    classifier_budget: ClassifierBudget = 30.0,
+    threshold: Threshold = None,
+    crop: Crop = None,
     truth: Path | None = typer.Option(None, help="Ground-truth labels, to score the segmentation."),
-    grid_spacing: GridSpacing = None, nodes: Nodes = None, workers: Workers = None,
+    grid_spacing: GridSpacing = None,
+    nodes: Nodes = None,
+    workers: Workers = None,
     restart: bool = typer.Option(False, "--restart", help="Ignore the finished stages of an earlier run."),
-    quiet: Quiet = False, verbose: Verbose = False,
+    quiet: Quiet = False,
+    verbose: Verbose = False,
 ):
     """Scan to report in one command: segment, extract, simulate, report.
 
@@ -283,11 +341,25 @@ def pipeline(
     from .pipeline import run_pipeline
     from .scan import parse_crop
     from .segmentation import parse_threshold
+
     mode = _segmentation_mode(classical, classifier)
-    result = run_pipeline(scan, output, scene=scene, voxel_size=voxel_size, segmentation=mode, model=model,
-                          classifier_budget=classifier_budget, threshold=parse_threshold(threshold),
-                          crop=parse_crop(crop), truth=truth, grid_spacing=grid_spacing, n_nodes=nodes,
-                          restart=restart, reporter=_reporter(quiet, verbose), workers=workers)
+    result = run_pipeline(
+        scan,
+        output,
+        scene=scene,
+        voxel_size=voxel_size,
+        segmentation=mode,
+        model=model,
+        classifier_budget=classifier_budget,
+        threshold=parse_threshold(threshold),
+        crop=parse_crop(crop),
+        truth=truth,
+        grid_spacing=grid_spacing,
+        n_nodes=nodes,
+        restart=restart,
+        reporter=_reporter(quiet, verbose),
+        workers=workers,
+    )
     _out(f"report: {result['report']}", quiet)
 
 
@@ -296,7 +368,8 @@ def pipeline(
 @guarded
 def report(
     run: Path = typer.Argument(..., help="Run folder written by `lsdem pipeline` or `lsdem simulate`."),
-    quiet: Quiet = False, verbose: Verbose = False,
+    quiet: Quiet = False,
+    verbose: Verbose = False,
 ):
     """Write (or rewrite) the HTML report of a run folder.
 
@@ -305,6 +378,7 @@ def report(
         lsdem report runs/sample
     """
     from .report import write_report
+
     rep = _reporter(quiet, verbose)
     with rep.progress("writing the report"):
         path = write_report(run)
@@ -334,12 +408,15 @@ def bench(
 
 def _bench_text(result: dict) -> str:
     step = result["step"]
-    return "\n".join([
-        f"machine: {result['machine']}",
-        f"level-set lookups (phi + grad, 1 core): {result['lookups_per_s'] / 1e6:.1f} M points/s",
-        f"DEM step ({step['grains']} touching spheres, {step['nodes']} nodes, {step['contacts']} contacts): "
-        f"{step['us_per_grain_step']:.1f} us per grain-step",
-        f"grain extraction (mask to shape): {result['extract_s_per_grain']:.2f} s per grain"])
+    return "\n".join(
+        [
+            f"machine: {result['machine']}",
+            f"level-set lookups (phi + grad, 1 core): {result['lookups_per_s'] / 1e6:.1f} M points/s",
+            f"DEM step ({step['grains']} touching spheres, {step['nodes']} nodes, {step['contacts']} contacts): "
+            f"{step['us_per_grain_step']:.1f} us per grain-step",
+            f"grain extraction (mask to shape): {result['extract_s_per_grain']:.2f} s per grain",
+        ]
+    )
 
 
 # ------------------------------------------------------------------------------------------ advise
@@ -368,22 +445,29 @@ def advise(
     """
     from .advise import QUANTITIES, format_table, plot_error_vs_time, save_table, worst_error
     from .advise import advise as run_advise
+
     rep = _reporter(quiet, False)
     with rep.progress("measuring candidate resolutions"):
         result = run_advise(library, grains=grains, target=target_error, seed=seed)
-    typer.echo(f"{len(result['grains'])} grains of {library}: {', '.join(result['grains'])}; reference D/h, nodes, "
-               f"t_c/dt = {tuple(result['reference'])}")
+    typer.echo(
+        f"{len(result['grains'])} grains of {library}: {', '.join(result['grains'])}; reference D/h, nodes, "
+        f"t_c/dt = {tuple(result['reference'])}"
+    )
     typer.echo("errors (RMS over the grains) and run time per grain-step / per collision time:")
     typer.echo(format_table(result["rows"]))
     best = result["suggestion"]
     if best is None:
-        typer.echo(f"no candidate meets the target error {100 * target_error:g} %: refine beyond D/h "
-                   f"{max(r.cells for r in result['rows']):g} and {max(r.n_nodes for r in result['rows'])} nodes")
+        typer.echo(
+            f"no candidate meets the target error {100 * target_error:g} %: refine beyond D/h "
+            f"{max(r.cells for r in result['rows']):g} and {max(r.n_nodes for r in result['rows'])} nodes"
+        )
     else:
-        typer.echo(f"suggested: D/h = {best.cells:g} (grid spacing D/{best.cells:g}), {best.n_nodes} nodes per grain, "
-                   f"dt = t_c/{best.steps_per_tc:g} (time_step.safety = {1 / best.steps_per_tc:.3g}): largest error "
-                   f"{100 * worst_error(best, QUANTITIES):.2g} % <= {100 * target_error:g} %, "
-                   f"{best.us_per_tc:.0f} us per grain per t_c")
+        typer.echo(
+            f"suggested: D/h = {best.cells:g} (grid spacing D/{best.cells:g}), {best.n_nodes} nodes per grain, "
+            f"dt = t_c/{best.steps_per_tc:g} (time_step.safety = {1 / best.steps_per_tc:.3g}): largest error "
+            f"{100 * worst_error(best, QUANTITIES):.2g} % <= {100 * target_error:g} %, "
+            f"{best.us_per_tc:.0f} us per grain per t_c"
+        )
     if plot is not None:
         plot_error_vs_time(result["rows"], plot, title=f"{library.name}: error against run time", suggestion=best)
         typer.echo(f"plot: {plot}")
@@ -410,6 +494,7 @@ def check(
         lsdem check my_scene.toml --library library.h5
     """
     from .simulate import check_scene
+
     checked = check_scene(scene, library)
     sc, findings = checked["scene"], checked["findings"]
     typer.echo(f"{scene}: {sc.particles.n} particles, {len(sc.materials)} materials, {len(sc.walls)} walls")

@@ -44,8 +44,10 @@ class Manifest:
             if data.get("options") != self.options:
                 old = data.get("options") or {}
                 diff = sorted(k for k in set(old) | set(self.options) if old.get(k) != self.options.get(k))
-                raise PipelineError(f"{self.path}: the run folder was made with other options ({', '.join(diff)} "
-                                    "differ); use another output folder or --restart")
+                raise PipelineError(
+                    f"{self.path}: the run folder was made with other options ({', '.join(diff)} "
+                    "differ); use another output folder or --restart"
+                )
             self.stages = dict(data.get("stages", {}))
 
     def _read(self) -> dict:
@@ -64,8 +66,12 @@ class Manifest:
 
     def record(self, stage: str, outputs, wall_s: float, info: dict | None = None) -> None:
         """Mark ``stage`` finished (outputs relative to the run folder) and save the manifest."""
-        self.stages[stage] = {"outputs": [str(p) for p in outputs], "wall_s": float(wall_s),
-                              "finished": time.strftime("%Y-%m-%dT%H:%M:%S"), "info": info or {}}
+        self.stages[stage] = {
+            "outputs": [str(p) for p in outputs],
+            "wall_s": float(wall_s),
+            "finished": time.strftime("%Y-%m-%dT%H:%M:%S"),
+            "info": info or {},
+        }
         self.save()
 
     def forget(self, stage: str) -> None:
@@ -88,8 +94,9 @@ def read_manifest(folder) -> dict:
     """The manifest of a run folder as a dict; PipelineError if there is none."""
     path = Path(folder) / MANIFEST_NAME
     if not path.is_file():
-        raise PipelineError(f"{path}: no run manifest (is {folder} a run folder written by `lsdem pipeline` "
-                            "or `lsdem simulate`?)")
+        raise PipelineError(
+            f"{path}: no run manifest (is {folder} a run folder written by `lsdem pipeline` or `lsdem simulate`?)"
+        )
     try:
         return json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
@@ -98,6 +105,7 @@ def read_manifest(folder) -> dict:
 
 def _jsonable(value):
     import numpy as np
+
     if isinstance(value, np.generic):
         return value.item()
     if isinstance(value, np.ndarray):

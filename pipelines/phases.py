@@ -68,9 +68,17 @@ class PhaseResult:
 
     def summary(self) -> dict:
         s = self.series
-        return {"name": self.name, "stopped_by": self.stopped_by, "time": self.time, "steps": self.steps,
-                "wall_s": self.wall_s, "trajectory": self.trajectory, "warnings": self.warnings,
-                "final": {k: v[-1] for k, v in s.items() if v}, "frames": len(s.get("time", []))}
+        return {
+            "name": self.name,
+            "stopped_by": self.stopped_by,
+            "time": self.time,
+            "steps": self.steps,
+            "wall_s": self.wall_s,
+            "trajectory": self.trajectory,
+            "warnings": self.warnings,
+            "final": {k: v[-1] for k, v in s.items() if v},
+            "frames": len(s.get("time", [])),
+        }
 
 
 class ThreadChoice:
@@ -84,6 +92,7 @@ class ThreadChoice:
 
     def __init__(self, sim):
         import numba
+
         self.sim = sim
         self.initial = sim.parallel
         self.active = sim.parallel is None and numba.get_num_threads() > 1
@@ -132,8 +141,19 @@ def frame_measures(sim, box) -> dict:
     return row
 
 
-def run_phase(sim, name: str, trajectory_path, *, max_time: float, frame_interval: float,
-              stop=None, extra=None, box=None, max_wall_seconds: float = math.inf, reporter=None) -> PhaseResult:
+def run_phase(
+    sim,
+    name: str,
+    trajectory_path,
+    *,
+    max_time: float,
+    frame_interval: float,
+    stop=None,
+    extra=None,
+    box=None,
+    max_wall_seconds: float = math.inf,
+    reporter=None,
+) -> PhaseResult:
     """Advance ``sim`` frame by frame until ``stop(sim, row)`` is true or a cap is reached.
 
     Parameters
@@ -156,6 +176,7 @@ def run_phase(sim, name: str, trajectory_path, *, max_time: float, frame_interva
     reporter : pipelines.console.Reporter, optional
     """
     from .console import Reporter
+
     reporter = reporter or Reporter(quiet=True)
     frame_interval = max(float(frame_interval), sim.dt)
     n_frames = max(1, int(math.ceil(max_time / frame_interval - 1e-9)))
@@ -203,8 +224,16 @@ def run_phase(sim, name: str, trajectory_path, *, max_time: float, frame_interva
         threads.restore()
     for message in caught:
         reporter.info(f"  warning ({name}): {message}")
-    return PhaseResult(name, stopped_by, sim.time - t_start, sim.step_count - steps_start,
-                       time.perf_counter() - wall0, series, trajectory_path.name, caught)
+    return PhaseResult(
+        name,
+        stopped_by,
+        sim.time - t_start,
+        sim.step_count - steps_start,
+        time.perf_counter() - wall0,
+        series,
+        trajectory_path.name,
+        caught,
+    )
 
 
 def settled_rule(threshold: float, min_time: float = 0.0, consecutive: int = 2):
@@ -232,6 +261,11 @@ def relaxed_rule(max_depth: float):
 def final_state(sim) -> dict:
     """Arrays of the final state for ``final_state.npz``."""
     st = sim.state
-    return {"position": np.array(st.position), "quaternion": np.array(st.quaternion),
-            "velocity": np.array(st.velocity), "angular_velocity": sim.angular_velocity(),
-            "shape_id": np.array(st.shape_id), "time": np.array(sim.time)}
+    return {
+        "position": np.array(st.position),
+        "quaternion": np.array(st.quaternion),
+        "velocity": np.array(st.velocity),
+        "angular_velocity": sim.angular_velocity(),
+        "shape_id": np.array(st.shape_id),
+        "time": np.array(sim.time),
+    }

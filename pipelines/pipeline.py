@@ -37,20 +37,40 @@ STAGES = ("segment", "extract", "simulate", "report")
 
 def segmentation_summary(seg, volume, note: str, truth=None) -> dict:
     """What ``segmentation.json`` holds: path, reason, counts, metrics against ``truth``."""
-    out = {"path_used": seg.path_used, "reason": seg.info.get("choice", {}).get("reason", seg.reason),
-           "engine_reason": seg.reason, "n_grains": seg.n_grains, "n_border": int(np.sum(seg.border_flags)),
-           "voxel_size": [float(v) for v in volume.spacing], "voxel_size_note": note,
-           "shape": list(volume.shape), "info": {k: v for k, v in seg.info.items() if k != "options"}}
+    out = {
+        "path_used": seg.path_used,
+        "reason": seg.info.get("choice", {}).get("reason", seg.reason),
+        "engine_reason": seg.reason,
+        "n_grains": seg.n_grains,
+        "n_border": int(np.sum(seg.border_flags)),
+        "voxel_size": [float(v) for v in volume.spacing],
+        "voxel_size_note": note,
+        "shape": list(volume.shape),
+        "info": {k: v for k, v in seg.info.items() if k != "options"},
+    }
     if truth is not None:
         out["metrics"] = imaging.compare_labels(seg.labels, truth, spacing=volume.spacing)
     return out
 
 
-def run_pipeline(scan, out_dir, *, scene: str = "deposit", voxel_size: float | None = None,
-                 segmentation: str = "auto", model: str | None = None, classifier_budget: float = 30.0,
-                 threshold="iso50", crop=None, truth=None, grid_spacing: float | None = None,
-                 n_nodes: int | None = None, restart: bool = False, reporter: Reporter | None = None,
-                 workers: int | None = None) -> dict:
+def run_pipeline(
+    scan,
+    out_dir,
+    *,
+    scene: str = "deposit",
+    voxel_size: float | None = None,
+    segmentation: str = "auto",
+    model: str | None = None,
+    classifier_budget: float = 30.0,
+    threshold="iso50",
+    crop=None,
+    truth=None,
+    grid_spacing: float | None = None,
+    n_nodes: int | None = None,
+    restart: bool = False,
+    reporter: Reporter | None = None,
+    workers: int | None = None,
+) -> dict:
     """Run every stage on one scan.
 
     Parameters
@@ -90,10 +110,18 @@ def run_pipeline(scan, out_dir, *, scene: str = "deposit", voxel_size: float | N
     reporter = reporter or Reporter()
     out = Path(out_dir)
     scene_path = resolve_scene_argument(scene)
-    options = {"scan": str(Path(scan).resolve()), "scene": str(scene_path.resolve()), "voxel_size": voxel_size,
-               "segmentation": segmentation, "model": model, "threshold": threshold,
-               "crop": [list(c) for c in crop] if crop else None, "truth": str(truth) if truth else None,
-               "grid_spacing": grid_spacing, "n_nodes": n_nodes}
+    options = {
+        "scan": str(Path(scan).resolve()),
+        "scene": str(scene_path.resolve()),
+        "voxel_size": voxel_size,
+        "segmentation": segmentation,
+        "model": model,
+        "threshold": threshold,
+        "crop": [list(c) for c in crop] if crop else None,
+        "truth": str(truth) if truth else None,
+        "grid_spacing": grid_spacing,
+        "n_nodes": n_nodes,
+    }
     volume, note = load_scan(scan, voxel_size, crop)
     out.mkdir(parents=True, exist_ok=True)
     manifest = Manifest(out, options, restart=restart)
@@ -111,8 +139,12 @@ def run_pipeline(scan, out_dir, *, scene: str = "deposit", voxel_size: float | N
         summary = segmentation_summary(seg, volume, note, true_labels)
         imaging.write_labels(out / "labels.h5", labels, spacing=volume.spacing)
         write_json(out / "segmentation.json", summary)
-        manifest.record("segment", ["labels.h5", "segmentation.json"], time.perf_counter() - t0,
-                        {"n_grains": seg.n_grains, "path_used": seg.path_used})
+        manifest.record(
+            "segment",
+            ["labels.h5", "segmentation.json"],
+            time.perf_counter() - t0,
+            {"n_grains": seg.n_grains, "path_used": seg.path_used},
+        )
         reporter.info(f"segment: {seg.n_grains} grains ({seg.path_used}) in {time.perf_counter() - t0:.1f} s")
 
     if manifest.done("extract"):
@@ -123,8 +155,9 @@ def run_pipeline(scan, out_dir, *, scene: str = "deposit", voxel_size: float | N
         library, res = extract_stage(volume, labels, grid_spacing, n_nodes, workers, reporter)
         library.save(out / "library.h5")
         write_json(out / "resolution.json", res.to_dict())
-        manifest.record("extract", ["library.h5", "resolution.json"], time.perf_counter() - t0,
-                        {"n_shapes": len(library)})
+        manifest.record(
+            "extract", ["library.h5", "resolution.json"], time.perf_counter() - t0, {"n_shapes": len(library)}
+        )
         reporter.info(f"extract: {len(library)} shapes in {time.perf_counter() - t0:.1f} s")
 
     if manifest.done("simulate"):
@@ -134,26 +167,37 @@ def run_pipeline(scan, out_dir, *, scene: str = "deposit", voxel_size: float | N
         spec = load_scene_file(scene_path, library=out / "library.h5")
         reporter.info(f"simulate: scene {spec.kind} ({scene_path.name})")
         summary = simulate_stage(spec, out / "sim", reporter, library)
-        manifest.record("simulate", ["sim/simulation.json", "sim/series.json", "sim/final.vtk"],
-                        time.perf_counter() - t0, {"energy_relative_error": summary["energy_relative_error"]})
-        reporter.info(f"simulate: {time.perf_counter() - t0:.1f} s, energy balance error "
-                      f"{100 * summary['energy_relative_error']:.2f} % ({summary['energy_phase']} phase)")
+        manifest.record(
+            "simulate",
+            ["sim/simulation.json", "sim/series.json", "sim/final.vtk"],
+            time.perf_counter() - t0,
+            {"energy_relative_error": summary["energy_relative_error"]},
+        )
+        reporter.info(
+            f"simulate: {time.perf_counter() - t0:.1f} s, energy balance error "
+            f"{100 * summary['energy_relative_error']:.2f} % ({summary['energy_phase']} phase)"
+        )
 
     t0 = time.perf_counter()
     report = report_stage(out, reporter)
     manifest.record("report", ["report.html"], time.perf_counter() - t0)
-    return {"report": str(report), "manifest": str(manifest.path),
-            "stages": {k: v["wall_s"] for k, v in manifest.stages.items()}}
+    return {
+        "report": str(report),
+        "manifest": str(manifest.path),
+        "stages": {k: v["wall_s"] for k, v in manifest.stages.items()},
+    }
 
 
 def simulate_stage(spec, out_dir, reporter, library=None) -> dict:
     """The simulation stage (a seam for tests)."""
     from .simulate import simulate
+
     return simulate(spec, out_dir, reporter, library)
 
 
 def report_stage(run_dir, reporter) -> Path:
     """The report stage."""
     from .report import write_report
+
     with reporter.progress("writing the report"):
         return write_report(run_dir)

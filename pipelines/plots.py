@@ -44,8 +44,11 @@ def segmentation_slices(grey, labels, truth=None):
     fig = _figure((10, 3.4 * rows))
     axes = fig.subplots(rows, 3, squeeze=False)
     c = [n // 2 for n in grey.shape]
-    cuts = [(np.s_[c[0], :, :], f"z = {c[0]} (y down, x right)"), (np.s_[:, c[1], :], f"y = {c[1]} (z down, x right)"),
-            (np.s_[:, :, c[2]], f"x = {c[2]} (z down, y right)")]
+    cuts = [
+        (np.s_[c[0], :, :], f"z = {c[0]} (y down, x right)"),
+        (np.s_[:, c[1], :], f"y = {c[1]} (z down, x right)"),
+        (np.s_[:, :, c[2]], f"x = {c[2]} (z down, y right)"),
+    ]
     for k, (cut, name) in enumerate(cuts):
         _overlay(axes[0, k], grey[cut], labels[cut], f"labels, {name}")
         if truth is not None:
@@ -65,8 +68,7 @@ def packing_and_coordination(phases: dict):
 
     fig, offset = None, 0.0
     for name, s in phases.items():
-        fig = evolution(s, ("packing_fraction", "coordination"), label=name, fig=fig,
-                        time_shift=offset - s["time"][0])
+        fig = evolution(s, ("packing_fraction", "coordination"), label=name, fig=fig, time_shift=offset - s["time"][0])
         offset += s["time"][-1] - s["time"][0]
     fig.axes[1].set_ylabel("mean coordination", fontsize=8)
     fig.axes[-1].set_xlabel("time since the first phase began (s)")

@@ -67,9 +67,18 @@ def _segmentation_section(run: Path, manifest: dict) -> str:
     seg = _json(run / "segmentation.json")
     if seg is None:
         return "<p class='note'>No segmentation in this run (the simulation started from a library).</p>"
-    parts = [_table([("path used", seg["path_used"]), ("why", seg["reason"]), ("grains", seg["n_grains"]),
-                     ("grains cut by the border", seg["n_border"]),
-                     ("voxel size (m)", seg["voxel_size"][0]), ("voxel size source", seg["voxel_size_note"])])]
+    parts = [
+        _table(
+            [
+                ("path used", seg["path_used"]),
+                ("why", seg["reason"]),
+                ("grains", seg["n_grains"]),
+                ("grains cut by the border", seg["n_border"]),
+                ("voxel size (m)", seg["voxel_size"][0]),
+                ("voxel size source", seg["voxel_size_note"]),
+            ]
+        )
+    ]
     scan = manifest.get("options", {}).get("scan")
     try:
         volume = imaging.read_volume(scan, mmap=True) if scan else None
@@ -92,8 +101,13 @@ def _segmentation_section(run: Path, manifest: dict) -> str:
         rows = [("grains (segmented / true)", f"{metrics['n_pred']} / {metrics['n_truth']}")]
         for key in ("precision", "recall", "f1"):
             rows.append((f"{key} at IoU 0.5 / 0.75 / 0.9", " / ".join(f"{v:.3f}" for v in metrics[key].values())))
-        for key in ("adapted_rand_error", "oversegmented_fraction", "undersegmented_fraction",
-                    "volume_rel_error_median", "size_area_metric"):
+        for key in (
+            "adapted_rand_error",
+            "oversegmented_fraction",
+            "undersegmented_fraction",
+            "volume_rel_error_median",
+            "size_area_metric",
+        ):
             if key in metrics:
                 rows.append((key.replace("_", " "), metrics[key]))
         for key in ("d10", "d50", "d60"):
@@ -110,21 +124,29 @@ def _library_section(library) -> str:
         return "<p class='note'>No particle library found.</p>"
     stats = library.stats()
     sd = stats["size_distribution"]
-    rows = [("grains", stats["count"]), ("D10 / D50 / D60 (mm)", f"{sd['D10'] * 1e3:.4g} / {sd['D50'] * 1e3:.4g} / "
-                                                               f"{sd['D60'] * 1e3:.4g}"),
-            ("Cu = D60/D10", sd["Cu"]), ("Cc = D30^2/(D10 D60)", sd["Cc"]),
-            ("shape polydispersity (RMS cv of the shape descriptors)", stats["shape_polydispersity"]),
-            ("size polydispersity (cv of D)", stats["size_polydispersity"]),
-            ("Zingg classes", ", ".join(f"{k}: {v}" for k, v in stats["zingg_counts"].items()))]
-    return "".join([_table(rows),
-                    _img(analysis_plots.size_distribution(library), "size distribution"),
-                    _img(analysis_plots.descriptor_histograms(library), "descriptor histograms"),
-                    _img(analysis_plots.zingg_diagram(library), "Zingg diagram")])
+    rows = [
+        ("grains", stats["count"]),
+        ("D10 / D50 / D60 (mm)", f"{sd['D10'] * 1e3:.4g} / {sd['D50'] * 1e3:.4g} / {sd['D60'] * 1e3:.4g}"),
+        ("Cu = D60/D10", sd["Cu"]),
+        ("Cc = D30^2/(D10 D60)", sd["Cc"]),
+        ("shape polydispersity (RMS cv of the shape descriptors)", stats["shape_polydispersity"]),
+        ("size polydispersity (cv of D)", stats["size_polydispersity"]),
+        ("Zingg classes", ", ".join(f"{k}: {v}" for k, v in stats["zingg_counts"].items())),
+    ]
+    return "".join(
+        [
+            _table(rows),
+            _img(analysis_plots.size_distribution(library), "size distribution"),
+            _img(analysis_plots.descriptor_histograms(library), "descriptor histograms"),
+            _img(analysis_plots.zingg_diagram(library), "Zingg diagram"),
+        ]
+    )
 
 
 def _final_meshes(library, state) -> list:
     from scipy.spatial.transform import Rotation
     from skimage.measure import marching_cubes
+
     meshes = {}
     out = []
     q = np.asarray(state["quaternion"])
@@ -147,9 +169,15 @@ def _simulation_section(run: Path, manifest: dict, library) -> tuple[str, dict |
     if summary is None:
         return "<p class='note'>No simulation in this run yet.</p>", None
     series = _json(sim_dir / "series.json") or {}
-    rows = [("scene", f"{summary['kind']} ({summary['scene']['source']})"), ("grains", summary["n_particles"]),
-            ("energy balance error", f"{100 * summary['energy_relative_error']:.3f} % of the energy scale "
-                                     f"({summary['energy_balance_error_J']:.3g} J, {summary['energy_phase']} phase)")]
+    rows = [
+        ("scene", f"{summary['kind']} ({summary['scene']['source']})"),
+        ("grains", summary["n_particles"]),
+        (
+            "energy balance error",
+            f"{100 * summary['energy_relative_error']:.3f} % of the energy scale "
+            f"({summary['energy_balance_error_J']:.3g} J, {summary['energy_phase']} phase)",
+        ),
+    ]
     for key, value in summary.get("chosen", {}).items():
         if isinstance(value, dict) and "value" in value:
             rows.append((key, f"{value['value']:.4g} ({value['why']})"))
@@ -157,32 +185,59 @@ def _simulation_section(run: Path, manifest: dict, library) -> tuple[str, dict |
             rows.append((key.replace("_", " "), value))
         elif isinstance(value, dict):
             rows.append((key, "; ".join(f"{k}: {_fmt(v)}" for k, v in value.items())))
-    phase_rows = [(p["name"], p["stopped_by"], p["time"], p["steps"], p["wall_s"],
-                   p["final"].get("packing_fraction", float("nan")), p["final"].get("coordination", float("nan")),
-                   f"{100 * p['final']['relative_error']:.3f} % ({p['final']['balance_error']:.3g} J)")
-                  for p in summary["phases"]]
-    parts = [_table(rows),
-             "<h3>Phases</h3>",
-             _table(phase_rows, ["phase", "ended by", "simulated time (s)", "steps", "wall time (s)",
-                                 "packing fraction", "mean coordination", "energy balance error"]),
-             "<p class='note'>Ended by: rule = the phase's criterion (settled: kinetic energy below the "
-             "threshold; relaxed: overlaps below the tolerance), max_time = simulated-time cap, "
-             "wall_clock = wall-clock cap. The relative balance error is measured against the largest energy "
-             "magnitude of the phase; for phases starting at rest (relax, compress) that scale is small, and "
-             "the absolute error in J is the figure to read.</p>"]
+    phase_rows = [
+        (
+            p["name"],
+            p["stopped_by"],
+            p["time"],
+            p["steps"],
+            p["wall_s"],
+            p["final"].get("packing_fraction", float("nan")),
+            p["final"].get("coordination", float("nan")),
+            f"{100 * p['final']['relative_error']:.3f} % ({p['final']['balance_error']:.3g} J)",
+        )
+        for p in summary["phases"]
+    ]
+    parts = [
+        _table(rows),
+        "<h3>Phases</h3>",
+        _table(
+            phase_rows,
+            [
+                "phase",
+                "ended by",
+                "simulated time (s)",
+                "steps",
+                "wall time (s)",
+                "packing fraction",
+                "mean coordination",
+                "energy balance error",
+            ],
+        ),
+        "<p class='note'>Ended by: rule = the phase's criterion (settled: kinetic energy below the "
+        "threshold; relaxed: overlaps below the tolerance), max_time = simulated-time cap, "
+        "wall_clock = wall-clock cap. The relative balance error is measured against the largest energy "
+        "magnitude of the phase; for phases starting at rest (relax, compress) that scale is small, and "
+        "the absolute error in J is the figure to read.</p>",
+    ]
     for name, s in series.items():
-        parts.append(f"<h3>Energy ledger: {html.escape(name)}</h3>"
-                     + _img(analysis_plots.energy_ledger(s), f"energy {name}"))
+        parts.append(
+            f"<h3>Energy ledger: {html.escape(name)}</h3>" + _img(analysis_plots.energy_ledger(s), f"energy {name}")
+        )
     if series:
-        parts.append("<h3>Packing fraction and coordination</h3>"
-                     + _img(plots.packing_and_coordination(series), "packing and coordination")
-                     + f"<p class='note'>Packing fraction below {100 * CUT_FRACTION:g} % of the bed height, cut "
-                       "grains counted by the part of their level set inside (pipelines.bulk_measures, "
-                       "lsdem.analysis.packing_fraction).</p>")
+        parts.append(
+            "<h3>Packing fraction and coordination</h3>"
+            + _img(plots.packing_and_coordination(series), "packing and coordination")
+            + f"<p class='note'>Packing fraction below {100 * CUT_FRACTION:g} % of the bed height, cut "
+            "grains counted by the part of their level set inside (pipelines.bulk_measures, "
+            "lsdem.analysis.packing_fraction).</p>"
+        )
     if "compress" in series:
         compress = series["compress"]
-        parts.append("<h3>Oedometer: stress against strain</h3>"
-                     + _img(analysis_plots.stress_strain(compress["strain"], compress["stress"]), "stress strain"))
+        parts.append(
+            "<h3>Oedometer: stress against strain</h3>"
+            + _img(analysis_plots.stress_strain(compress["strain"], compress["stress"]), "stress strain")
+        )
     state_path = sim_dir / "final_state.npz"
     if library is not None and state_path.is_file():
         with np.load(state_path) as state:
@@ -190,13 +245,18 @@ def _simulation_section(run: Path, manifest: dict, library) -> tuple[str, dict |
         parts.append("<h3>Final state</h3>" + _img(plots.render_packing(meshes), "final state"))
     stages = {k: v["wall_s"] for k, v in manifest.get("stages", {}).items() if k != "report"}
     if stages:
-        parts.append("<h3>Run time per stage</h3>" + _img(plots.stage_times(stages), "stage times")
-                     + _table([(k, f"{v:.1f} s") for k, v in stages.items()], ["stage", "wall time"]))
+        parts.append(
+            "<h3>Run time per stage</h3>"
+            + _img(plots.stage_times(stages), "stage times")
+            + _table([(k, f"{v:.1f} s") for k, v in stages.items()], ["stage", "wall time"])
+        )
     files = [(f"trajectory ({p['name']})", str((sim_dir / p["trajectory"]).resolve())) for p in summary["phases"]]
-    files += [("surfaces, VTK (ParaView)", str((sim_dir / "final.vtk").resolve())),
-              ("surfaces, PLY", str((sim_dir / "final.ply").resolve())),
-              ("time series (JSON)", str((sim_dir / "series.json").resolve())),
-              ("final state (NumPy)", str((sim_dir / "final_state.npz").resolve()))]
+    files += [
+        ("surfaces, VTK (ParaView)", str((sim_dir / "final.vtk").resolve())),
+        ("surfaces, PLY", str((sim_dir / "final.ply").resolve())),
+        ("time series (JSON)", str((sim_dir / "series.json").resolve())),
+        ("final state (NumPy)", str((sim_dir / "final_state.npz").resolve())),
+    ]
     parts.append("<h3>Files</h3>" + _table(files, ["what", "path"]))
     return "".join(parts), summary
 
@@ -205,26 +265,37 @@ def _resolution_section(run: Path, library, summary) -> str:
     res = _json(run / "resolution.json")
     if res is None and library is not None:
         table = library.table()
-        res = {"grid_spacing": float(np.median(table["grid_spacing"])), "n_nodes": int(np.median(table["n_nodes"])),
-               "cells_per_d50": float(np.median(table["equivalent_diameter"]) / np.median(table["grid_spacing"])),
-               "reasons": {"grid_spacing": "from the library", "n_nodes": "from the library"}}
+        res = {
+            "grid_spacing": float(np.median(table["grid_spacing"])),
+            "n_nodes": int(np.median(table["n_nodes"])),
+            "cells_per_d50": float(np.median(table["equivalent_diameter"]) / np.median(table["grid_spacing"])),
+            "reasons": {"grid_spacing": "from the library", "n_nodes": "from the library"},
+        }
     if res is None:
         return "<p class='note'>No resolution recorded.</p>"
-    rows = [("grid spacing (m)", res["grid_spacing"], res["reasons"]["grid_spacing"]),
-            ("surface nodes per grain", res["n_nodes"], res["reasons"]["n_nodes"]),
-            ("cells across D50", res["cells_per_d50"], "")]
+    rows = [
+        ("grid spacing (m)", res["grid_spacing"], res["reasons"]["grid_spacing"]),
+        ("surface nodes per grain", res["n_nodes"], res["reasons"]["n_nodes"]),
+        ("cells across D50", res["cells_per_d50"], ""),
+    ]
     dt_over_tc = None
     if summary is not None:
         dt_over_tc = summary["dt_over_tc"]
-        rows.append(("time step (s)", summary["dt"], f"t_c / {1 / dt_over_tc:.0f}, t_c = {summary['t_c']:.3g} s (eq. 6)"))
+        rows.append(
+            ("time step (s)", summary["dt"], f"t_c / {1 / dt_over_tc:.0f}, t_c = {summary['t_c']:.3g} s (eq. 6)")
+        )
     errs = known_errors(res, dt_over_tc)
-    return (_table(rows, ["choice", "value", "why"])
-            + "<h3>What each choice is known to cost</h3>"
-            + "<p class='note'>Known now: the accuracy figures measured by the tests (docs/shapes.md) and the engine's "
-              "time-step rule. Not yet known: the error of contact forces and bulk results against node count and "
-              "grid spacing, which needs a convergence study.</p>"
-            + _table([(e["quantity"], e["choice"], e["known_error"], e["source"]) for e in errs],
-                     ["quantity", "choice", "known error", "source"]))
+    return (
+        _table(rows, ["choice", "value", "why"])
+        + "<h3>What each choice is known to cost</h3>"
+        + "<p class='note'>Known now: the accuracy figures measured by the tests (docs/shapes.md) and the engine's "
+        "time-step rule. Not yet known: the error of contact forces and bulk results against node count and "
+        "grid spacing, which needs a convergence study.</p>"
+        + _table(
+            [(e["quantity"], e["choice"], e["known_error"], e["source"]) for e in errs],
+            ["quantity", "choice", "known error", "source"],
+        )
+    )
 
 
 def write_report(run_dir) -> Path:
@@ -238,13 +309,21 @@ def write_report(run_dir) -> Path:
         lib_path = Path(manifest.get("options", {}).get("library", lib_path))
     library = lsdem.ParticleLibrary.load(lib_path) if lib_path.is_file() else None
     sim_html, summary = _simulation_section(run, manifest, library)
-    body = [f"<h1>lsdem run: {html.escape(str(run.resolve()))}</h1>",
-            "<h2>Segmentation</h2>", _segmentation_section(run, manifest),
-            "<h2>Particle library</h2>", _library_section(library),
-            "<h2>Simulation</h2>", sim_html,
-            "<h2>Resolution</h2>", _resolution_section(run, library, summary)]
-    doc = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>lsdem report</title><style>{_STYLE}</style>"
-           f"</head><body>{''.join(body)}</body></html>")
+    body = [
+        f"<h1>lsdem run: {html.escape(str(run.resolve()))}</h1>",
+        "<h2>Segmentation</h2>",
+        _segmentation_section(run, manifest),
+        "<h2>Particle library</h2>",
+        _library_section(library),
+        "<h2>Simulation</h2>",
+        sim_html,
+        "<h2>Resolution</h2>",
+        _resolution_section(run, library, summary),
+    ]
+    doc = (
+        f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>lsdem report</title><style>{_STYLE}</style>"
+        f"</head><body>{''.join(body)}</body></html>"
+    )
     path = run / REPORT_NAME
     with atomic_path(path) as tmp:
         Path(tmp).write_text(doc)

@@ -62,8 +62,9 @@ class Resolution:
         return asdict(self)
 
 
-def choose_resolution(labels: np.ndarray, voxel_size: float, grid_spacing: float | None = None,
-                      n_nodes: int | None = None) -> Resolution:
+def choose_resolution(
+    labels: np.ndarray, voxel_size: float, grid_spacing: float | None = None, n_nodes: int | None = None
+) -> Resolution:
     """Pick the grid spacing and node count from the segmented grains.
 
     Parameters
@@ -82,15 +83,21 @@ def choose_resolution(labels: np.ndarray, voxel_size: float, grid_spacing: float
     if grid_spacing is None:
         factor = max(1.0, d50 / TARGET_CELLS_PER_D50)
         grid_spacing = voxel_size * factor
-        reasons["grid_spacing"] = (f"the voxel size: D50 = {d50:.1f} voxels spans at most {TARGET_CELLS_PER_D50:g} cells"
-                                   if factor == 1.0 else
-                                   f"{factor:.2f} voxels, so that D50 = {d50:.1f} voxels spans {TARGET_CELLS_PER_D50:g} cells")
+        reasons["grid_spacing"] = (
+            f"the voxel size: D50 = {d50:.1f} voxels spans at most {TARGET_CELLS_PER_D50:g} cells"
+            if factor == 1.0
+            else f"{factor:.2f} voxels, so that D50 = {d50:.1f} voxels spans {TARGET_CELLS_PER_D50:g} cells"
+        )
     else:
         reasons["grid_spacing"] = "given"
     if n_nodes is None:
-        n_nodes = NODES_PER_GRAIN if n_grains <= FEW_GRAINS else max(MIN_NODES, int(NODES_PER_GRAIN * FEW_GRAINS / n_grains))
-        reasons["n_nodes"] = (f"{n_grains} grains: {n_nodes} nodes each keeps a settling run within minutes "
-                              f"(node spacing about {math.sqrt(math.pi / (0.866 * n_nodes)):.2f} D)")
+        n_nodes = (
+            NODES_PER_GRAIN if n_grains <= FEW_GRAINS else max(MIN_NODES, int(NODES_PER_GRAIN * FEW_GRAINS / n_grains))
+        )
+        reasons["n_nodes"] = (
+            f"{n_grains} grains: {n_nodes} nodes each keeps a settling run within minutes "
+            f"(node spacing about {math.sqrt(math.pi / (0.866 * n_nodes)):.2f} D)"
+        )
     else:
         reasons["n_nodes"] = "given"
     return Resolution(float(grid_spacing), int(n_nodes), d50, d50 * voxel_size / grid_spacing, reasons)
@@ -106,37 +113,56 @@ def known_errors(resolution: dict, dt_over_tc: float | None = None) -> list[dict
     """
     cells = resolution.get("cells_per_d50", float("nan"))
     rows = [
-        {"quantity": "level set from a partial-volume mask", "choice": f"grid spacing h = {resolution['grid_spacing']:.3g} m",
-         "known_error": "0.05-0.06 voxel RMS distance error (0.06-0.10 voxel with 1.5x anisotropic voxels); "
-                        "0.1-0.15 voxel from a binary mask",
-         "source": "docs/shapes.md section 1"},
-        {"quantity": "volume and inertia", "choice": f"D50 = {cells:.1f} cells",
-         "known_error": "volume within 1e-4 and moments within 3e-4 for smooth grains 10-12 h in radius; "
-                        "0.1-0.2 % when resampled into the principal frame; sharp edges lose area to first order in h",
-         "source": "docs/shapes.md section 2"},
-        {"quantity": "surface nodes", "choice": f"{resolution['n_nodes']} nodes per grain",
-         "known_error": "area weights sum within 0.4 %; nodes within 0.025-0.07 h of the surface; contact forces are "
-                        "sampled at the node spacing (about "
-                        f"{math.sqrt(math.pi / (0.866 * resolution['n_nodes'])):.2f} D): the contact-force error of the "
-                        "accuracy model is the next row",
-         "source": "docs/shapes.md section 3"},
+        {
+            "quantity": "level set from a partial-volume mask",
+            "choice": f"grid spacing h = {resolution['grid_spacing']:.3g} m",
+            "known_error": "0.05-0.06 voxel RMS distance error (0.06-0.10 voxel with 1.5x anisotropic voxels); "
+            "0.1-0.15 voxel from a binary mask",
+            "source": "docs/shapes.md section 1",
+        },
+        {
+            "quantity": "volume and inertia",
+            "choice": f"D50 = {cells:.1f} cells",
+            "known_error": "volume within 1e-4 and moments within 3e-4 for smooth grains 10-12 h in radius; "
+            "0.1-0.2 % when resampled into the principal frame; sharp edges lose area to first order in h",
+            "source": "docs/shapes.md section 2",
+        },
+        {
+            "quantity": "surface nodes",
+            "choice": f"{resolution['n_nodes']} nodes per grain",
+            "known_error": "area weights sum within 0.4 %; nodes within 0.025-0.07 h of the surface; contact forces are "
+            "sampled at the node spacing (about "
+            f"{math.sqrt(math.pi / (0.866 * resolution['n_nodes'])):.2f} D): the contact-force error of the "
+            "accuracy model is the next row",
+            "source": "docs/shapes.md section 3",
+        },
     ]
     if math.isfinite(cells) and cells > 0:
         from lsdem.engine.accuracy import expected_errors
+
         model = expected_errors(cells, resolution["n_nodes"], 1.0 / dt_over_tc if dt_over_tc else 25.0)
         e = model.errors
-        rows.append({"quantity": "contact force, torque, restitution (accuracy model)",
-                     "choice": f"D/h = {cells:.3g}, {resolution['n_nodes']} nodes, dt = t_c/{model.steps_per_tc:.3g}",
-                     "known_error": f"normal force {100 * e['force_pair']:.2g} % (pair), {100 * e['force_plane']:.2g} % "
-                                    f"(plane); torque {100 * e['torque_pair']:.2g} %; restitution "
-                                    f"{100 * e['restitution']:.2g} %, against the finest resolution studied"
-                                    + (" (outside the study: clamped)" if model.clamped else ""),
-                     "source": "docs/resolution.md (lsdem.engine.accuracy)"})
+        rows.append(
+            {
+                "quantity": "contact force, torque, restitution (accuracy model)",
+                "choice": f"D/h = {cells:.3g}, {resolution['n_nodes']} nodes, dt = t_c/{model.steps_per_tc:.3g}",
+                "known_error": f"normal force {100 * e['force_pair']:.2g} % (pair), {100 * e['force_plane']:.2g} % "
+                f"(plane); torque {100 * e['torque_pair']:.2g} %; restitution "
+                f"{100 * e['restitution']:.2g} %, against the finest resolution studied"
+                + (" (outside the study: clamped)" if model.clamped else ""),
+                "source": "docs/resolution.md (lsdem.engine.accuracy)",
+            }
+        )
     if dt_over_tc is not None:
-        rows.append({"quantity": "time step", "choice": f"dt = t_c / {1.0 / dt_over_tc:.0f}",
-                     "known_error": "energy balance error of a settling run 12 % at t_c/10, 1.6 % at t_c/25, "
-                                    "0.5 % at t_c/50 and finer; the restitution error depends on the nodes more "
-                                    "than on the step; the energy balance error of this run is reported with the "
-                                    "simulation",
-                     "source": "docs/resolution.md, lsdem.engine.simulation (time-step check)"})
+        rows.append(
+            {
+                "quantity": "time step",
+                "choice": f"dt = t_c / {1.0 / dt_over_tc:.0f}",
+                "known_error": "energy balance error of a settling run 12 % at t_c/10, 1.6 % at t_c/25, "
+                "0.5 % at t_c/50 and finer; the restitution error depends on the nodes more "
+                "than on the step; the energy balance error of this run is reported with the "
+                "simulation",
+                "source": "docs/resolution.md, lsdem.engine.simulation (time-step check)",
+            }
+        )
     return rows

@@ -66,8 +66,16 @@ RESTITUTION = 0.5
 #: Grid padding (nodes) of resampled grids.
 PADDING = 3
 #: Quantities measured per resolution, in the order of the tables.
-QUANTITIES = ("volume", "inertia", "distance", "force_plane", "torque_plane", "force_pair", "torque_pair",
-              "restitution")
+QUANTITIES = (
+    "volume",
+    "inertia",
+    "distance",
+    "force_plane",
+    "torque_plane",
+    "force_pair",
+    "torque_pair",
+    "restitution",
+)
 
 
 # ---------------------------------------------------------------------------------------- shapes
@@ -107,8 +115,15 @@ def sphere_grain(diameter: float = 1e-3) -> Grain:
     """A sphere of ``diameter`` (m), every reference in closed form."""
     r = 0.5 * diameter
     v = 4.0 / 3.0 * math.pi * r**3
-    return Grain("sphere", diameter, lambda h: LevelSet.sphere(r, h, padding=PADDING), v,
-                 np.full(3, 0.4 * v * r * r), lambda p: np.linalg.norm(p, axis=1) - r, sphere=True)
+    return Grain(
+        "sphere",
+        diameter,
+        lambda h: LevelSet.sphere(r, h, padding=PADDING),
+        v,
+        np.full(3, 0.4 * v * r * r),
+        lambda p: np.linalg.norm(p, axis=1) - r,
+        sphere=True,
+    )
 
 
 def ellipsoid_grain(aspect: float = 3.0, diameter: float = 1e-3) -> Grain:
@@ -118,8 +133,14 @@ def ellipsoid_grain(aspect: float = 3.0, diameter: float = 1e-3) -> Grain:
     v = 4.0 / 3.0 * math.pi * semi.prod()
     a2 = semi**2
     moments = np.sort(0.2 * v * np.array([a2[1] + a2[2], a2[0] + a2[2], a2[0] + a2[1]]))
-    return Grain(f"ellipsoid {aspect:g}:1", diameter, lambda h: LevelSet.ellipsoid(semi, h, padding=PADDING), v,
-                 moments, lambda p: ellipsoid_signed_distance(np.ascontiguousarray(p, dtype=np.float64), semi))
+    return Grain(
+        f"ellipsoid {aspect:g}:1",
+        diameter,
+        lambda h: LevelSet.ellipsoid(semi, h, padding=PADDING),
+        v,
+        moments,
+        lambda p: ellipsoid_signed_distance(np.ascontiguousarray(p, dtype=np.float64), semi),
+    )
 
 
 def library_grains(library, count: int, seed: int = 0) -> list[Grain]:
@@ -215,8 +236,9 @@ def build_model(grain: Grain, cells: float, n_nodes: int, seed: int = 0) -> Grai
         nodes = surface_nodes(ls, mesh, int(n_nodes), area, seed=seed)
     moments = np.sort(np.linalg.eigvalsh(0.5 * (mp.inertia + mp.inertia.T)))
     radius = float(max(np.linalg.norm(mesh.vertices, axis=1).max(), np.linalg.norm(nodes.points, axis=1).max()))
-    return GrainModel(ls, nodes.points, nodes.areas, mp.volume, moments, radius + 0.1 * ls.spacing,
-                      time.perf_counter() - t0)
+    return GrainModel(
+        ls, nodes.points, nodes.areas, mp.volume, moments, radius + 0.1 * ls.spacing, time.perf_counter() - t0
+    )
 
 
 # ---------------------------------------------------------------------------------------- geometry
@@ -229,15 +251,18 @@ def band_points(grain: Grain, reference: GrainModel, count: int = 4000, seed: in
     return reference.nodes[k] + normal * rng.uniform(-0.1, 0.1, (count, 1)) * grain.diameter
 
 
-def geometry_errors(grain: Grain, model: GrainModel, reference: GrainModel | None, points: np.ndarray,
-                    phi_reference: np.ndarray) -> dict:
+def geometry_errors(
+    grain: Grain, model: GrainModel, reference: GrainModel | None, points: np.ndarray, phi_reference: np.ndarray
+) -> dict:
     """``volume``, ``inertia`` and ``distance`` errors of ``model`` (module notes)."""
     volume = grain.volume if grain.analytic else reference.volume
     moments = grain.moments if grain.analytic else reference.inertia
     phi, _ = model.level_set.evaluate(points)
-    return {"volume": abs(model.volume / volume - 1.0),
-            "inertia": float(np.max(np.abs(model.inertia / moments - 1.0))),
-            "distance": float(np.sqrt(np.mean((phi - phi_reference) ** 2)) / grain.diameter)}
+    return {
+        "volume": abs(model.volume / volume - 1.0),
+        "inertia": float(np.max(np.abs(model.inertia / moments - 1.0))),
+        "distance": float(np.sqrt(np.mean((phi - phi_reference) ** 2)) / grain.diameter),
+    }
 
 
 def reference_distance(grain: Grain, reference: GrainModel, points: np.ndarray) -> np.ndarray:
@@ -314,8 +339,9 @@ def configurations(grain: Grain, reference: GrainModel, count: int = 8, seed: in
         dist = np.full(count, grain.diameter)
         lowest = np.full(count, -0.5 * grain.diameter)
     else:
-        dist = np.array([touching_distance(reference, reference, pair_q[k, 0], pair_q[k, 1], u[k])
-                         for k in range(count)])
+        dist = np.array(
+            [touching_distance(reference, reference, pair_q[k, 0], pair_q[k, 1], u[k]) for k in range(count)]
+        )
     return Configurations(plane_q, -lowest - d, pair_q, u * (dist - d)[:, None])
 
 
@@ -358,17 +384,23 @@ def sphere_reference_forces(grain: Grain, conf: Configurations, law: str) -> dic
     else:
         plane = math.pi * r * d * d
         big_l = 2.0 * r - d
+
         # nodes of one sphere inside the other at polar angle acos(u): depth r - s, with s the
         # distance to the other centre; the axial part of the normal (L - r u) / s; both
         # surfaces count with weight 1/2 each, and they are alike
         def integrand(u):
             s = math.sqrt(r * r + big_l * big_l - 2.0 * r * big_l * u)
             return (r - s) * (big_l - r * u) / s * 2.0 * math.pi * r * r
+
         u0 = (r * r + big_l * big_l - r * r) / (2.0 * r * big_l)
         pair = quad(integrand, u0, 1.0, epsabs=0.0, epsrel=1e-12)[0]
     unit = conf.pair_x / np.linalg.norm(conf.pair_x, axis=1, keepdims=True)
-    return {"plane_force": np.tile([0.0, 0.0, plane], (n, 1)), "plane_torque": np.zeros((n, 3)),
-            "pair_force": -pair * unit, "pair_torque": np.zeros((n, 3))}
+    return {
+        "plane_force": np.tile([0.0, 0.0, plane], (n, 1)),
+        "plane_torque": np.zeros((n, 3)),
+        "pair_force": -pair * unit,
+        "pair_torque": np.zeros((n, 3)),
+    }
 
 
 def force_errors(grain: Grain, forces: dict, reference: dict) -> dict:
@@ -379,7 +411,8 @@ def force_errors(grain: Grain, forces: dict, reference: dict) -> dict:
         scale = np.linalg.norm(f_ref, axis=1)
         df = np.linalg.norm(forces[f"{where}_force"] - f_ref, axis=1) / scale
         dt = np.linalg.norm(forces[f"{where}_torque"] - reference[f"{where}_torque"], axis=1) / (
-            scale * 0.5 * grain.diameter)
+            scale * 0.5 * grain.diameter
+        )
         out[f"force_{where}"] = float(np.sqrt(np.mean(df**2)))
         out[f"torque_{where}"] = float(np.sqrt(np.mean(dt**2)))
     return out
@@ -415,8 +448,9 @@ def restitution(model: GrainModel, conf: Configurations, steps_per_tc: float, kn
         u = conf.pair_x[k] / np.linalg.norm(conf.pair_x[k])
         # start apart by the overlap plus 5 % of D, closing at 1 m/s
         start = np.linalg.norm(conf.pair_x[k]) + (2.0 * OVERLAP + 0.05) * (6.0 * model.volume / math.pi) ** (1 / 3)
-        parts = Particles.at(0, [[0, 0, 0], start * u], orientation=conf.pair_q[k],
-                             velocity=[0.5 * u, -0.5 * u], material="m")
+        parts = Particles.at(
+            0, [[0, 0, 0], start * u], orientation=conf.pair_q[k], velocity=[0.5 * u, -0.5 * u], material="m"
+        )
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             sim = Simulation(Scene(parts, (mat,), time_step=TimeStep(dt=dt)), pk)
@@ -441,8 +475,9 @@ def _kinetic(sim) -> float:
 
 
 # ---------------------------------------------------------------------------------------- cost
-def cluster_cost(model: GrainModel, lattice: float, count: int = 125, steps: int = 50, seed: int = 0,
-                 repeats: int = 3) -> float:
+def cluster_cost(
+    model: GrainModel, lattice: float, count: int = 125, steps: int = 50, seed: int = 0, repeats: int = 3
+) -> float:
     """Microseconds per grain-step of a dense cluster: ``count`` copies (125: the fixed cost of a
     step, some 30 us of Python, is then a small part) on a cubic lattice of step
     ``lattice`` (m; the median touching distance of random pairs less ``OVERLAP D`` gives a few
@@ -452,6 +487,7 @@ def cluster_cost(model: GrainModel, lattice: float, count: int = 125, steps: int
     step does not depend on its length. The best of ``repeats`` timings (the machine may be
     shared)."""
     import numba
+
     side = round(count ** (1.0 / 3.0))
     step = float(lattice)
     g = np.arange(side) * step
@@ -466,8 +502,11 @@ def cluster_cost(model: GrainModel, lattice: float, count: int = 125, steps: int
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             t_c = collision_time(0.5 * 2650.0 * model.volume, kn, mat.alpha)
-            sim = Simulation(Scene(parts, (mat,), time_step=TimeStep(dt=1e-6 * t_c),
-                                   options=EngineOptions(overlap_tolerance=1.0)), pack([model]), parallel=False)
+            sim = Simulation(
+                Scene(parts, (mat,), time_step=TimeStep(dt=1e-6 * t_c), options=EngineOptions(overlap_tolerance=1.0)),
+                pack([model]),
+                parallel=False,
+            )
             sim.step(2)
             elapsed = math.inf
             for _ in range(max(1, int(repeats))):
@@ -516,13 +555,31 @@ class Row:
         return self.us_per_step * self.steps_per_tc
 
     def as_dict(self) -> dict:
-        return {"grain": self.grain, "cells": self.cells, "n_nodes": self.n_nodes,
-                "steps_per_tc": self.steps_per_tc, "errors": dict(self.errors), "us_per_step": self.us_per_step,
-                "us_per_tc": self.us_per_tc, "bytes_per_grain": self.bytes_per_grain}
+        return {
+            "grain": self.grain,
+            "cells": self.cells,
+            "n_nodes": self.n_nodes,
+            "steps_per_tc": self.steps_per_tc,
+            "errors": dict(self.errors),
+            "us_per_step": self.us_per_step,
+            "us_per_tc": self.us_per_tc,
+            "bytes_per_grain": self.bytes_per_grain,
+        }
 
 
-def sweep(kind: str, grains: list, cells=CELLS, nodes=NODES, steps=STEPS, reference=None, orientations: int = 8,
-          collisions: int = 2, laws=("linear", "volumetric"), cost_grains: int = 125, progress=None) -> dict:
+def sweep(
+    kind: str,
+    grains: list,
+    cells=CELLS,
+    nodes=NODES,
+    steps=STEPS,
+    reference=None,
+    orientations: int = 8,
+    collisions: int = 2,
+    laws=("linear", "volumetric"),
+    cost_grains: int = 125,
+    progress=None,
+) -> dict:
     """Measure every resolution of ``cells x nodes x steps`` on ``grains`` (one kind).
 
     Geometry and forces do not depend on the time step and are measured once per
@@ -549,8 +606,10 @@ def sweep(kind: str, grains: list, cells=CELLS, nodes=NODES, steps=STEPS, refere
         conf = configurations(grain, ref_model, orientations, seed=gi)
         pts = band_points(grain, ref_model, seed=gi)
         phi_ref = reference_distance(grain, ref_model, pts)
-        ref_forces = {law: (sphere_reference_forces(grain, conf, law) if grain.sphere
-                            else contact_forces(ref_model, conf, law)) for law in laws}
+        ref_forces = {
+            law: (sphere_reference_forces(grain, conf, law) if grain.sphere else contact_forces(ref_model, conf, law))
+            for law in laws
+        }
         kn = collision_kn(ref_model)
         e_ref = RESTITUTION if grain.sphere else restitution(ref_model, conf, ref[2], kn, collisions)
         rest_ref.append(e_ref)
@@ -582,9 +641,13 @@ def sweep(kind: str, grains: list, cells=CELLS, nodes=NODES, steps=STEPS, refere
                 errors = dict(base)
                 errors["restitution"] = float(np.sqrt(np.mean(np.square(rest[(c, n, s)]))))
                 rows.append(Row(kind, float(c), int(n), float(s), errors, cost[(c, n)], float(mem[(c, n)])))
-    return {"kind": kind, "reference": list(ref), "rows": rows,
-            "laws": {law: {k: _rms(v) for k, v in d.items()} for law, d in force_by_law.items()},
-            "restitution_reference": rest_ref}
+    return {
+        "kind": kind,
+        "reference": list(ref),
+        "rows": rows,
+        "laws": {law: {k: _rms(v) for k, v in d.items()} for law, d in force_by_law.items()},
+        "restitution_reference": rest_ref,
+    }
 
 
 def _rms(dicts: list) -> dict:

@@ -37,10 +37,12 @@ def load_scan(path, voxel_size: float | None = None, crop=None):
     volume = imaging.read_volume(path, spacing=voxel_size)
     source = volume.meta.get("spacing_source")
     if source == "default":
-        volume = volume.replace(spacing=DEFAULT_VOXEL_SIZE,
-                                meta={**volume.meta, "units": "m", "spacing_source": "assumed"})
-        note = (f"the file gives no voxel size and none was given (--voxel-size): assuming "
-                f"{DEFAULT_VOXEL_SIZE * 1e6:g} um")
+        volume = volume.replace(
+            spacing=DEFAULT_VOXEL_SIZE, meta={**volume.meta, "units": "m", "spacing_source": "assumed"}
+        )
+        note = (
+            f"the file gives no voxel size and none was given (--voxel-size): assuming {DEFAULT_VOXEL_SIZE * 1e6:g} um"
+        )
     elif source == "argument":
         note = f"voxel size {voxel_size * 1e6:g} um as given"
     else:
@@ -53,6 +55,7 @@ def load_scan(path, voxel_size: float | None = None, crop=None):
 def parse_crop(text: str | None):
     """``"z0:z1,y0:y1,x0:x1"`` to ``((z0, z1), (y0, y1), (x0, x1))``; None stays None."""
     from .errors import PipelineError
+
     if text is None:
         return None
     try:

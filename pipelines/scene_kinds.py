@@ -28,8 +28,13 @@ DEPOSIT = {"count": "auto", "box_width": "auto", "seed": 0}
 #: ``[settle]``: settling under gravity (:func:`pipelines.scene_phases.settle`).
 SETTLE = {"kinetic_ratio": 1e-3, "max_time": "auto", "frame_interval": "auto", "max_wall_seconds": 150.0}
 #: ``[replay]``: relaxation of the scanned overlaps (:func:`pipelines.scene_phases.relax`).
-REPLAY = {"overlap_tolerance": 0.5, "relax_damping_ratio": 0.9, "relax_kn_factor": 0.25, "relax_depth": 0.005,
-          "relax_max_time": "auto"}
+REPLAY = {
+    "overlap_tolerance": 0.5,
+    "relax_damping_ratio": 0.9,
+    "relax_kn_factor": 0.25,
+    "relax_depth": 0.005,
+    "relax_max_time": "auto",
+}
 #: ``[oedometer]``: compression by a top plate (:func:`pipelines.scene_phases.compress`).
 OEDOMETER = {"strain": 0.05, "duration": 0.05, "frames": 50}
 
@@ -61,13 +66,21 @@ class SceneKind:
 
 
 #: The registry, in the order the messages list the kinds.
-KINDS = {k.name: k for k in (
-    SceneKind("deposit", "deposit.toml", {"deposit": DEPOSIT, "settle": SETTLE}, B.deposit_layout, (P.settle,)),
-    SceneKind("replay", "replay.toml", {"replay": REPLAY, "settle": SETTLE}, B.replay_layout, (P.relax, P.settle)),
-    SceneKind("oedometer", "oedometer.toml", {"deposit": DEPOSIT, "settle": SETTLE, "oedometer": OEDOMETER},
-              B.deposit_layout, (P.settle, P.compress)),
-    SceneKind("custom", None, {"settle": SETTLE}, None, (P.run_custom,)),
-)}
+KINDS = {
+    k.name: k
+    for k in (
+        SceneKind("deposit", "deposit.toml", {"deposit": DEPOSIT, "settle": SETTLE}, B.deposit_layout, (P.settle,)),
+        SceneKind("replay", "replay.toml", {"replay": REPLAY, "settle": SETTLE}, B.replay_layout, (P.relax, P.settle)),
+        SceneKind(
+            "oedometer",
+            "oedometer.toml",
+            {"deposit": DEPOSIT, "settle": SETTLE, "oedometer": OEDOMETER},
+            B.deposit_layout,
+            (P.settle, P.compress),
+        ),
+        SceneKind("custom", None, {"settle": SETTLE}, None, (P.run_custom,)),
+    )
+}
 
 
 def scene_kind(name: str) -> SceneKind:

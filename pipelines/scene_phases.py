@@ -70,19 +70,35 @@ def relax(run: SceneRun) -> PhaseResult:
     rep = spec.sections["replay"]
     relax_kn, relax_why = B.relax_stiffness(s.material.kn * float(rep["relax_kn_factor"]), s.scales)
     run.chosen["relax_kn"] = {"value": relax_kn, "law": "volumetric", "why": relax_why}
-    relax_mat = B.material(spec, relax_kn, friction=0.0, restitution=None, normal_law="volumetric",
-                           damping_ratio=float(rep["relax_damping_ratio"]))
+    relax_mat = B.material(
+        spec,
+        relax_kn,
+        friction=0.0,
+        restitution=None,
+        normal_law="volumetric",
+        damping_ratio=float(rep["relax_damping_ratio"]),
+    )
     scene = s.scene(material=relax_mat, gravity=(0.0, 0.0, 0.0), overlap_tolerance=float(rep["overlap_tolerance"]))
     sim = make_sim(scene, s.library.packed, spec)
     relax_time = 200.0 * sim.t_c if rep["relax_max_time"] == "auto" else float(rep["relax_max_time"])
     run.chosen["relax_max_time"] = relax_time
-    reporter.choice("relaxation", f"up to {relax_time:.3g} s",
-                    f"no gravity or friction, damping ratio {rep['relax_damping_ratio']}, until overlaps < "
-                    f"{rep['relax_depth']} D50")
+    reporter.choice(
+        "relaxation",
+        f"up to {relax_time:.3g} s",
+        f"no gravity or friction, damping ratio {rep['relax_damping_ratio']}, until overlaps < "
+        f"{rep['relax_depth']} D50",
+    )
     run.sim = sim
-    return run_phase(sim, "relax", run.out / "trajectory_relax.h5", max_time=relax_time,
-                     frame_interval=relax_time / 50.0, stop=relaxed_rule(float(rep["relax_depth"]) * s.scales.d50),
-                     box=run.box, reporter=reporter)
+    return run_phase(
+        sim,
+        "relax",
+        run.out / "trajectory_relax.h5",
+        max_time=relax_time,
+        frame_interval=relax_time / 50.0,
+        stop=relaxed_rule(float(rep["relax_depth"]) * s.scales.d50),
+        box=run.box,
+        reporter=reporter,
+    )
 
 
 def settle(run: SceneRun) -> PhaseResult:
@@ -94,16 +110,30 @@ def settle(run: SceneRun) -> PhaseResult:
     st = spec.sections["settle"]
     threshold = float(st["kinetic_ratio"]) * s.scales.total_mass * s.scales.g * s.scales.d50
     run.chosen["settle_threshold_J"] = threshold
-    reporter.choice("settling", f"until kinetic energy < {threshold:.3g} J or {s.settle_time:.3g} s",
-                    f"{st['kinetic_ratio']:g} x sum(m) g D50; cap four free-fall times + 0.02 s"
-                    if st["max_time"] == "auto" else "given")
-    reporter.choice("time step", f"dt = {sim.dt:.3g} s = t_c / {sim.t_c / sim.dt:.0f}",
-                    f"collision time t_c = {sim.t_c:.3g} s (eq. 6), safety {s.safety}")
+    reporter.choice(
+        "settling",
+        f"until kinetic energy < {threshold:.3g} J or {s.settle_time:.3g} s",
+        f"{st['kinetic_ratio']:g} x sum(m) g D50; cap four free-fall times + 0.02 s"
+        if st["max_time"] == "auto"
+        else "given",
+    )
+    reporter.choice(
+        "time step",
+        f"dt = {sim.dt:.3g} s = t_c / {sim.t_c / sim.dt:.0f}",
+        f"collision time t_c = {sim.t_c:.3g} s (eq. 6), safety {s.safety}",
+    )
     run.sim = sim
-    return run_phase(sim, "settle", run.out / "trajectory_settle.h5", max_time=s.settle_time,
-                     frame_interval=s.frame_interval,
-                     stop=settled_rule(threshold, min_time=s.fall_time if falling else 0.0), box=run.box,
-                     max_wall_seconds=float(st["max_wall_seconds"]), reporter=reporter)
+    return run_phase(
+        sim,
+        "settle",
+        run.out / "trajectory_settle.h5",
+        max_time=s.settle_time,
+        frame_interval=s.frame_interval,
+        stop=settled_rule(threshold, min_time=s.fall_time if falling else 0.0),
+        box=run.box,
+        max_wall_seconds=float(st["max_wall_seconds"]),
+        reporter=reporter,
+    )
 
 
 def compress(run: SceneRun) -> PhaseResult:
@@ -119,16 +149,24 @@ def compress(run: SceneRun) -> PhaseResult:
     speed = float(oed["strain"]) * height / max(duration, 1e-12)
     upper = s.layout.upper.copy()
     upper[2] = max(upper[2], top + s.scales.d50)
-    layout = B.Layout(s.layout.particles, s.layout.lower, upper, s.layout.drop_height, s.layout.layers,
-                      s.layout.notes)
-    plate = Wall("plane", B.MATERIAL, point=(0.0, 0.0, top), normal=(0.0, 0.0, -1.0), velocity=(0.0, 0.0, -speed),
-                 name="top plate")
+    layout = B.Layout(s.layout.particles, s.layout.lower, upper, s.layout.drop_height, s.layout.layers, s.layout.notes)
+    plate = Wall(
+        "plane",
+        B.MATERIAL,
+        point=(0.0, 0.0, top),
+        normal=(0.0, 0.0, -1.0),
+        velocity=(0.0, 0.0, -speed),
+        name="top plate",
+    )
     scene = B.box_scene(layout, s.material, spec.gravity, s.safety, particles=B.at_rest(settled), walls=(plate,))
     sim = make_sim(scene, s.library.packed, spec)
     area = float((layout.upper[0] - layout.lower[0]) * (layout.upper[1] - layout.lower[1]))
     run.chosen["oedometer"] = {"plate_start": top, "bed_height": height, "plate_speed": speed, "area": area}
-    reporter.choice("compression", f"top plate at {speed:.3g} m/s for {duration:.3g} s",
-                    f"strain {oed['strain']:g} of the bed height {height:.3g} m")
+    reporter.choice(
+        "compression",
+        f"top plate at {speed:.3g} m/s for {duration:.3g} s",
+        f"strain {oed['strain']:g} of the bed height {height:.3g} m",
+    )
 
     def extra(sim_now):
         f = wall_force(sim_now.contacts(), sim_now.walls.owner, 1, sim_now.state.n)  # wall 1: the plate
@@ -136,9 +174,16 @@ def compress(run: SceneRun) -> PhaseResult:
 
     frames = max(int(oed["frames"]), 1)
     run.sim = sim
-    return run_phase(sim, "compress", run.out / "trajectory_compress.h5", max_time=duration,
-                     frame_interval=duration / frames, extra=extra, box=(layout.lower, layout.upper),
-                     reporter=reporter)
+    return run_phase(
+        sim,
+        "compress",
+        run.out / "trajectory_compress.h5",
+        max_time=duration,
+        frame_interval=duration / frames,
+        extra=extra,
+        box=(layout.lower, layout.upper),
+        reporter=reporter,
+    )
 
 
 def run_custom(run: SceneRun) -> PhaseResult:
@@ -163,5 +208,14 @@ def run_custom(run: SceneRun) -> PhaseResult:
     interval = float(output.get("interval", duration / 100.0))
     run.box = B.scene_box(scene)
     run.sim = sim
-    return run_phase(sim, "run", run.out / "trajectory_run.h5", max_time=duration, frame_interval=interval, stop=stop,
-                     box=run.box, max_wall_seconds=wall_cap, reporter=run.reporter)
+    return run_phase(
+        sim,
+        "run",
+        run.out / "trajectory_run.h5",
+        max_time=duration,
+        frame_interval=interval,
+        stop=stop,
+        box=run.box,
+        max_wall_seconds=wall_cap,
+        reporter=run.reporter,
+    )

@@ -75,8 +75,14 @@ class SceneSpec:
     given: tuple = ()
 
     def to_dict(self) -> dict:
-        return {"kind": self.kind, "library": str(self.library), "source": self.source,
-                "gravity": list(self.gravity), "material": self.material, "sections": self.sections}
+        return {
+            "kind": self.kind,
+            "library": str(self.library),
+            "source": self.source,
+            "gravity": list(self.gravity),
+            "material": self.material,
+            "sections": self.sections,
+        }
 
 
 def template_path(name: str) -> Path:
@@ -84,8 +90,9 @@ def template_path(name: str) -> Path:
     builtin = builtin_scenes()
     path = SCENES_DIR / KINDS[name].template if name in builtin else None
     if path is None or not path.is_file():
-        raise PipelineError(f"unknown scene {name!r}: built-in scenes are {', '.join(builtin)}, "
-                            "or give the path of a scene file")
+        raise PipelineError(
+            f"unknown scene {name!r}: built-in scenes are {', '.join(builtin)}, or give the path of a scene file"
+        )
     return path
 
 
@@ -95,8 +102,7 @@ def resolve_scene_argument(scene: str) -> Path:
         return template_path(scene)
     path = Path(scene)
     if not path.is_file():
-        raise PipelineError(f"--scene {scene!r}: neither a built-in scene ({', '.join(builtin_scenes())}) "
-                            "nor a file")
+        raise PipelineError(f"--scene {scene!r}: neither a built-in scene ({', '.join(builtin_scenes())}) nor a file")
     return path
 
 
@@ -167,7 +173,7 @@ def spec_from_dict(data: dict, path, library=None) -> SceneSpec:
     if bad:
         raise PipelineError(f"{where}: material: unknown keys {bad} (allowed: {sorted(_MATERIAL_KEYS)})")
     if "kn" in material and material["kn"] != "auto" and not isinstance(material["kn"], (int, float)):
-        raise PipelineError(f"{where}: material.kn must be a number or \"auto\"; got {material['kn']!r}")
+        raise PipelineError(f'{where}: material.kn must be a number or "auto"; got {material["kn"]!r}')
     sections = {}
     for name, defaults in registry_sections.items():
         given = data.get(name, {})
@@ -190,8 +196,16 @@ def spec_from_dict(data: dict, path, library=None) -> SceneSpec:
         raise PipelineError(f"{where}: settle.kinetic_ratio must be positive")
     scene = data.get("scene", {})
     if kind == "custom" and not scene:
-        raise PipelineError(f"{where}: kind = \"custom\" needs a [scene] table (lsdem.Scene format)")
+        raise PipelineError(f'{where}: kind = "custom" needs a [scene] table (lsdem.Scene format)')
     if kind != "custom" and scene:
-        raise PipelineError(f"{where}: [scene] is only read for kind = \"custom\"")
-    return SceneSpec(kind, library, where, tuple(float(g) for g in gravity), material, sections, scene,
-                     tuple(k for k in registry_sections if k in data))
+        raise PipelineError(f'{where}: [scene] is only read for kind = "custom"')
+    return SceneSpec(
+        kind,
+        library,
+        where,
+        tuple(float(g) for g in gravity),
+        material,
+        sections,
+        scene,
+        tuple(k for k in registry_sections if k in data),
+    )

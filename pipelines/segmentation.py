@@ -72,8 +72,11 @@ def probe_classifier(volume, classifier) -> dict:
     proba = classifier.predict_proba(block)
     seconds = time.perf_counter() - t0
     total = float(np.prod(volume.shape))
-    return {"entropy": classifier_entropy(proba), "probe_seconds": seconds,
-            "estimated_seconds": seconds * total / n_block}
+    return {
+        "entropy": classifier_entropy(proba),
+        "probe_seconds": seconds,
+        "estimated_seconds": seconds * total / n_block,
+    }
 
 
 def load_classifier(model: str | None):
@@ -84,6 +87,7 @@ def load_classifier(model: str | None):
     """
     from ml.classifier import VoxelClassifier
     from ml.train_default import default_model_path
+
     if model is None or model == "default":
         path = default_model_path()
         if not path.is_file():
@@ -92,8 +96,9 @@ def load_classifier(model: str | None):
     return VoxelClassifier.load(model), f"model {model}"
 
 
-def choose_segmentation(volume, mode: str = "auto", model: str | None = None,
-                        budget_s: float = CLASSIFIER_BUDGET_S) -> SegmentationChoice:
+def choose_segmentation(
+    volume, mode: str = "auto", model: str | None = None, budget_s: float = CLASSIFIER_BUDGET_S
+) -> SegmentationChoice:
     """Decide between the classifier and the classical path.
 
     Parameters
@@ -119,15 +124,27 @@ def choose_segmentation(volume, mode: str = "auto", model: str | None = None,
         return SegmentationChoice(classifier, f"classifier requested ({note})", {}, math.inf)
     probe = probe_classifier(volume, classifier)
     if not classifier_confident(probe["entropy"]):
-        return SegmentationChoice(None, f"{note} is not confident on this scan (mean class entropy "
-                                  f"{probe['entropy']:.2f} > {MAX_ENTROPY} on a {PROBE_EDGE}^3 probe): "
-                                  "classical path", probe)
+        return SegmentationChoice(
+            None,
+            f"{note} is not confident on this scan (mean class entropy "
+            f"{probe['entropy']:.2f} > {MAX_ENTROPY} on a {PROBE_EDGE}^3 probe): "
+            "classical path",
+            probe,
+        )
     if probe["estimated_seconds"] > budget_s:
-        return SegmentationChoice(None, f"{note} is confident (entropy {probe['entropy']:.2f}) but would take "
-                                  f"about {probe['estimated_seconds']:.0f} s on this volume, over the budget of "
-                                  f"{budget_s:.0f} s (--classifier-budget): classical path", probe)
-    return SegmentationChoice(classifier, f"{note} is confident (mean class entropy {probe['entropy']:.2f} "
-                              f"<= {MAX_ENTROPY}) and affordable (about {probe['estimated_seconds']:.0f} s)", probe)
+        return SegmentationChoice(
+            None,
+            f"{note} is confident (entropy {probe['entropy']:.2f}) but would take "
+            f"about {probe['estimated_seconds']:.0f} s on this volume, over the budget of "
+            f"{budget_s:.0f} s (--classifier-budget): classical path",
+            probe,
+        )
+    return SegmentationChoice(
+        classifier,
+        f"{note} is confident (mean class entropy {probe['entropy']:.2f} "
+        f"<= {MAX_ENTROPY}) and affordable (about {probe['estimated_seconds']:.0f} s)",
+        probe,
+    )
 
 
 def run_segmentation(volume, choice: SegmentationChoice, threshold="iso50"):
@@ -136,13 +153,14 @@ def run_segmentation(volume, choice: SegmentationChoice, threshold="iso50"):
     The reason agrees with ``path_used``: where the classifier, confident on the probe, is not on
     the whole scan (so :func:`imaging.segment` took the classical path), it says so.
     """
-    seg = imaging.segment(volume, classifier=choice.classifier, threshold=threshold,
-                          max_entropy=choice.max_entropy)
+    seg = imaging.segment(volume, classifier=choice.classifier, threshold=threshold, max_entropy=choice.max_entropy)
     reason = choice.reason
     if choice.classifier is not None and seg.path_used != "classifier":
-        reason = (f"the classifier is confident on the {PROBE_EDGE}^3 probe (mean class entropy "
-                  f"{choice.probe.get('entropy', float('nan')):.2f}) but not on the whole scan "
-                  f"({seg.info['classifier_entropy']:.2f} > {choice.max_entropy}): classical path")
+        reason = (
+            f"the classifier is confident on the {PROBE_EDGE}^3 probe (mean class entropy "
+            f"{choice.probe.get('entropy', float('nan')):.2f}) but not on the whole scan "
+            f"({seg.info['classifier_entropy']:.2f} > {choice.max_entropy}): classical path"
+        )
     seg.info["choice"] = {"reason": reason, **choice.probe}
     return seg
 

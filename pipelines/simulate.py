@@ -92,6 +92,7 @@ def simulate(spec, out_dir, reporter=None, library=None) -> dict:
         The content of ``simulation.json``.
     """
     from .console import Reporter
+
     reporter = reporter or Reporter(quiet=True)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -104,16 +105,30 @@ def simulate(spec, out_dir, reporter=None, library=None) -> dict:
     sim, box = run.sim, run.box
     series = {p.name: p.series for p in phases}
     summary = {"chosen": run.chosen}
-    summary.update({"kind": spec.kind, "scene": spec.to_dict(), "n_particles": int(sim.state.n),
-                    "library": str(spec.library), "phases": [p.summary() for p in phases],
-                    "dt": sim.dt, "t_c": sim.t_c, "dt_over_tc": sim.dt / sim.t_c,
-                    "box": None if box is None else [list(map(float, box[0])), list(map(float, box[1]))],
-                    "energy_relative_error": _headline(phases)["relative_error"][-1],
-                    "energy_balance_error_J": _headline(phases)["balance_error"][-1],
-                    "energy_phase": _headline_name(phases),
-                    "wall_s": time.perf_counter() - wall0,
-                    "outputs": {"trajectories": [p.trajectory for p in phases], "vtk": "final.vtk",
-                                "ply": "final.ply", "series": "series.json", "final_state": "final_state.npz"}})
+    summary.update(
+        {
+            "kind": spec.kind,
+            "scene": spec.to_dict(),
+            "n_particles": int(sim.state.n),
+            "library": str(spec.library),
+            "phases": [p.summary() for p in phases],
+            "dt": sim.dt,
+            "t_c": sim.t_c,
+            "dt_over_tc": sim.dt / sim.t_c,
+            "box": None if box is None else [list(map(float, box[0])), list(map(float, box[1]))],
+            "energy_relative_error": _headline(phases)["relative_error"][-1],
+            "energy_balance_error_J": _headline(phases)["balance_error"][-1],
+            "energy_phase": _headline_name(phases),
+            "wall_s": time.perf_counter() - wall0,
+            "outputs": {
+                "trajectories": [p.trajectory for p in phases],
+                "vtk": "final.vtk",
+                "ply": "final.ply",
+                "series": "series.json",
+                "final_state": "final_state.npz",
+            },
+        }
+    )
     with reporter.progress("writing surfaces", total=2) as bar:
         export_surfaces(out / "final.vtk", packed, sim.state)
         bar.advance(1)

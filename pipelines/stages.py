@@ -22,8 +22,14 @@ def report_voxel_size(reporter: Reporter, volume, note: str) -> None:
     reporter.choice("voxel size", f"{float(volume.spacing.min()) * 1e6:g} um", note)
 
 
-def segment_stage(volume, mode: str = "auto", model: str | None = None, budget_s: float = CLASSIFIER_BUDGET_S,
-                  threshold="iso50", reporter: Reporter | None = None):
+def segment_stage(
+    volume,
+    mode: str = "auto",
+    model: str | None = None,
+    budget_s: float = CLASSIFIER_BUDGET_S,
+    threshold="iso50",
+    reporter: Reporter | None = None,
+):
     """Choose the segmentation path (:func:`pipelines.segmentation.choose_segmentation`), report
     it, segment, and report the path again where the segmentation took the other one.
 
@@ -54,8 +60,14 @@ def segment_stage(volume, mode: str = "auto", model: str | None = None, budget_s
     return seg
 
 
-def extract_stage(volume, labels, grid_spacing: float | None = None, n_nodes: int | None = None,
-                  workers: int | None = None, reporter: Reporter | None = None):
+def extract_stage(
+    volume,
+    labels,
+    grid_spacing: float | None = None,
+    n_nodes: int | None = None,
+    workers: int | None = None,
+    reporter: Reporter | None = None,
+):
     """Choose the resolution of the shapes (:func:`pipelines.resolution.choose_resolution`), report
     it, and turn every labelled grain into a level-set shape.
 
@@ -79,14 +91,24 @@ def extract_stage(volume, labels, grid_spacing: float | None = None, n_nodes: in
     res = choose_resolution(labels, float(volume.spacing.min()), grid_spacing, n_nodes)
     reporter.choice("grid spacing", f"{res.grid_spacing * 1e6:.3g} um", res.reasons["grid_spacing"])
     reporter.choice("surface nodes", f"{res.n_nodes} per grain", res.reasons["n_nodes"])
-    library = extract_library(volume, labels, grid_spacing=res.grid_spacing, n_nodes=res.n_nodes, workers=workers,
-                              progress=not reporter.quiet)
+    library = extract_library(
+        volume, labels, grid_spacing=res.grid_spacing, n_nodes=res.n_nodes, workers=workers, progress=not reporter.quiet
+    )
     return library, res
 
 
-def segment_scan(scan, output, *, voxel_size: float | None = None, crop=None, segmentation: str = "auto",
-                 model: str | None = None, classifier_budget: float = CLASSIFIER_BUDGET_S, threshold="iso50",
-                 reporter: Reporter | None = None):
+def segment_scan(
+    scan,
+    output,
+    *,
+    voxel_size: float | None = None,
+    crop=None,
+    segmentation: str = "auto",
+    model: str | None = None,
+    classifier_budget: float = CLASSIFIER_BUDGET_S,
+    threshold="iso50",
+    reporter: Reporter | None = None,
+):
     """``lsdem segment``: read a scan, :func:`segment_stage` it, write the labels.
 
     Parameters
@@ -112,9 +134,18 @@ def segment_scan(scan, output, *, voxel_size: float | None = None, crop=None, se
     return seg
 
 
-def extract_scan(scan, labels, output, *, voxel_size: float | None = None, crop=None,
-                 grid_spacing: float | None = None, n_nodes: int | None = None, workers: int | None = None,
-                 reporter: Reporter | None = None):
+def extract_scan(
+    scan,
+    labels,
+    output,
+    *,
+    voxel_size: float | None = None,
+    crop=None,
+    grid_spacing: float | None = None,
+    n_nodes: int | None = None,
+    workers: int | None = None,
+    reporter: Reporter | None = None,
+):
     """``lsdem extract``: read a scan and its labels, :func:`extract_stage` them, save the library.
 
     Parameters
@@ -142,8 +173,9 @@ def extract_scan(scan, labels, output, *, voxel_size: float | None = None, crop=
     volume, note = load_scan(scan, voxel_size, crop)
     lab = imaging.read_labels(labels)
     if lab.shape != volume.shape:
-        raise PipelineError(f"{labels}: labels of shape {lab.shape} do not match the scan {scan} of shape "
-                            f"{volume.shape}")
+        raise PipelineError(
+            f"{labels}: labels of shape {lab.shape} do not match the scan {scan} of shape {volume.shape}"
+        )
     report_voxel_size(reporter, volume, note)
     library, _ = extract_stage(volume, lab, grid_spacing, n_nodes, workers, reporter)
     library.save(output)

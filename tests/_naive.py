@@ -7,9 +7,13 @@ from scipy.sparse.csgraph import connected_components
 
 def rotation(q):
     w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def naive_pairs(pos, radius, skin):
@@ -32,14 +36,18 @@ def _inside(packed, s_src, s_dst, R_src, x_src, R_dst, x_dst):
     lo = packed.node_start[s_src]
     g = grad[sel] @ R_dst.T
     gn = np.linalg.norm(g, axis=1)
-    return p[sel], -phi[sel], g / gn[:, None], gn, packed.node_areas[lo:lo + len(phi)][sel]
+    return p[sel], -phi[sel], g / gn[:, None], gn, packed.node_areas[lo : lo + len(phi)][sel]
 
 
 def _central(packed, s, R, x, point):
     local = (point - x) @ R
     e = 0.5 * packed.grid_spacing[s]
-    g = np.array([packed.evaluate(s, (local + e * d)[None])[0][0] - packed.evaluate(s, (local - e * d)[None])[0][0]
-                  for d in np.eye(3)])
+    g = np.array(
+        [
+            packed.evaluate(s, (local + e * d)[None])[0][0] - packed.evaluate(s, (local - e * d)[None])[0][0]
+            for d in np.eye(3)
+        ]
+    )
     return R @ (g / np.linalg.norm(g))
 
 
@@ -47,8 +55,10 @@ def _naive_patches(packed, pos, rot, shape_id, link):
     """Every contact patch of every particle pair: (i, j, x, depth, normal on i, |grad|, area,
     side) of its penetrating nodes, patches linked within ``link`` node spacings (no culling)."""
     n = len(pos)
-    ell = [np.sqrt(packed.node_areas[packed.node_start[s]:packed.node_start[s + 1]].mean())
-           for s in range(packed.n_shapes)]
+    ell = [
+        np.sqrt(packed.node_areas[packed.node_start[s] : packed.node_start[s + 1]].mean())
+        for s in range(packed.n_shapes)
+    ]
     for i in range(n):
         for j in range(i + 1, n):
             si, sj = shape_id[i], shape_id[j]
@@ -79,8 +89,11 @@ def _linear_geometry(packed, shape_id, rot, pos, i, j, x, d, side):
         if not ms.any():
             continue
         k = np.flatnonzero(ms)[np.argmax(d[ms])]
-        g = (_central(packed, shape_id[j], rot[j], pos[j], x[k]) if s == 0
-             else -_central(packed, shape_id[i], rot[i], pos[i], x[k]))
+        g = (
+            _central(packed, shape_id[j], rot[j], pos[j], x[k])
+            if s == 0
+            else -_central(packed, shape_id[i], rot[i], pos[i], x[k])
+        )
         normal += g
         point.append(x[k] + (0.5 if s == 0 else -0.5) * d[k] * g)
     return np.mean(point, axis=0), normal / np.linalg.norm(normal)
@@ -159,8 +172,10 @@ def naive_node_gap(packed, pos, quat, shape_id, i, j):
     """Minimum over the nodes of either particle of the partner's phi, every node evaluated."""
     Ri, Rj = rotation(quat[i]), rotation(quat[j])
     gaps = []
-    for s_src, s_dst, R_src, x_src, R_dst, x_dst in ((shape_id[i], shape_id[j], Ri, pos[i], Rj, pos[j]),
-                                                      (shape_id[j], shape_id[i], Rj, pos[j], Ri, pos[i])):
+    for s_src, s_dst, R_src, x_src, R_dst, x_dst in (
+        (shape_id[i], shape_id[j], Ri, pos[i], Rj, pos[j]),
+        (shape_id[j], shape_id[i], Rj, pos[j], Ri, pos[i]),
+    ):
         p = packed.nodes_of(s_src) @ R_src.T + x_src
         phi, _ = packed.evaluate(s_dst, (p - x_dst) @ R_dst)
         gaps.append(phi.min())

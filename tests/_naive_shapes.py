@@ -57,8 +57,9 @@ def ellipsoid_distance_bruteforce(points, semi, n_lat: int = 90, n_lon: int = 18
     """
     semi = np.asarray(semi, dtype=np.float64)
     points = np.atleast_2d(np.asarray(points, dtype=np.float64))
-    lat, lon = np.meshgrid(np.linspace(-np.pi / 2, np.pi / 2, n_lat), np.linspace(-np.pi, np.pi, n_lon, endpoint=False),
-                           indexing="ij")
+    lat, lon = np.meshgrid(
+        np.linspace(-np.pi / 2, np.pi / 2, n_lat), np.linspace(-np.pi, np.pi, n_lon, endpoint=False), indexing="ij"
+    )
     seeds = np.stack([lat.ravel(), lon.ravel()], axis=1)
     seed_dist, seed_idx = cKDTree(ellipsoid_point(semi, seeds[:, 0], seeds[:, 1])).query(points)
     a, b, c = semi
@@ -119,7 +120,7 @@ def ellipsoid_area(semi) -> float:
 def ellipsoid_area_carlson(semi) -> float:
     """The same area from Carlson's symmetric integral, S = 4 pi a b c R_G(a^-2, b^-2, c^-2)."""
     a, b, c = semi
-    return float(4 * np.pi * a * b * c * special.elliprg(a ** -2.0, b ** -2.0, c ** -2.0))
+    return float(4 * np.pi * a * b * c * special.elliprg(a**-2.0, b**-2.0, c**-2.0))
 
 
 # ----------------------------------------------------------------------------- superellipsoid
@@ -179,8 +180,13 @@ def superellipsoid_second_moments(semi, exponents):
     u2 = 4.0 / p * special.beta(3.0 / p, 1.0 / p + 1.0)
     volume = a * b * c * area * 2.0 / q * special.beta(1.0 / q, e1 + 1.0)
     r4 = 2.0 / q * special.beta(1.0 / q, 2.0 * e1 + 1.0)
-    second = np.array([a**3 * b * c * u2 * r4, a * b**3 * c * u2 * r4,
-                       a * b * c**3 * area * 2.0 / q * special.beta(3.0 / q, e1 + 1.0)])
+    second = np.array(
+        [
+            a**3 * b * c * u2 * r4,
+            a * b**3 * c * u2 * r4,
+            a * b * c**3 * area * 2.0 / q * special.beta(3.0 / q, e1 + 1.0),
+        ]
+    )
     return volume, second
 
 
@@ -276,8 +282,12 @@ def rotated_superellipsoid_mask(semi, exponents, rotation, spacing_zyx, seed, su
     half_extent = np.abs(superellipsoid_surface(semi, exponents, 20000)[0] @ rotation.T).max(axis=0)
     n_xyz = np.ceil(2 * half_extent / spacing_xyz).astype(int) + 2 * margin + 1
     centre = 0.5 * (n_xyz - 1) * spacing_xyz + rng.uniform(-0.5, 0.5, 3) * spacing_xyz
-    mask = partial_volume_mask(lambda p: superellipsoid_function((p - centre) @ rotation, semi, exponents) < 1.0,
-                               tuple(n_xyz[::-1]), spacing_zyx, supersample)
+    mask = partial_volume_mask(
+        lambda p: superellipsoid_function((p - centre) @ rotation, semi, exponents) < 1.0,
+        tuple(n_xyz[::-1]),
+        spacing_zyx,
+        supersample,
+    )
     return mask, centre
 
 
@@ -285,8 +295,9 @@ def edt_signed_distance(mask_zyx, spacing_zyx) -> np.ndarray:
     """The plain signed distance of a binary mask: distance to the nearest background voxel centre
     inside (negative), to the nearest foreground voxel centre outside."""
     mask = np.asarray(mask_zyx, dtype=bool)
-    return (ndi.distance_transform_edt(~mask, sampling=spacing_zyx)
-            - ndi.distance_transform_edt(mask, sampling=spacing_zyx))
+    return ndi.distance_transform_edt(~mask, sampling=spacing_zyx) - ndi.distance_transform_edt(
+        mask, sampling=spacing_zyx
+    )
 
 
 # ----------------------------------------------------------------------------- contact with a plane

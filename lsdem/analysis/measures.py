@@ -75,6 +75,7 @@ DEFAULT_RESOLUTION = 24
 
 # ---------------------------------------------------------------------------- helpers
 
+
 def _rotations(quaternion) -> np.ndarray:
     q = np.ascontiguousarray(np.asarray(quaternion, dtype=np.float64).reshape(-1, 4))
     out = np.empty((len(q), 3, 3))
@@ -85,8 +86,9 @@ def _rotations(quaternion) -> np.ndarray:
 def _box(lower, upper):
     lo, hi = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
     if lo.shape != (3,) or hi.shape != (3,) or np.any(hi <= lo):
-        raise LsdemError(f"region: upper {np.asarray(upper).tolist()} must exceed lower "
-                         f"{np.asarray(lower).tolist()} on every axis")
+        raise LsdemError(
+            f"region: upper {np.asarray(upper).tolist()} must exceed lower {np.asarray(lower).tolist()} on every axis"
+        )
     return lo, hi
 
 
@@ -119,8 +121,18 @@ def bed_region(packed, position, quaternion, shape_id) -> tuple[np.ndarray, np.n
 
 # ---------------------------------------------------------------------------- packing fraction
 
-def packing_fraction(packed, position, quaternion, shape_id, lower, upper, *, method: str = "sample",
-                     resolution: int = DEFAULT_RESOLUTION) -> float:
+
+def packing_fraction(
+    packed,
+    position,
+    quaternion,
+    shape_id,
+    lower,
+    upper,
+    *,
+    method: str = "sample",
+    resolution: int = DEFAULT_RESOLUTION,
+) -> float:
     """Solid volume fraction of the grains in an axis-aligned box (module notes).
 
     Parameters
@@ -181,6 +193,7 @@ def packing_fraction(packed, position, quaternion, shape_id, lower, upper, *, me
 
 # ---------------------------------------------------------------------------- contact geometry
 
+
 def _per_pair(records: dict, n_pairs: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Pair point, normal, depth, patch count and total force from patch records (module notes).
 
@@ -206,8 +219,9 @@ def _per_pair(records: dict, n_pairs: int) -> tuple[np.ndarray, np.ndarray, np.n
     return point, normal, depth, patches, force
 
 
-def contact_geometry(packed, position, quaternion, shape_id, pair_i, pair_j, wall_normal=None,
-                     wall_offset=None) -> dict:
+def contact_geometry(
+    packed, position, quaternion, shape_id, pair_i, pair_j, wall_normal=None, wall_offset=None
+) -> dict:
     """Contact points, normals and branch vectors of given pairs, by the engine's contact loop.
 
     Parameters
@@ -242,8 +256,9 @@ def contact_geometry(packed, position, quaternion, shape_id, pair_i, pair_j, wal
     if wall.any() and (wall_normal is None or wall_offset is None):
         c = int(np.argmax(wall))
         raise LsdemError(f"contact {c}: pair_j {int(pair_j[c])} is a wall plane but no wall_normal/wall_offset given")
-    records, _ = patch_records(packed, position, _rotations(quaternion), shape_id, pair_i, pair_j,
-                               wall_normal, wall_offset)
+    records, _ = patch_records(
+        packed, position, _rotations(quaternion), shape_id, pair_i, pair_j, wall_normal, wall_offset
+    )
     point, normal, depth, patches, _ = _per_pair(records, len(pair_i))
     touching = patches > 0
     branch = np.zeros((len(pair_i), 3))
@@ -340,8 +355,17 @@ def contact_data(sim) -> dict:
     branch = np.zeros((len(touching), 3))
     branch[~wall] = position[c["pair_j"][~wall]] - position[c["pair_i"][~wall]]
     branch[wall] = point[wall] - position[c["pair_i"][wall]]
-    out = {"pair_i": c["pair_i"], "pair_j": c["pair_j"], "force": c["force"], "patches": c["patches"],
-           "point": point, "normal": normal, "branch": branch, "depth": depth, "wall": wall}
+    out = {
+        "pair_i": c["pair_i"],
+        "pair_j": c["pair_j"],
+        "force": c["force"],
+        "patches": c["patches"],
+        "point": point,
+        "normal": normal,
+        "branch": branch,
+        "depth": depth,
+        "wall": wall,
+    }
     fn = np.einsum("pa,pa->p", c["force"], normal)
     out["normal_force"] = fn
     out["tangential_force"] = c["force"] - fn[:, None] * normal
@@ -350,8 +374,15 @@ def contact_data(sim) -> dict:
 
 # ---------------------------------------------------------------------------- coordination
 
-def coordination(contacts: dict, n_particles: int, *, include_walls: bool = False,
-                 exclude_rattlers: bool = False, min_contacts: int = 2) -> dict:
+
+def coordination(
+    contacts: dict,
+    n_particles: int,
+    *,
+    include_walls: bool = False,
+    exclude_rattlers: bool = False,
+    min_contacts: int = 2,
+) -> dict:
     """Coordination numbers and their distribution (module notes).
 
     Parameters
@@ -381,8 +412,11 @@ def coordination(contacts: dict, n_particles: int, *, include_walls: bool = Fals
         raise LsdemError(f"coordination: pair indices out of range for {n} particles")
     grain = (j < n) & (i != j)
     pairs = np.unique(np.stack([np.minimum(i, j), np.maximum(i, j)], axis=1)[grain], axis=0).reshape(-1, 2)
-    walls = np.unique(np.stack([i, j], axis=1)[~grain & (j >= n)], axis=0).reshape(-1, 2) if include_walls \
+    walls = (
+        np.unique(np.stack([i, j], axis=1)[~grain & (j >= n)], axis=0).reshape(-1, 2)
+        if include_walls
         else np.zeros((0, 2), np.int64)
+    )
     active = np.ones(n, bool)
     while True:
         keep = active[pairs[:, 0]] & active[pairs[:, 1]]
@@ -397,12 +431,18 @@ def coordination(contacts: dict, n_particles: int, *, include_walls: bool = Fals
     count = np.where(active, count, 0)
     kept = count[active]
     values = np.arange(int(kept.max()) + 1 if len(kept) else 1)
-    return {"per_particle": count, "rattler": ~active, "mean": float(kept.mean()) if len(kept) else 0.0,
-            "n_contacts": int(np.count_nonzero(active[pairs[:, 0]] & active[pairs[:, 1]])),
-            "values": values, "counts": np.bincount(kept, minlength=len(values))}
+    return {
+        "per_particle": count,
+        "rattler": ~active,
+        "mean": float(kept.mean()) if len(kept) else 0.0,
+        "n_contacts": int(np.count_nonzero(active[pairs[:, 0]] & active[pairs[:, 1]])),
+        "values": values,
+        "counts": np.bincount(kept, minlength=len(values)),
+    }
 
 
 # ---------------------------------------------------------------------------- fabric
+
 
 def fabric_tensor(normals, weights=None) -> np.ndarray:
     """Fabric tensor ``F = sum_c w_c n_c n_c^T / sum_c w_c`` of contact normals.
@@ -454,12 +494,18 @@ def fabric_anisotropy(fabric) -> dict:
     dev = F - np.trace(F) / 3.0 * np.eye(3)
     a = 7.5 * dev
     values, vectors = np.linalg.eigh(F)
-    return {"deviator": dev, "a_ij": a, "anisotropy": float(np.sqrt(1.5 * np.sum(a * a))),
-            "deviator_norm": float(np.sqrt(1.5 * np.sum(dev * dev))),
-            "eigenvalues": values[::-1].copy(), "principal_direction": vectors[:, -1].copy()}
+    return {
+        "deviator": dev,
+        "a_ij": a,
+        "anisotropy": float(np.sqrt(1.5 * np.sum(a * a))),
+        "deviator_norm": float(np.sqrt(1.5 * np.sum(dev * dev))),
+        "eigenvalues": values[::-1].copy(),
+        "principal_direction": vectors[:, -1].copy(),
+    }
 
 
 # ---------------------------------------------------------------------------- stress
+
 
 def love_weber_stress(force, branch, volume: float, *, compression_positive: bool = True) -> np.ndarray:
     """Love-Weber average stress ``sigma_ij = -(1/V) sum_c f_i^c l_j^c`` (module notes).
@@ -502,8 +548,16 @@ def stress_invariants(sigma) -> dict:
 
 # ---------------------------------------------------------------------------- snapshots and series
 
-def measure(sim, region=None, *, stress_volume: float | None = None, include_walls: bool = True,
-            exclude_rattlers: bool = True, resolution: int = DEFAULT_RESOLUTION) -> dict:
+
+def measure(
+    sim,
+    region=None,
+    *,
+    stress_volume: float | None = None,
+    include_walls: bool = True,
+    exclude_rattlers: bool = True,
+    resolution: int = DEFAULT_RESOLUTION,
+) -> dict:
     """Every measure of this module for a :class:`lsdem.Simulation` now.
 
     Parameters
@@ -545,15 +599,25 @@ def measure(sim, region=None, *, stress_volume: float | None = None, include_wal
         F, an = np.full((3, 3), np.nan), {"anisotropy": np.nan, "deviator_norm": np.nan}
     inv = stress_invariants(sigma)
     e = sim.energy()
-    return {"time": float(sim.time), "packing_fraction": packing_fraction(sim.packed, st.position, st.quaternion,
-                                                                          st.shape_id, lo, hi,
-                                                                          resolution=resolution),
-            "coordination": z_all["mean"], "coordination_mechanical": z_mech["mean"],
-            "rattlers": int(z_mech["rattler"].sum()), "n_contacts": z_all["n_contacts"],
-            "fabric": F, "anisotropy": an["anisotropy"], "deviator_norm": an["deviator_norm"],
-            "stress": sigma, "p": inv["p"], "q": inv["q"],
-            "kinetic_energy": float(e.kinetic + e.rotational),
-            "coordination_counts": z_all["counts"], "region": np.array([lo, hi])}
+    return {
+        "time": float(sim.time),
+        "packing_fraction": packing_fraction(
+            sim.packed, st.position, st.quaternion, st.shape_id, lo, hi, resolution=resolution
+        ),
+        "coordination": z_all["mean"],
+        "coordination_mechanical": z_mech["mean"],
+        "rattlers": int(z_mech["rattler"].sum()),
+        "n_contacts": z_all["n_contacts"],
+        "fabric": F,
+        "anisotropy": an["anisotropy"],
+        "deviator_norm": an["deviator_norm"],
+        "stress": sigma,
+        "p": inv["p"],
+        "q": inv["q"],
+        "kinetic_energy": float(e.kinetic + e.rotational),
+        "coordination_counts": z_all["counts"],
+        "region": np.array([lo, hi]),
+    }
 
 
 def _stack(frames: list) -> dict:
@@ -614,8 +678,16 @@ def run_measured(sim, duration: float, n_frames: int, **options) -> dict:
     return _stack(frames)
 
 
-def trajectory_series(trajectory, packed, region=None, *, wall_normal=None, wall_offset=None,
-                      stress_volume: float | None = None, resolution: int = DEFAULT_RESOLUTION) -> dict:
+def trajectory_series(
+    trajectory,
+    packed,
+    region=None,
+    *,
+    wall_normal=None,
+    wall_offset=None,
+    stress_volume: float | None = None,
+    resolution: int = DEFAULT_RESOLUTION,
+) -> dict:
     """Measures of every frame of a trajectory: geometric ones always, the stress when the
     trajectory recorded the field ``contacts`` (pairs and forces per frame).
 
@@ -658,12 +730,14 @@ def trajectory_series(trajectory, packed, region=None, *, wall_normal=None, wall
         c = detect_contacts(packed, x, q, sid, wall_normal, off)
         lo, hi = bed_region(packed, x, q, sid) if region is None else _box(*region)
         F = fabric_tensor(c["normal"]) if len(c["normal"]) else np.full((3, 3), np.nan)
-        frame = {"time": float(t),
-                 "packing_fraction": packing_fraction(packed, x, q, sid, lo, hi, resolution=resolution),
-                 "coordination": coordination(c, len(x))["mean"],
-                 "coordination_mechanical": coordination(c, len(x), exclude_rattlers=True)["mean"],
-                 "anisotropy": fabric_anisotropy(F)["anisotropy"] if len(c["normal"]) else np.nan,
-                 "fabric": F}
+        frame = {
+            "time": float(t),
+            "packing_fraction": packing_fraction(packed, x, q, sid, lo, hi, resolution=resolution),
+            "coordination": coordination(c, len(x))["mean"],
+            "coordination_mechanical": coordination(c, len(x), exclude_rattlers=True)["mean"],
+            "anisotropy": fabric_anisotropy(F)["anisotropy"] if len(c["normal"]) else np.nan,
+            "fabric": F,
+        }
         if "contacts" in traj:
             rec = traj["contacts"]
             sl = slice(rec["start"][k], rec["start"][k + 1])
@@ -679,8 +753,10 @@ def trajectory_series(trajectory, packed, region=None, *, wall_normal=None, wall
 
 # ---------------------------------------------------------------------------- regions and walls
 
-def lower_bed_region(packed, position, quaternion, shape_id, fraction: float, lower=None,
-                     upper=None) -> tuple[np.ndarray, np.ndarray]:
+
+def lower_bed_region(
+    packed, position, quaternion, shape_id, fraction: float, lower=None, upper=None
+) -> tuple[np.ndarray, np.ndarray]:
     """The part of a bed below ``fraction`` of its height: a box for :func:`packing_fraction`
     that leaves out the loose top layer.
 

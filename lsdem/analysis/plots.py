@@ -147,8 +147,12 @@ def zingg_diagram(source, label=None, fig=None):
         ax = fig.add_subplot()
         ax.axvline(ZINGG_THRESHOLD, color="k", lw=0.8)
         ax.axhline(ZINGG_THRESHOLD, color="k", lw=0.8)
-        for x, y, name in ((0.83, 0.83, "equant"), (0.83, 0.33, "oblate"), (0.33, 0.83, "prolate"),
-                           (0.33, 0.33, "bladed")):
+        for x, y, name in (
+            (0.83, 0.83, "equant"),
+            (0.83, 0.33, "oblate"),
+            (0.33, 0.83, "prolate"),
+            (0.33, 0.33, "bladed"),
+        ):
             ax.text(x, y, name, ha="center", va="center", color="gray")
         ax.set(xlim=(0, 1), ylim=(0, 1), xlabel="elongation I / L", ylabel="flatness S / I")
     else:
@@ -186,8 +190,15 @@ def grain_views(library, shape_ids, ncols: int = 4, oversample: int = 1):
         mesh = shape.surface_mesh(oversample=oversample)
         v = np.asarray(mesh.vertices) * 1e3
         ax = fig.add_subplot(nrows, ncols, k + 1, projection="3d")
-        ax.plot_trisurf(v[:, 0], v[:, 1], v[:, 2], triangles=np.asarray(mesh.faces), cmap="viridis",
-                        linewidth=0.0, antialiased=False)
+        ax.plot_trisurf(
+            v[:, 0],
+            v[:, 1],
+            v[:, 2],
+            triangles=np.asarray(mesh.faces),
+            cmap="viridis",
+            linewidth=0.0,
+            antialiased=False,
+        )
         half = np.abs(v).max()
         ax.set(xlim=(-half, half), ylim=(-half, half), zlim=(-half, half))
         ax.set_box_aspect((1, 1, 1))
@@ -308,8 +319,14 @@ def fabric_rose(normals, plane: str = "xz", bins: int = 18, fabric=None):
     return fig
 
 
-def evolution(series: dict, keys=("packing_fraction", "coordination", "anisotropy", "p"), *, label=None,
-              fig=None, time_shift: float = 0.0):
+def evolution(
+    series: dict,
+    keys=("packing_fraction", "coordination", "anisotropy", "p"),
+    *,
+    label=None,
+    fig=None,
+    time_shift: float = 0.0,
+):
     """Measures of :func:`lsdem.analysis.run_measured` or ``Monitor.series()`` against time.
 
     Parameters
@@ -370,10 +387,14 @@ def energy_ledger(series: dict):
         return sum(np.asarray(series[n], float) for n in names)
 
     g = term("gravitational")
-    terms = {"kinetic + rotational": term("kinetic", "rotational"), "gravitational - initial": g - g[0],
-             "elastic": term("elastic_normal", "elastic_tangential"),
-             "dissipated (damping)": term("dissipated_damping"), "dissipated (friction)": term("dissipated_friction"),
-             "wall work": term("work_walls")}
+    terms = {
+        "kinetic + rotational": term("kinetic", "rotational"),
+        "gravitational - initial": g - g[0],
+        "elastic": term("elastic_normal", "elastic_tangential"),
+        "dissipated (damping)": term("dissipated_damping"),
+        "dissipated (friction)": term("dissipated_friction"),
+        "wall work": term("work_walls"),
+    }
     fig = _figure((7, 5))
     ax, bx = fig.subplots(2, 1, sharex=True, gridspec_kw={"height_ratios": [3, 1]})
     for name, values in terms.items():

@@ -66,11 +66,13 @@ class ExpectedError:
     def summary(self) -> str:
         """One line: the resolution and its expected errors in per cent."""
         e = self.errors
-        text = (f"resolution D/h = {self.cells:.3g}, {self.n_nodes:.0f} nodes per grain, "
-                f"dt = t_c/{self.steps_per_tc:.3g}; expected error ({self.kind} grains): volume "
-                f"{100 * e['volume']:.2g} %, distance {100 * e['distance']:.2g} % of D, normal force "
-                f"{100 * e['force_pair']:.2g} % (pair) / {100 * e['force_plane']:.2g} % (plane), torque "
-                f"{100 * e['torque_pair']:.2g} %, restitution {100 * e['restitution']:.2g} %")
+        text = (
+            f"resolution D/h = {self.cells:.3g}, {self.n_nodes:.0f} nodes per grain, "
+            f"dt = t_c/{self.steps_per_tc:.3g}; expected error ({self.kind} grains): volume "
+            f"{100 * e['volume']:.2g} %, distance {100 * e['distance']:.2g} % of D, normal force "
+            f"{100 * e['force_pair']:.2g} % (pair) / {100 * e['force_plane']:.2g} % (plane), torque "
+            f"{100 * e['torque_pair']:.2g} %, restitution {100 * e['restitution']:.2g} %"
+        )
         if self.clamped:
             text += f" (outside the study for {', '.join(self.clamped)}: clamped to its range)"
         return text
@@ -184,4 +186,5 @@ def simulation_expected_error(sim, kind: str = "ct") -> ExpectedError:
 def report(expected: ExpectedError, file=None) -> None:
     """Print the resolution and its expected errors (standard error by default)."""
     import sys
+
     print(expected.summary(), file=file or sys.stderr)

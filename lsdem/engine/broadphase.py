@@ -60,12 +60,14 @@ def _cells(pos, radius, skin, cell, gmin, dims, emit, pi, pj):
                     for v in range(u + 1, counts[c + 1]):
                         b = members[v]
                         # the pair belongs to the cell of the lower corner of the box overlap
-                        if (max(rng[a, 0], rng[b, 0]) != cx or max(rng[a, 1], rng[b, 1]) != cy
-                                or max(rng[a, 2], rng[b, 2]) != cz):
+                        if (
+                            max(rng[a, 0], rng[b, 0]) != cx
+                            or max(rng[a, 1], rng[b, 1]) != cy
+                            or max(rng[a, 2], rng[b, 2]) != cz
+                        ):
                             continue
                         reach = radius[a] + radius[b] + skin
-                        d2 = ((pos[a, 0] - pos[b, 0]) ** 2 + (pos[a, 1] - pos[b, 1]) ** 2
-                              + (pos[a, 2] - pos[b, 2]) ** 2)
+                        d2 = (pos[a, 0] - pos[b, 0]) ** 2 + (pos[a, 1] - pos[b, 1]) ** 2 + (pos[a, 2] - pos[b, 2]) ** 2
                         if d2 < reach * reach:
                             if emit:
                                 pi[found] = min(a, b)
@@ -80,8 +82,7 @@ def _wall_pairs(pos, radius, skin, w_normal, w_offset, emit, pi, pj):
     found = 0
     for i in range(n):
         for w in range(w_normal.shape[0]):
-            s = (w_normal[w, 0] * pos[i, 0] + w_normal[w, 1] * pos[i, 1] + w_normal[w, 2] * pos[i, 2]
-                 - w_offset[w])
+            s = w_normal[w, 0] * pos[i, 0] + w_normal[w, 1] * pos[i, 1] + w_normal[w, 2] * pos[i, 2] - w_offset[w]
             if s < radius[i] + skin:
                 if emit:
                     pi[found] = i

@@ -104,8 +104,7 @@ class Coherence:
 
     def advance(self, position, quaternion) -> None:
         """Account for the motion of the step just taken."""
-        advance_paths(position, quaternion, self.previous_position, self.previous_quaternion, self.radius,
-                      self.path)
+        advance_paths(position, quaternion, self.previous_position, self.previous_quaternion, self.radius, self.path)
 
     def decide(self, pair_i, pair_j, skip) -> None:
         """Write ``skip`` (P,): True for pairs proven apart."""

@@ -177,14 +177,43 @@ def build_geometry(packed: PackedLibrary, leaf_size: int = 24) -> ContactGeometr
 
 @nb.njit(cache=True, inline="always")
 def _phi(phi, off, dims, origin, h, s, x, y, z):
-    return phi_grad_at(phi, off[s], dims[s, 0], dims[s, 1], dims[s, 2],
-                       origin[s, 0], origin[s, 1], origin[s, 2], h[s], x, y, z)
+    return phi_grad_at(
+        phi, off[s], dims[s, 0], dims[s, 1], dims[s, 2], origin[s, 0], origin[s, 1], origin[s, 2], h[s], x, y, z
+    )
 
 
 @nb.njit(cache=True)
-def _collect_grid(side, src, dst, ps, pd, Rs, Rd, xs, q, t, sign, margin, band,
-                  phi, off, dims, origin, h, nodes, areas, brad,
-                  c_start, c_centre, c_rad, cn_start, cn_nodes, si, sf, m):
+def _collect_grid(
+    side,
+    src,
+    dst,
+    ps,
+    pd,
+    Rs,
+    Rd,
+    xs,
+    q,
+    t,
+    sign,
+    margin,
+    band,
+    phi,
+    off,
+    dims,
+    origin,
+    h,
+    nodes,
+    areas,
+    brad,
+    c_start,
+    c_centre,
+    c_rad,
+    cn_start,
+    cn_nodes,
+    si,
+    sf,
+    m,
+):
     """Record the nodes of particle ``ps`` (shape ``src``) with ``phi_dst < band``: those inside
     particle ``pd`` (shape ``dst``), and with ``band > 0`` those near enough for the surface
     between the nodes to reach inside (the candidates of :func:`lsdem.engine.refine.deepest_point`).
@@ -259,8 +288,28 @@ def _collect_grid(side, src, dst, ps, pd, Rs, Rd, xs, q, t, sign, margin, band,
 
 
 @nb.njit(cache=True)
-def _collect_wall(i, s, rot, pos, nx, ny, nz, offset, band, nodes, areas, brad,
-                  c_start, c_centre, c_rad, cn_start, cn_nodes, si, sf, m):
+def _collect_wall(
+    i,
+    s,
+    rot,
+    pos,
+    nx,
+    ny,
+    nz,
+    offset,
+    band,
+    nodes,
+    areas,
+    brad,
+    c_start,
+    c_centre,
+    c_rad,
+    cn_start,
+    cn_nodes,
+    si,
+    sf,
+    m,
+):
     """Record the nodes of particle ``i`` less than ``band`` above the plane ``n . x = offset``
     (below it for ``band = 0``)."""
     s0 = nx * pos[i, 0] + ny * pos[i, 1] + nz * pos[i, 2] - offset
@@ -305,15 +354,18 @@ def _central_normal(phi, off, dims, origin, h, s, b, rot, pos, x, y, z, sign):
     bx = rot[b, 0, 0] * dx + rot[b, 1, 0] * dy + rot[b, 2, 0] * dz
     by = rot[b, 0, 1] * dx + rot[b, 1, 1] * dy + rot[b, 2, 1] * dz
     bz = rot[b, 0, 2] * dx + rot[b, 1, 2] * dy + rot[b, 2, 2] * dz
-    gx, gy, gz = phi_grad_central_at(phi, off[s], dims[s, 0], dims[s, 1], dims[s, 2],
-                                     origin[s, 0], origin[s, 1], origin[s, 2], h[s], bx, by, bz)
+    gx, gy, gz = phi_grad_central_at(
+        phi, off[s], dims[s, 0], dims[s, 1], dims[s, 2], origin[s, 0], origin[s, 1], origin[s, 2], h[s], bx, by, bz
+    )
     n = math.sqrt(gx * gx + gy * gy + gz * gz)
     if n <= 0.0:
         return 0.0, 0.0, 0.0
     gx, gy, gz = sign * gx / n, sign * gy / n, sign * gz / n
-    return (rot[b, 0, 0] * gx + rot[b, 0, 1] * gy + rot[b, 0, 2] * gz,
-            rot[b, 1, 0] * gx + rot[b, 1, 1] * gy + rot[b, 1, 2] * gz,
-            rot[b, 2, 0] * gx + rot[b, 2, 1] * gy + rot[b, 2, 2] * gz)
+    return (
+        rot[b, 0, 0] * gx + rot[b, 0, 1] * gy + rot[b, 0, 2] * gz,
+        rot[b, 1, 0] * gx + rot[b, 1, 1] * gy + rot[b, 1, 2] * gz,
+        rot[b, 2, 0] * gx + rot[b, 2, 1] * gy + rot[b, 2, 2] * gz,
+    )
 
 
 @nb.njit(cache=True, inline="always")
@@ -327,9 +379,11 @@ def _find(parent, a):
 @nb.njit(cache=True, inline="always")
 def _point_velocity(vel, omega, b, x, y, z, px, py, pz):
     rx, ry, rz = x - px, y - py, z - pz
-    return (vel[b, 0] + omega[b, 1] * rz - omega[b, 2] * ry,
-            vel[b, 1] + omega[b, 2] * rx - omega[b, 0] * rz,
-            vel[b, 2] + omega[b, 0] * ry - omega[b, 1] * rx)
+    return (
+        vel[b, 0] + omega[b, 1] * rz - omega[b, 2] * ry,
+        vel[b, 1] + omega[b, 2] * rx - omega[b, 0] * rz,
+        vel[b, 2] + omega[b, 0] * ry - omega[b, 1] * rx,
+    )
 
 
 @nb.njit(cache=True, inline="always")
@@ -391,8 +445,33 @@ def _history_lookup(p, key, bx, by, bz, reach2, hk_in, hx_in, hp_in, claimed, hi
 
 
 @nb.njit(cache=True)
-def _friction_prepare(p, i, j, wall, w, key, x, y, z, nx, ny, nz, pos, rot, vel_h, omega_h, vel_p, omega_p,
-                      w_vel, brad_i, hk_in, hx_in, hp_in, claimed, hint):
+def _friction_prepare(
+    p,
+    i,
+    j,
+    wall,
+    w,
+    key,
+    x,
+    y,
+    z,
+    nx,
+    ny,
+    nz,
+    pos,
+    rot,
+    vel_h,
+    omega_h,
+    vel_p,
+    omega_p,
+    w_vel,
+    brad_i,
+    hk_in,
+    hx_in,
+    hp_in,
+    claimed,
+    hint,
+):
     """Relative velocities, body-frame point and previous spring of one tangential element."""
     ux, uy, uz = _relative_velocity(i, j, wall, w_vel, w, vel_p, omega_p, pos, x, y, z)
     un = ux * nx + uy * ny + uz * nz
@@ -416,8 +495,41 @@ def _friction_prepare(p, i, j, wall, w, key, x, y, z, nx, ny, nz, pos, rot, vel_
 
 
 @nb.njit(cache=True)
-def _friction_commit(p, i, j, wall, w, key, x, y, z, fx, fy, fz, xx, xy, xz, energy, ux, uy, uz, bx, by, bz,
-                     pos, w_vel, hk_out, hx_out, hp_out, n_out, out_f, out_ti, out_tj, out_e, out_status):
+def _friction_commit(
+    p,
+    i,
+    j,
+    wall,
+    w,
+    key,
+    x,
+    y,
+    z,
+    fx,
+    fy,
+    fz,
+    xx,
+    xy,
+    xz,
+    energy,
+    ux,
+    uy,
+    uz,
+    bx,
+    by,
+    bz,
+    pos,
+    w_vel,
+    hk_out,
+    hx_out,
+    hp_out,
+    n_out,
+    out_f,
+    out_ti,
+    out_tj,
+    out_e,
+    out_status,
+):
     """Apply a tangential force and store its spring for the next step."""
     _apply(p, i, j, wall, pos, fx, fy, fz, x, y, z, out_f, out_ti, out_tj)
     out_e[p, E_UT] += energy
@@ -439,14 +551,65 @@ def _friction_commit(p, i, j, wall, w, key, x, y, z, fx, fy, fz, xx, xy, xz, ene
     return n_out
 
 
-def _pair_forces(tangential_code, friction, rolling,
-                phi, off, dims, origin, h, nodes, areas, brad,
-                c_start, c_centre, c_rad, cn_start, cn_nodes, ell, band,
-                pos, rot, vel_h, omega_h, vel_p, omega_p, shape, mat, mass,
-                w_normal, w_offset, w_vel, w_mat, pair_i, pair_j, pair_skip, params,
-                hk_in, hx_in, hp_in, hk_out, hx_out, hp_out,
-                out_f, out_ti, out_tj, out_e, out_gap, out_status, scratch_i, scratch_f, scratch_claim,
-                records, n_records, dt, margin, link, w_reg, refine):
+def _pair_forces(
+    tangential_code,
+    friction,
+    rolling,
+    phi,
+    off,
+    dims,
+    origin,
+    h,
+    nodes,
+    areas,
+    brad,
+    c_start,
+    c_centre,
+    c_rad,
+    cn_start,
+    cn_nodes,
+    ell,
+    band,
+    pos,
+    rot,
+    vel_h,
+    omega_h,
+    vel_p,
+    omega_p,
+    shape,
+    mat,
+    mass,
+    w_normal,
+    w_offset,
+    w_vel,
+    w_mat,
+    pair_i,
+    pair_j,
+    pair_skip,
+    params,
+    hk_in,
+    hx_in,
+    hp_in,
+    hk_out,
+    hx_out,
+    hp_out,
+    out_f,
+    out_ti,
+    out_tj,
+    out_e,
+    out_gap,
+    out_status,
+    scratch_i,
+    scratch_f,
+    scratch_claim,
+    records,
+    n_records,
+    dt,
+    margin,
+    link,
+    w_reg,
+    refine,
+):
     """Forces, torques and energy terms of every candidate pair (the contact loop).
 
     Pairs are split into ``scratch_i.shape[0]`` contiguous chunks processed in parallel; each
@@ -521,10 +684,36 @@ def _pair_forces(tangential_code, friction, rolling,
             band_i = 0.0 if per_node else band[s_i]
             m = 0
             if wall:
-                out_gap[p] = (w_normal[w, 0] * pos[i, 0] + w_normal[w, 1] * pos[i, 1] + w_normal[w, 2] * pos[i, 2]
-                              - w_offset[w] - brad[s_i] - band_i)
-                m = _collect_wall(i, s_i, rot, pos, w_normal[w, 0], w_normal[w, 1], w_normal[w, 2], w_offset[w],
-                                  band_i, nodes, areas, brad, c_start, c_centre, c_rad, cn_start, cn_nodes, si, sf, 0)
+                out_gap[p] = (
+                    w_normal[w, 0] * pos[i, 0]
+                    + w_normal[w, 1] * pos[i, 1]
+                    + w_normal[w, 2] * pos[i, 2]
+                    - w_offset[w]
+                    - brad[s_i]
+                    - band_i
+                )
+                m = _collect_wall(
+                    i,
+                    s_i,
+                    rot,
+                    pos,
+                    w_normal[w, 0],
+                    w_normal[w, 1],
+                    w_normal[w, 2],
+                    w_offset[w],
+                    band_i,
+                    nodes,
+                    areas,
+                    brad,
+                    c_start,
+                    c_centre,
+                    c_rad,
+                    cn_start,
+                    cn_nodes,
+                    si,
+                    sf,
+                    0,
+                )
                 mstar = mass[i]
                 spacing = ell[s_i]
                 scale = 1.0
@@ -540,28 +729,90 @@ def _pair_forces(tangential_code, friction, rolling,
                     out_gap[p] = math.sqrt(r2) - brad[s_i] - brad[s_j] - max(band_i, band_j)
                     continue
                 # q = Rj^T Ri maps i-body to j-body; t = Rj^T (xi - xj)
-                q = (rot[j, 0, 0] * rot[i, 0, 0] + rot[j, 1, 0] * rot[i, 1, 0] + rot[j, 2, 0] * rot[i, 2, 0],
-                     rot[j, 0, 0] * rot[i, 0, 1] + rot[j, 1, 0] * rot[i, 1, 1] + rot[j, 2, 0] * rot[i, 2, 1],
-                     rot[j, 0, 0] * rot[i, 0, 2] + rot[j, 1, 0] * rot[i, 1, 2] + rot[j, 2, 0] * rot[i, 2, 2],
-                     rot[j, 0, 1] * rot[i, 0, 0] + rot[j, 1, 1] * rot[i, 1, 0] + rot[j, 2, 1] * rot[i, 2, 0],
-                     rot[j, 0, 1] * rot[i, 0, 1] + rot[j, 1, 1] * rot[i, 1, 1] + rot[j, 2, 1] * rot[i, 2, 1],
-                     rot[j, 0, 1] * rot[i, 0, 2] + rot[j, 1, 1] * rot[i, 1, 2] + rot[j, 2, 1] * rot[i, 2, 2],
-                     rot[j, 0, 2] * rot[i, 0, 0] + rot[j, 1, 2] * rot[i, 1, 0] + rot[j, 2, 2] * rot[i, 2, 0],
-                     rot[j, 0, 2] * rot[i, 0, 1] + rot[j, 1, 2] * rot[i, 1, 1] + rot[j, 2, 2] * rot[i, 2, 1],
-                     rot[j, 0, 2] * rot[i, 0, 2] + rot[j, 1, 2] * rot[i, 1, 2] + rot[j, 2, 2] * rot[i, 2, 2])
-                t = (rot[j, 0, 0] * dx + rot[j, 1, 0] * dy + rot[j, 2, 0] * dz,
-                     rot[j, 0, 1] * dx + rot[j, 1, 1] * dy + rot[j, 2, 1] * dz,
-                     rot[j, 0, 2] * dx + rot[j, 1, 2] * dy + rot[j, 2, 2] * dz)
-                m, gap_i = _collect_grid(0, s_i, s_j, i, j, rot, rot, pos, q, t, 1.0, margin, band_i,
-                                         phi, off, dims, origin, h, nodes, areas, brad,
-                                         c_start, c_centre, c_rad, cn_start, cn_nodes, si, sf, 0)
+                q = (
+                    rot[j, 0, 0] * rot[i, 0, 0] + rot[j, 1, 0] * rot[i, 1, 0] + rot[j, 2, 0] * rot[i, 2, 0],
+                    rot[j, 0, 0] * rot[i, 0, 1] + rot[j, 1, 0] * rot[i, 1, 1] + rot[j, 2, 0] * rot[i, 2, 1],
+                    rot[j, 0, 0] * rot[i, 0, 2] + rot[j, 1, 0] * rot[i, 1, 2] + rot[j, 2, 0] * rot[i, 2, 2],
+                    rot[j, 0, 1] * rot[i, 0, 0] + rot[j, 1, 1] * rot[i, 1, 0] + rot[j, 2, 1] * rot[i, 2, 0],
+                    rot[j, 0, 1] * rot[i, 0, 1] + rot[j, 1, 1] * rot[i, 1, 1] + rot[j, 2, 1] * rot[i, 2, 1],
+                    rot[j, 0, 1] * rot[i, 0, 2] + rot[j, 1, 1] * rot[i, 1, 2] + rot[j, 2, 1] * rot[i, 2, 2],
+                    rot[j, 0, 2] * rot[i, 0, 0] + rot[j, 1, 2] * rot[i, 1, 0] + rot[j, 2, 2] * rot[i, 2, 0],
+                    rot[j, 0, 2] * rot[i, 0, 1] + rot[j, 1, 2] * rot[i, 1, 1] + rot[j, 2, 2] * rot[i, 2, 1],
+                    rot[j, 0, 2] * rot[i, 0, 2] + rot[j, 1, 2] * rot[i, 1, 2] + rot[j, 2, 2] * rot[i, 2, 2],
+                )
+                t = (
+                    rot[j, 0, 0] * dx + rot[j, 1, 0] * dy + rot[j, 2, 0] * dz,
+                    rot[j, 0, 1] * dx + rot[j, 1, 1] * dy + rot[j, 2, 1] * dz,
+                    rot[j, 0, 2] * dx + rot[j, 1, 2] * dy + rot[j, 2, 2] * dz,
+                )
+                m, gap_i = _collect_grid(
+                    0,
+                    s_i,
+                    s_j,
+                    i,
+                    j,
+                    rot,
+                    rot,
+                    pos,
+                    q,
+                    t,
+                    1.0,
+                    margin,
+                    band_i,
+                    phi,
+                    off,
+                    dims,
+                    origin,
+                    h,
+                    nodes,
+                    areas,
+                    brad,
+                    c_start,
+                    c_centre,
+                    c_rad,
+                    cn_start,
+                    cn_nodes,
+                    si,
+                    sf,
+                    0,
+                )
                 qt = (q[0], q[3], q[6], q[1], q[4], q[7], q[2], q[5], q[8])
-                tt = (-(q[0] * t[0] + q[3] * t[1] + q[6] * t[2]),
-                      -(q[1] * t[0] + q[4] * t[1] + q[7] * t[2]),
-                      -(q[2] * t[0] + q[5] * t[1] + q[8] * t[2]))
-                m, gap_j = _collect_grid(1, s_j, s_i, j, i, rot, rot, pos, qt, tt, -1.0, margin, band_j,
-                                         phi, off, dims, origin, h, nodes, areas, brad,
-                                         c_start, c_centre, c_rad, cn_start, cn_nodes, si, sf, m)
+                tt = (
+                    -(q[0] * t[0] + q[3] * t[1] + q[6] * t[2]),
+                    -(q[1] * t[0] + q[4] * t[1] + q[7] * t[2]),
+                    -(q[2] * t[0] + q[5] * t[1] + q[8] * t[2]),
+                )
+                m, gap_j = _collect_grid(
+                    1,
+                    s_j,
+                    s_i,
+                    j,
+                    i,
+                    rot,
+                    rot,
+                    pos,
+                    qt,
+                    tt,
+                    -1.0,
+                    margin,
+                    band_j,
+                    phi,
+                    off,
+                    dims,
+                    origin,
+                    h,
+                    nodes,
+                    areas,
+                    brad,
+                    c_start,
+                    c_centre,
+                    c_rad,
+                    cn_start,
+                    cn_nodes,
+                    si,
+                    sf,
+                    m,
+                )
                 out_gap[p] = min(gap_i, gap_j)
                 mstar = mass[i] * mass[j] / (mass[i] + mass[j])
                 spacing = max(ell[s_i], ell[s_j])
@@ -584,7 +835,7 @@ def _pair_forces(tangential_code, friction, rolling,
             lk2 = (link * spacing) ** 2
             for a in range(m):
                 for b in range(a + 1, m):
-                    d2 = ((sf[a, 0] - sf[b, 0]) ** 2 + (sf[a, 1] - sf[b, 1]) ** 2 + (sf[a, 2] - sf[b, 2]) ** 2)
+                    d2 = (sf[a, 0] - sf[b, 0]) ** 2 + (sf[a, 1] - sf[b, 1]) ** 2 + (sf[a, 2] - sf[b, 2]) ** 2
                     if d2 < lk2:
                         ra = _find(si[:, 2], a)
                         rb = _find(si[:, 2], b)
@@ -658,14 +909,54 @@ def _pair_forces(tangential_code, friction, rolling,
                             if wall:
                                 wnx, wny, wnz, woff = w_normal[w, 0], w_normal[w, 1], w_normal[w, 2], w_offset[w]
                             ax, ay, az, dA = deepest_point(
-                                phi, off, dims, origin, h, rot, pos, s_i, i, s_i if wall else shape[j], j, wall,
-                                wnx, wny, wnz, woff, ax, ay, az, min(r_eff, ell[s_i]), refine)
+                                phi,
+                                off,
+                                dims,
+                                origin,
+                                h,
+                                rot,
+                                pos,
+                                s_i,
+                                i,
+                                s_i if wall else shape[j],
+                                j,
+                                wall,
+                                wnx,
+                                wny,
+                                wnz,
+                                woff,
+                                ax,
+                                ay,
+                                az,
+                                min(r_eff, ell[s_i]),
+                                refine,
+                            )
                     if kB >= 0:
                         bx, by, bz = sf[kB, _SX], sf[kB, _SX + 1], sf[kB, _SX + 2]
                         if refine > 0:
                             bx, by, bz, dB = deepest_point(
-                                phi, off, dims, origin, h, rot, pos, shape[j], j, s_i, i, False, 0.0, 0.0, 0.0, 0.0,
-                                bx, by, bz, min(r_eff, ell[shape[j]]), refine)
+                                phi,
+                                off,
+                                dims,
+                                origin,
+                                h,
+                                rot,
+                                pos,
+                                shape[j],
+                                j,
+                                s_i,
+                                i,
+                                False,
+                                0.0,
+                                0.0,
+                                0.0,
+                                0.0,
+                                bx,
+                                by,
+                                bz,
+                                min(r_eff, ell[shape[j]]),
+                                refine,
+                            )
                     depth = max(dA, dB)
                     if depth <= 0.0:
                         continue  # candidates only: the surfaces do not reach each other
@@ -676,8 +967,9 @@ def _pair_forces(tangential_code, friction, rolling,
                         if wall:
                             gx, gy, gz = sf[kA, _SN], sf[kA, _SN + 1], sf[kA, _SN + 2]
                         else:
-                            gx, gy, gz = _central_normal(phi, off, dims, origin, h, shape[j], j, rot, pos,
-                                                         ax, ay, az, 1.0)
+                            gx, gy, gz = _central_normal(
+                                phi, off, dims, origin, h, shape[j], j, rot, pos, ax, ay, az, 1.0
+                            )
                         nx += gx
                         ny += gy
                         nz += gz
@@ -716,8 +1008,22 @@ def _pair_forces(tangential_code, friction, rolling,
                             continue
                         fk, _, _ = normal_force(sf[a, _SD], scale * kn * sf[a, _SA], lcode)
                         fk *= sf[a, _SG]  # exact -grad of s k a d^2 / 2 with d = -phi
-                        _apply(p, i, j, wall, pos, fk * sf[a, _SN], fk * sf[a, _SN + 1], fk * sf[a, _SN + 2],
-                               sf[a, _SX], sf[a, _SX + 1], sf[a, _SX + 2], out_f, out_ti, out_tj)
+                        _apply(
+                            p,
+                            i,
+                            j,
+                            wall,
+                            pos,
+                            fk * sf[a, _SN],
+                            fk * sf[a, _SN + 1],
+                            fk * sf[a, _SN + 2],
+                            sf[a, _SX],
+                            sf[a, _SX + 1],
+                            sf[a, _SX + 2],
+                            out_f,
+                            out_ti,
+                            out_tj,
+                        )
                     fd = fn - fe
                     _apply(p, i, j, wall, pos, fd * nx, fd * ny, fd * nz, px, py, pz, out_f, out_ti, out_tj)
                 else:
@@ -740,24 +1046,155 @@ def _pair_forces(tangential_code, friction, rolling,
                             ex, ey, ez = sf[a, _SX], sf[a, _SX + 1], sf[a, _SX + 2]
                             enx, eny, enz = sf[a, _SN], sf[a, _SN + 1], sf[a, _SN + 2]
                             ux, uy, uz, hx, hy, hz, bx, by, bz, xx, xy, xz, hint = _friction_prepare(
-                                p, i, j, wall, w, key, ex, ey, ez, enx, eny, enz, pos, rot, vel_h, omega_h,
-                                vel_p, omega_p, w_vel, brad[s_i], hk_in, hx_in, hp_in, claimed, hint)
+                                p,
+                                i,
+                                j,
+                                wall,
+                                w,
+                                key,
+                                ex,
+                                ey,
+                                ez,
+                                enx,
+                                eny,
+                                enz,
+                                pos,
+                                rot,
+                                vel_h,
+                                omega_h,
+                                vel_p,
+                                omega_p,
+                                w_vel,
+                                brad[s_i],
+                                hk_in,
+                                hx_in,
+                                hp_in,
+                                claimed,
+                                hint,
+                            )
                             fx, fy, fz, xx, xy, xz, energy = tangential_select(
-                            tangential_code,                                 xx, xy, xz, enx, eny, enz, ux, uy, uz, hx, hy, hz, fk * share, kt, mu, eta, dt)
-                            n_out = _friction_commit(p, i, j, wall, w, key, ex, ey, ez, fx, fy, fz, xx, xy, xz,
-                                                     energy, ux, uy, uz, bx, by, bz, pos, w_vel, hk_out, hx_out,
-                                                     hp_out, n_out, out_f, out_ti, out_tj, out_e, out_status)
+                                tangential_code,
+                                xx,
+                                xy,
+                                xz,
+                                enx,
+                                eny,
+                                enz,
+                                ux,
+                                uy,
+                                uz,
+                                hx,
+                                hy,
+                                hz,
+                                fk * share,
+                                kt,
+                                mu,
+                                eta,
+                                dt,
+                            )
+                            n_out = _friction_commit(
+                                p,
+                                i,
+                                j,
+                                wall,
+                                w,
+                                key,
+                                ex,
+                                ey,
+                                ez,
+                                fx,
+                                fy,
+                                fz,
+                                xx,
+                                xy,
+                                xz,
+                                energy,
+                                ux,
+                                uy,
+                                uz,
+                                bx,
+                                by,
+                                bz,
+                                pos,
+                                w_vel,
+                                hk_out,
+                                hx_out,
+                                hp_out,
+                                n_out,
+                                out_f,
+                                out_ti,
+                                out_tj,
+                                out_e,
+                                out_status,
+                            )
                     else:
                         kt = kt_ratio * stiff
                         eta = eta_v + 2.0 * alpha_t * math.sqrt(kt * mstar)
                         ux, uy, uz, hx, hy, hz, bx, by, bz, xx, xy, xz, hint = _friction_prepare(
-                            p, i, j, wall, w, PATCH_KEY, px, py, pz, nx, ny, nz, pos, rot, vel_h, omega_h,
-                            vel_p, omega_p, w_vel, brad[s_i], hk_in, hx_in, hp_in, claimed, hint)
+                            p,
+                            i,
+                            j,
+                            wall,
+                            w,
+                            PATCH_KEY,
+                            px,
+                            py,
+                            pz,
+                            nx,
+                            ny,
+                            nz,
+                            pos,
+                            rot,
+                            vel_h,
+                            omega_h,
+                            vel_p,
+                            omega_p,
+                            w_vel,
+                            brad[s_i],
+                            hk_in,
+                            hx_in,
+                            hp_in,
+                            claimed,
+                            hint,
+                        )
                         fx, fy, fz, xx, xy, xz, energy = tangential_select(
-                        tangential_code,                             xx, xy, xz, nx, ny, nz, ux, uy, uz, hx, hy, hz, fn, kt, mu, eta, dt)
-                        n_out = _friction_commit(p, i, j, wall, w, PATCH_KEY, px, py, pz, fx, fy, fz, xx, xy, xz,
-                                                 energy, ux, uy, uz, bx, by, bz, pos, w_vel, hk_out, hx_out,
-                                                 hp_out, n_out, out_f, out_ti, out_tj, out_e, out_status)
+                            tangential_code, xx, xy, xz, nx, ny, nz, ux, uy, uz, hx, hy, hz, fn, kt, mu, eta, dt
+                        )
+                        n_out = _friction_commit(
+                            p,
+                            i,
+                            j,
+                            wall,
+                            w,
+                            PATCH_KEY,
+                            px,
+                            py,
+                            pz,
+                            fx,
+                            fy,
+                            fz,
+                            xx,
+                            xy,
+                            xz,
+                            energy,
+                            ux,
+                            uy,
+                            uz,
+                            bx,
+                            by,
+                            bz,
+                            pos,
+                            w_vel,
+                            hk_out,
+                            hx_out,
+                            hp_out,
+                            n_out,
+                            out_f,
+                            out_ti,
+                            out_tj,
+                            out_e,
+                            out_status,
+                        )
                 # ---- rolling resistance per patch
                 if rolling:
                     wx = omega_p[i, 0] - (0.0 if wall else omega_p[j, 0])
@@ -794,7 +1231,6 @@ def _pair_forces(tangential_code, friction, rolling,
                 n_records[p] = r + 1
             out_e[p, E_DEPTH] = max_depth
             out_e[p, E_PATCHES] = n_patches
-
 
 
 _KERNELS: dict = {}
@@ -844,7 +1280,8 @@ def contact_kernel(parallel: bool):
     if key not in _KERNELS:
         name = f"pair_forces_{'parallel' if parallel else 'serial'}_{key[0]}"
         _KERNELS[key] = nb.njit(cache=True, parallel=bool(parallel))(
-            variant(_pair_forces, name, {"normal_force": dispatcher()}))
+            variant(_pair_forces, name, {"normal_force": dispatcher()})
+        )
     return _KERNELS[key]
 
 
@@ -856,8 +1293,12 @@ def specialised_pair_forces(friction: bool = True, rolling: bool = True, walls: 
     the unused part. Arguments are those of :func:`contact_kernel`'s loop; a switched-off part
     must be unused by the scene (its flag False, no walls).
     """
-    consts = {"COMPILE_FRICTION": bool(friction), "COMPILE_ROLLING": bool(rolling), "COMPILE_WALLS": bool(walls),
-              "normal_force": dispatcher()}
+    consts = {
+        "COMPILE_FRICTION": bool(friction),
+        "COMPILE_ROLLING": bool(rolling),
+        "COMPILE_WALLS": bool(walls),
+        "normal_force": dispatcher(),
+    }
     name = "pair_forces_" + "".join(k[8].lower() if v else "x" for k, v in consts.items() if k.startswith("COMP"))
     return nb.njit(cache=False, parallel=parallel)(variant(_pair_forces, name, consts))
 

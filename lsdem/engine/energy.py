@@ -60,11 +60,13 @@ class EnergyReport:
         return asdict(self)
 
     def summary(self) -> str:
-        return (f"E = {self.total:.6g} J (kinetic {self.kinetic:.4g}, rotational {self.rotational:.4g}, "
-                f"gravity {self.gravitational:.4g}, elastic {self.elastic_normal + self.elastic_tangential:.4g}); "
-                f"dissipated {self.dissipated_damping + self.dissipated_friction + self.dissipated_rolling:.4g}; "
-                f"wall work {self.work_walls:.4g}; balance error {self.balance_error:.3g} J "
-                f"({self.relative_error:.2e} relative)")
+        return (
+            f"E = {self.total:.6g} J (kinetic {self.kinetic:.4g}, rotational {self.rotational:.4g}, "
+            f"gravity {self.gravitational:.4g}, elastic {self.elastic_normal + self.elastic_tangential:.4g}); "
+            f"dissipated {self.dissipated_damping + self.dissipated_friction + self.dissipated_rolling:.4g}; "
+            f"wall work {self.work_walls:.4g}; balance error {self.balance_error:.3g} J "
+            f"({self.relative_error:.2e} relative)"
+        )
 
 
 def kinetic_energy(mass, velocity) -> float:
@@ -117,15 +119,31 @@ class EnergyLedger:
         stored = kinetic + rotational + gravitational + elastic_normal + elastic_tangential
         friction = -self.tangential_work - elastic_tangential
         balance = stored + self.damping + friction + self.rolling - self.walls - self.initial
-        self.scale = max(self.scale, abs(kinetic) + abs(rotational) + abs(elastic_normal), abs(self.walls),
-                         abs(stored - self.initial))
+        self.scale = max(
+            self.scale,
+            abs(kinetic) + abs(rotational) + abs(elastic_normal),
+            abs(self.walls),
+            abs(stored - self.initial),
+        )
         rel = abs(balance) / self.scale if self.scale > 0 else 0.0
-        return EnergyReport(kinetic, rotational, gravitational, elastic_normal, elastic_tangential,
-                            self.damping, friction, self.rolling, self.walls, balance, rel)
+        return EnergyReport(
+            kinetic,
+            rotational,
+            gravitational,
+            elastic_normal,
+            elastic_tangential,
+            self.damping,
+            friction,
+            self.rolling,
+            self.walls,
+            balance,
+            rel,
+        )
 
     def to_array(self) -> np.ndarray:
-        return np.concatenate([[self.damping, self.tangential_work, self.rolling, self.walls,
-                                self.initial, self.scale], self.previous])
+        return np.concatenate(
+            [[self.damping, self.tangential_work, self.rolling, self.walls, self.initial, self.scale], self.previous]
+        )
 
     @classmethod
     def from_array(cls, a) -> EnergyLedger:

@@ -84,8 +84,7 @@ def drift(position, quaternion, angmom, velocity, inv_inertia, dt):
         _rotate_about_axis(quaternion, angmom, i, 0, inv_inertia, dt)
         _rotate_about_axis(quaternion, angmom, i, 1, inv_inertia, half)
         _rotate_about_axis(quaternion, angmom, i, 2, inv_inertia, half)
-        n = math.sqrt(quaternion[i, 0] ** 2 + quaternion[i, 1] ** 2 + quaternion[i, 2] ** 2
-                      + quaternion[i, 3] ** 2)
+        n = math.sqrt(quaternion[i, 0] ** 2 + quaternion[i, 1] ** 2 + quaternion[i, 2] ** 2 + quaternion[i, 3] ** 2)
         for a in range(4):
             quaternion[i, a] /= n
 
@@ -119,8 +118,7 @@ def kick(velocity, angmom, quaternion, force, torque, inv_mass, h):
 
 
 @nb.njit(cache=True)
-def kinematics(quaternion, angmom, inv_inertia, velocity, force, torque, inv_mass, h,
-               rot, omega, vel_pred, omega_pred):
+def kinematics(quaternion, angmom, inv_inertia, velocity, force, torque, inv_mass, h, rot, omega, vel_pred, omega_pred):
     """Rotation matrices and world angular velocities, current and predicted.
 
     ``vel_pred = v + h F / m`` and ``omega_pred`` likewise from ``L + h R^T tau``: with ``v`` the

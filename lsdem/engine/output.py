@@ -56,8 +56,7 @@ class TrajectoryWriter:
         f.create_dataset("step", shape=(0,), maxshape=(None,), dtype="i8")
         for name in self.fields:
             width = 4 if name == "quaternion" else 3
-            f.create_dataset(name, shape=(0, n, width), maxshape=(None, n, width), dtype="f8",
-                             chunks=(1, n, width))
+            f.create_dataset(name, shape=(0, n, width), maxshape=(None, n, width), dtype="f8", chunks=(1, n, width))
         self.energy_terms = tuple(sim.energy().as_dict())
         for term in self.energy_terms:
             f.create_dataset(f"energy/{term}", shape=(0,), maxshape=(None,), dtype="f8")
@@ -161,13 +160,20 @@ class Recorder:
             yield lambda k: None
             return
         from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
-        with Progress(TextColumn("lsdem"), BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
-                      TimeRemainingColumn(), transient=True) as bar:
+
+        with Progress(
+            TextColumn("lsdem"),
+            BarColumn(),
+            TextColumn("{task.completed}/{task.total} steps"),
+            TimeRemainingColumn(),
+            transient=True,
+        ) as bar:
             task = bar.add_task("run", total=n_steps)
             yield lambda k: bar.advance(task, k)
 
 
 # ---------------------------------------------------------------------------- checkpoints
+
 
 def save_checkpoint(sim, path):
     """Write :meth:`Simulation.checkpoint_arrays` to an HDF5 file (scalars as attributes)."""
@@ -203,12 +209,13 @@ def load_checkpoint(path) -> dict:
 
 def _shape_meshes(packed, shape_ids):
     from skimage.measure import marching_cubes
+
     meshes = {}
     for s in np.unique(shape_ids):
         s = int(s)
         dims = packed.grid_dims[s]
         off = int(packed.grid_offset[s])
-        phi = packed.phi[off:off + int(np.prod(dims))].reshape(dims)
+        phi = packed.phi[off : off + int(np.prod(dims))].reshape(dims)
         h = float(packed.grid_spacing[s])
         verts, faces, _, _ = marching_cubes(np.array(phi), level=0.0, spacing=(h, h, h))
         meshes[s] = (verts + packed.grid_origin[s], faces)
@@ -257,9 +264,11 @@ def export_surfaces(path, packed, state, file_format: str | None = None):
             fh.write(f"CELL_DATA {len(faces)}\nSCALARS particle int 1\nLOOKUP_TABLE default\n")
             np.savetxt(fh, owner, fmt="%d")
         else:
-            fh.write(f"ply\nformat ascii 1.0\nelement vertex {len(verts)}\nproperty float x\nproperty float y\n"
-                     f"property float z\nelement face {len(faces)}\nproperty list uchar int vertex_indices\n"
-                     "property int particle\nend_header\n")
+            fh.write(
+                f"ply\nformat ascii 1.0\nelement vertex {len(verts)}\nproperty float x\nproperty float y\n"
+                f"property float z\nelement face {len(faces)}\nproperty list uchar int vertex_indices\n"
+                "property int particle\nend_header\n"
+            )
             np.savetxt(fh, verts, fmt="%.9g")
             np.savetxt(fh, np.column_stack([np.full(len(faces), 3), faces, owner]), fmt="%d")
     return path

@@ -94,16 +94,25 @@ def pair_gap(packed: PackedLibrary, shape_a, pos_a, rot_a, shape_b, pos_b, rot_b
     for name, s in (("shape_a", sa), ("shape_b", sb)):
         bad = np.nonzero((s < 0) | (s >= packed.n_shapes))[0]
         if len(bad):
-            raise ShapeError(f"pair_gap: {name}[{int(bad[0])}] = {int(s[bad[0]])} is outside the library's "
-                             f"shape ids [0, {packed.n_shapes})")
+            raise ShapeError(
+                f"pair_gap: {name}[{int(bad[0])}] = {int(s[bad[0]])} is outside the library's "
+                f"shape ids [0, {packed.n_shapes})"
+            )
     xa = _as("pos_a", pos_a, np.float64, (n, 3))
     xb = _as("pos_b", pos_b, np.float64, (n, 3))
     ra = _as("rot_a", rot_a, np.float64, (n, 3, 3))
     rb = _as("rot_b", rot_b, np.float64, (n, 3, 3))
     # pair k is particles (2k, 2k + 1)
-    records, gap = patch_records(packed, np.stack([xa, xb], axis=1).reshape(-1, 3),
-                                 np.stack([ra, rb], axis=1).reshape(-1, 3, 3), np.stack([sa, sb], axis=1).reshape(-1),
-                                 2 * np.arange(n), 2 * np.arange(n) + 1, exhaustive=True, refinement=0)
+    records, gap = patch_records(
+        packed,
+        np.stack([xa, xb], axis=1).reshape(-1, 3),
+        np.stack([ra, rb], axis=1).reshape(-1, 3, 3),
+        np.stack([sa, sb], axis=1).reshape(-1),
+        2 * np.arange(n),
+        2 * np.arange(n) + 1,
+        exhaustive=True,
+        refinement=0,
+    )
     normal = np.full((n, 3), np.nan)
     point = np.full((n, 3), np.nan)
     order = np.lexsort((-records["depth"], records["pair"]))  # deepest patch of each pair first

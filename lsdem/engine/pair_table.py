@@ -45,8 +45,8 @@ COLUMNS = (
 INDEX = {c.name: k for k, c in enumerate(COLUMNS)}
 N_PARAMS = len(COLUMNS)
 P_KN, P_KT_RATIO, P_ALPHA, P_MU, P_MU_ROLL, P_ETA_T, P_ALPHA_T, P_DAMPING, P_LAW, P_PER_NODE = (
-    INDEX[n] for n in ("kn", "kt_ratio", "alpha", "mu", "mu_roll", "eta_t", "alpha_t", "damping", "law",
-                       "per_node"))
+    INDEX[n] for n in ("kn", "kt_ratio", "alpha", "mu", "mu_roll", "eta_t", "alpha_t", "damping", "law", "per_node")
+)
 _MIX = {"mean": lambda a, b: 0.5 * (a + b), "min": min}
 
 
@@ -107,14 +107,18 @@ class PairTable:
                 name = pick("normal_law", ma.normal_law if ma.normal_law == mb.normal_law else None)
                 treat = pick("damping", ma.damping if ma.damping == mb.damping else None)
                 if name is None or treat is None:
-                    raise SceneError(f"{where}: the materials use different normal laws or damping treatments; "
-                                     "add a [[material_pairs]] entry that sets normal_law and damping")
+                    raise SceneError(
+                        f"{where}: the materials use different normal laws or damping treatments; "
+                        "add a [[material_pairs]] entry that sets normal_law and damping"
+                    )
                 law = normal_law(name, f"{where}.normal_law")
                 if treat not in DAMPING_TREATMENTS:
                     raise SceneError(f"{where}.damping must be one of {sorted(DAMPING_TREATMENTS)}; got {treat!r}")
                 if ma.tangential != mb.tangential:
-                    raise SceneError(f"{where}: one scene uses one tangential regularisation; got "
-                                     f"{ma.tangential!r} and {mb.tangential!r}")
+                    raise SceneError(
+                        f"{where}: one scene uses one tangential regularisation; got "
+                        f"{ma.tangential!r} and {mb.tangential!r}"
+                    )
                 if o is not None and o.damping_ratio is not None:
                     alpha = o.damping_ratio
                 elif o is not None and o.restitution is not None:
@@ -138,8 +142,7 @@ class PairTable:
                 v = values[a, b]
                 elastic = [INDEX[c] for c in ("kt_ratio", "alpha", "mu", "mu_roll", "eta_t", "alpha_t")]
                 if not (np.all(np.isfinite(v)) and v[P_KN] > 0 and np.all(v[elastic] >= 0)):
-                    raise SceneError(f"{where}: invalid parameters "
-                                     f"{ {c.name: float(x) for c, x in zip(COLUMNS, v)} }")
+                    raise SceneError(f"{where}: invalid parameters { {c.name: float(x) for c, x in zip(COLUMNS, v)} }")
                 used["normal"].add(name)
                 used["damping"].add(treat if alpha > 0 else "none")
                 if v[P_MU] > 0:
@@ -147,5 +150,4 @@ class PairTable:
                     used["tangential"].add(ma.tangential)
                 if v[P_MU_ROLL] > 0:
                     used["rolling"] = True
-        return cls(values=values, materials=tuple(m.name for m in mats), laws=tuple(tuple(r) for r in laws),
-                   used=used)
+        return cls(values=values, materials=tuple(m.name for m in mats), laws=tuple(tuple(r) for r in laws), used=used)

@@ -122,8 +122,10 @@ class PairArrays:
         """
         if self.n_slots >= limit:
             p = int(np.argmax(self.out_status))
-            raise SimulationError(f"step {step}: pair ({int(self.pair_i[p])}, {int(self.pair_j[p])}) "
-                                  f"has more than {limit} friction contacts")
+            raise SimulationError(
+                f"step {step}: pair ({int(self.pair_i[p])}, {int(self.pair_j[p])}) "
+                f"has more than {limit} friction contacts"
+            )
         k, old = min(2 * self.n_slots, limit), self.n_slots
         n_pairs = self.n
         key = np.full((n_pairs, k), -1, np.int64)

@@ -80,8 +80,9 @@ class Finding:
 
 def node_spacing(packed: PackedLibrary, shape_ids) -> np.ndarray:
     """``sqrt(mean node area)`` of each shape in ``shape_ids`` (m), as the contact loop uses it."""
-    return np.array([math.sqrt(float(packed.node_areas[packed.node_start[s]:packed.node_start[s + 1]].mean()))
-                     for s in shape_ids])
+    return np.array(
+        [math.sqrt(float(packed.node_areas[packed.node_start[s] : packed.node_start[s + 1]].mean())) for s in shape_ids]
+    )
 
 
 def thickness(packed: PackedLibrary, shape_ids) -> np.ndarray:
@@ -90,7 +91,7 @@ def thickness(packed: PackedLibrary, shape_ids) -> np.ndarray:
     out = []
     for s in shape_ids:
         lo = int(packed.grid_offset[s])
-        out.append(-2.0 * float(packed.phi[lo:lo + int(np.prod(packed.grid_dims[s]))].min()))
+        out.append(-2.0 * float(packed.phi[lo : lo + int(np.prod(packed.grid_dims[s]))].min()))
     return np.array(out)
 
 
@@ -111,6 +112,7 @@ def preflight(scene: Scene, packed: PackedLibrary, *, simulation=None) -> list[F
         Empty for a scene with nothing to report.
     """
     from .timestep import collision_time_scale, impact_velocity
+
     if not isinstance(scene, Scene):
         raise SceneError(f"scene must be a Scene; got {type(scene).__name__}")
     if not isinstance(packed, PackedLibrary):
@@ -134,12 +136,22 @@ def preflight(scene: Scene, packed: PackedLibrary, *, simulation=None) -> list[F
         severity = "error" if dt * UNSTABLE_STEPS > t_c else "warning"
         expected = _expected_restitution_error(packed, state, steps)
         pair = f" of material pair {where}" if where else ""
-        message = (f"dt = {dt:.4g} s is t_c/{steps:.3g} of the collision time t_c = {t_c:.4g} s{pair} (eq. 6)"
-                   + ("; the integration is unstable" if severity == "error" else "")
-                   + (f"; expected restitution error {100 * expected:.2g} %" if expected is not None else ""))
-        findings.append(Finding("dt", severity, dt_field, message,
-                                f"time_step.safety = 0.04 (dt = t_c/25 = {t_c / 25:.4g} s) or time_step.dt <= "
-                                f"{t_c / COARSE_STEPS:.4g} s", {"dt": dt, "t_c": t_c, "steps_per_tc": steps}))
+        message = (
+            f"dt = {dt:.4g} s is t_c/{steps:.3g} of the collision time t_c = {t_c:.4g} s{pair} (eq. 6)"
+            + ("; the integration is unstable" if severity == "error" else "")
+            + (f"; expected restitution error {100 * expected:.2g} %" if expected is not None else "")
+        )
+        findings.append(
+            Finding(
+                "dt",
+                severity,
+                dt_field,
+                message,
+                f"time_step.safety = 0.04 (dt = t_c/25 = {t_c / 25:.4g} s) or time_step.dt <= "
+                f"{t_c / COARSE_STEPS:.4g} s",
+                {"dt": dt, "t_c": t_c, "steps_per_tc": steps},
+            )
+        )
 
     # ---- tunnelling
     walls = wall_planes(scene.walls, scene.material_index)
@@ -150,36 +162,65 @@ def preflight(scene: Scene, packed: PackedLibrary, *, simulation=None) -> list[F
     if speeds:
         v = max(speeds)
         travel = v * dt
+
         def fix_of(limit, v=v):
             return f"time_step.dt <= {limit / v:.4g} s" + (
-                f" (time_step.safety <= {limit / v / t_c:.3g})" if math.isfinite(t_c) else "")
+                f" (time_step.safety <= {limit / v / t_c:.3g})" if math.isfinite(t_c) else ""
+            )
 
-        origin = (f"fastest expected speed {v:.4g} m/s (initial speeds, a fall of {height:.4g} m under gravity, "
-                  f"wall speeds)")
-        limits = (("tunnelling_thickness", "error", thickness(packed, used), "thickness",
-                   "the thinnest grain dimension", "nodes may pass through grains"),
-                  ("tunnelling_nodes", "warning", node_spacing(packed, used), "node_spacing",
-                   "the node spacing", "contacts start deep and their forces jump"))
+        origin = (
+            f"fastest expected speed {v:.4g} m/s (initial speeds, a fall of {height:.4g} m under gravity, wall speeds)"
+        )
+        limits = (
+            (
+                "tunnelling_thickness",
+                "error",
+                thickness(packed, used),
+                "thickness",
+                "the thinnest grain dimension",
+                "nodes may pass through grains",
+            ),
+            (
+                "tunnelling_nodes",
+                "warning",
+                node_spacing(packed, used),
+                "node_spacing",
+                "the node spacing",
+                "contacts start deep and their forces jump",
+            ),
+        )
         for code, severity, sizes, key, what, consequence in limits:
             size, shape = float(sizes.min()), int(used[np.argmin(sizes)])
             if travel > 0.5 * size:
-                findings.append(Finding(
-                    code, severity, dt_field,
-                    f"{origin} moves {travel:.4g} m per step (dt = {dt:.4g} s), more than half {what} "
-                    f"{size:.4g} m (shape {shape}): {consequence}", fix_of(0.5 * size),
-                    {"speed": v, "dt": dt, "travel": travel, key: size, "shape": shape}))
+                findings.append(
+                    Finding(
+                        code,
+                        severity,
+                        dt_field,
+                        f"{origin} moves {travel:.4g} m per step (dt = {dt:.4g} s), more than half {what} "
+                        f"{size:.4g} m (shape {shape}): {consequence}",
+                        fix_of(0.5 * size),
+                        {"speed": v, "dt": dt, "travel": travel, key: size, "shape": shape},
+                    )
+                )
 
     # ---- mass ratio
     heavy, light = int(np.argmax(state.mass)), int(np.argmin(state.mass))
     ratio = float(state.mass[heavy] / state.mass[light])
     if ratio > MASS_RATIO_LIMIT:
-        findings.append(Finding(
-            "mass_ratio", "warning", f"particles[{light}]",
-            f"mass ratio {ratio:.4g} between particles[{heavy}] ({state.mass[heavy]:.4g} kg) and particles[{light}] "
-            f"({state.mass[light]:.4g} kg) exceeds {MASS_RATIO_LIMIT:g}: the lightest sets the time step, the "
-            f"heaviest take {math.sqrt(ratio):.4g} times more steps than they need",
-            f"leave out grains lighter than {state.mass[heavy] / MASS_RATIO_LIMIT:.4g} kg or give them a separate "
-            "scene", {"ratio": ratio, "heavy": heavy, "light": light}))
+        findings.append(
+            Finding(
+                "mass_ratio",
+                "warning",
+                f"particles[{light}]",
+                f"mass ratio {ratio:.4g} between particles[{heavy}] ({state.mass[heavy]:.4g} kg) and particles[{light}] "
+                f"({state.mass[light]:.4g} kg) exceeds {MASS_RATIO_LIMIT:g}: the lightest sets the time step, the "
+                f"heaviest take {math.sqrt(ratio):.4g} times more steps than they need",
+                f"leave out grains lighter than {state.mass[heavy] / MASS_RATIO_LIMIT:.4g} kg or give them a separate "
+                "scene",
+                {"ratio": ratio, "heavy": heavy, "light": light},
+            )
+        )
 
     # ---- stiffness ratio per normal law over the material pairs in use
     mats = np.unique(np.concatenate([state.material_id, walls.material.astype(np.int64)]))
@@ -194,19 +235,25 @@ def preflight(scene: Scene, packed: PackedLibrary, *, simulation=None) -> list[F
             a, b = pairs[hi]
             c, d = pairs[lo]
             stiff = f"({names[a]}, {names[b]})"
-            findings.append(Finding(
-                "stiffness_ratio", "warning", f"materials[{a}].kn" if a == b else f"material_pairs {stiff}.kn",
-                f"kn ratio {ratio_k:.4g} between material pairs {stiff} (kn = {kn[hi]:.4g}) and "
-                f"({names[c]}, {names[d]}) (kn = {kn[lo]:.4g}) exceeds {STIFFNESS_RATIO_LIMIT:g}: the stiffest "
-                f"pair sets the time step of all, {math.sqrt(ratio_k):.4g} times shorter than the softest needs",
-                f"lower kn of {stiff} towards {kn[lo] * STIFFNESS_RATIO_LIMIT:.4g} if its overlaps allow",
-                {"ratio": ratio_k, "stiff": stiff}))
+            findings.append(
+                Finding(
+                    "stiffness_ratio",
+                    "warning",
+                    f"materials[{a}].kn" if a == b else f"material_pairs {stiff}.kn",
+                    f"kn ratio {ratio_k:.4g} between material pairs {stiff} (kn = {kn[hi]:.4g}) and "
+                    f"({names[c]}, {names[d]}) (kn = {kn[lo]:.4g}) exceeds {STIFFNESS_RATIO_LIMIT:g}: the stiffest "
+                    f"pair sets the time step of all, {math.sqrt(ratio_k):.4g} times shorter than the softest needs",
+                    f"lower kn of {stiff} towards {kn[lo] * STIFFNESS_RATIO_LIMIT:.4g} if its overlaps allow",
+                    {"ratio": ratio_k, "stiff": stiff},
+                )
+            )
     return findings
 
 
 def _expected_restitution_error(packed, state, steps_per_tc):
     from ..errors import LsdemError
     from .accuracy import expected_errors, library_resolution
+
     try:
         cells, nodes = library_resolution(packed, state.shape_id)
         return expected_errors(cells, nodes, steps_per_tc).errors["restitution"]

@@ -62,15 +62,33 @@ def unpack_records(records: np.ndarray, count: np.ndarray, pair_i: np.ndarray, p
     mask = np.arange(k)[None, :] < count[:, None]
     pair = np.nonzero(mask)[0]
     rows = records[mask]
-    return {"pair": pair, "pair_i": pair_i[pair], "pair_j": pair_j[pair],
-            "point": rows[:, C.R_POINT:C.R_POINT + 3].copy(), "normal": rows[:, C.R_NORMAL:C.R_NORMAL + 3].copy(),
-            "depth": rows[:, C.R_DEPTH].copy(), "normal_force": rows[:, C.R_FN].copy(),
-            "force": rows[:, C.R_FORCE:C.R_FORCE + 3].copy()}
+    return {
+        "pair": pair,
+        "pair_i": pair_i[pair],
+        "pair_j": pair_j[pair],
+        "point": rows[:, C.R_POINT : C.R_POINT + 3].copy(),
+        "normal": rows[:, C.R_NORMAL : C.R_NORMAL + 3].copy(),
+        "depth": rows[:, C.R_DEPTH].copy(),
+        "normal_force": rows[:, C.R_FN].copy(),
+        "force": rows[:, C.R_FORCE : C.R_FORCE + 3].copy(),
+    }
 
 
-def patch_records(packed: PackedLibrary, position, rotation, shape_id, pair_i, pair_j, wall_normal=None,
-                  wall_offset=None, *, exhaustive: bool = False, link: float = EngineOptions.link,
-                  refinement: int = EngineOptions.contact_refinement, capacity: int = 4) -> tuple[dict, np.ndarray]:
+def patch_records(
+    packed: PackedLibrary,
+    position,
+    rotation,
+    shape_id,
+    pair_i,
+    pair_j,
+    wall_normal=None,
+    wall_offset=None,
+    *,
+    exhaustive: bool = False,
+    link: float = EngineOptions.link,
+    refinement: int = EngineOptions.contact_refinement,
+    capacity: int = 4,
+) -> tuple[dict, np.ndarray]:
     """Contact patches of given pairs in one configuration, by the engine's contact loop.
 
     Parameters
@@ -139,16 +157,64 @@ def patch_records(packed: PackedLibrary, position, rotation, shape_id, pair_i, p
         gap = np.full(n_pairs, np.inf)
         records = np.zeros((n_pairs, capacity, C.N_RECORD))
         count = np.zeros(n_pairs, np.int64)
-        outputs = (*springs, np.zeros((n_pairs, 3)), np.zeros((n_pairs, 3)), np.zeros((n_pairs, 3)),
-                   np.zeros((n_pairs, C.N_ENERGY)), gap, np.zeros(n_pairs, np.int64))
+        outputs = (
+            *springs,
+            np.zeros((n_pairs, 3)),
+            np.zeros((n_pairs, 3)),
+            np.zeros((n_pairs, 3)),
+            np.zeros((n_pairs, C.N_ENERGY)),
+            gap,
+            np.zeros(n_pairs, np.int64),
+        )
         C.contact_kernel(False)(
-            0, False, False, packed.phi, packed.grid_offset, packed.grid_dims, packed.grid_origin,
-            packed.grid_spacing, packed.nodes, packed.node_areas, packed.bounding_radius,
-            g.cluster_start, g.cluster_centre, g.cluster_radius, g.cluster_node_start, g.cluster_nodes,
-            g.node_spacing, g.node_band if refinement > 0 else np.zeros(packed.n_shapes), position, rotation, zeros, zeros, zeros, zeros, shape_id, mat, mass,
-            wall_normal, wall_offset, np.zeros((n_walls, 3)), np.zeros(n_walls, np.int64),
-            pair_i, pair_j, np.zeros(n_pairs, np.bool_), params, *springs, *outputs,
-            scratch_i, scratch_f, np.zeros((1, 0), np.int64), records, count, 0.0, margin, float(link), 1.0, int(refinement))
+            0,
+            False,
+            False,
+            packed.phi,
+            packed.grid_offset,
+            packed.grid_dims,
+            packed.grid_origin,
+            packed.grid_spacing,
+            packed.nodes,
+            packed.node_areas,
+            packed.bounding_radius,
+            g.cluster_start,
+            g.cluster_centre,
+            g.cluster_radius,
+            g.cluster_node_start,
+            g.cluster_nodes,
+            g.node_spacing,
+            g.node_band if refinement > 0 else np.zeros(packed.n_shapes),
+            position,
+            rotation,
+            zeros,
+            zeros,
+            zeros,
+            zeros,
+            shape_id,
+            mat,
+            mass,
+            wall_normal,
+            wall_offset,
+            np.zeros((n_walls, 3)),
+            np.zeros(n_walls, np.int64),
+            pair_i,
+            pair_j,
+            np.zeros(n_pairs, np.bool_),
+            params,
+            *springs,
+            *outputs,
+            scratch_i,
+            scratch_f,
+            np.zeros((1, 0), np.int64),
+            records,
+            count,
+            0.0,
+            margin,
+            float(link),
+            1.0,
+            int(refinement),
+        )
         if not n_pairs or count.max() <= capacity:
             break
         capacity = int(count.max())

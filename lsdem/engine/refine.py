@@ -42,16 +42,21 @@ def _world_phi(phi, off, dims, origin, h, s, rot, pos, b, x, y, z):
     bx = rot[b, 0, 0] * dx + rot[b, 1, 0] * dy + rot[b, 2, 0] * dz
     by = rot[b, 0, 1] * dx + rot[b, 1, 1] * dy + rot[b, 2, 1] * dz
     bz = rot[b, 0, 2] * dx + rot[b, 1, 2] * dy + rot[b, 2, 2] * dz
-    v, gx, gy, gz = phi_grad_at(phi, off[s], dims[s, 0], dims[s, 1], dims[s, 2],
-                                origin[s, 0], origin[s, 1], origin[s, 2], h[s], bx, by, bz)
-    return (v, rot[b, 0, 0] * gx + rot[b, 0, 1] * gy + rot[b, 0, 2] * gz,
-            rot[b, 1, 0] * gx + rot[b, 1, 1] * gy + rot[b, 1, 2] * gz,
-            rot[b, 2, 0] * gx + rot[b, 2, 1] * gy + rot[b, 2, 2] * gz)
+    v, gx, gy, gz = phi_grad_at(
+        phi, off[s], dims[s, 0], dims[s, 1], dims[s, 2], origin[s, 0], origin[s, 1], origin[s, 2], h[s], bx, by, bz
+    )
+    return (
+        v,
+        rot[b, 0, 0] * gx + rot[b, 0, 1] * gy + rot[b, 0, 2] * gz,
+        rot[b, 1, 0] * gx + rot[b, 1, 1] * gy + rot[b, 1, 2] * gz,
+        rot[b, 2, 0] * gx + rot[b, 2, 1] * gy + rot[b, 2, 2] * gz,
+    )
 
 
 @nb.njit(cache=True)
-def deepest_point(phi, off, dims, origin, h, rot, pos, s_a, a, s_b, b, wall, wnx, wny, wnz, woff,
-                  x, y, z, step, iterations):
+def deepest_point(
+    phi, off, dims, origin, h, rot, pos, s_a, a, s_b, b, wall, wnx, wny, wnz, woff, x, y, z, step, iterations
+):
     """The point of grain ``a``'s surface deepest in ``b`` (or below a wall plane), near (x, y, z).
 
     Parameters

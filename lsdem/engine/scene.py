@@ -132,8 +132,7 @@ class Material:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise SceneError(f"{where}.{name} must be a positive finite number; got {v!r}")
-        for name in ("kt_ratio", "friction", "rolling_friction", "tangential_viscosity",
-                     "tangential_damping_ratio"):
+        for name in ("kt_ratio", "friction", "rolling_friction", "tangential_viscosity", "tangential_damping_ratio"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise SceneError(f"{where}.{name} must be a finite number >= 0; got {v!r}")
@@ -227,8 +226,9 @@ class Particles:
         return int(len(self.shape_id))
 
     @classmethod
-    def at(cls, shape_id, position, orientation=None, velocity=None, angular_velocity=None,
-           material="default") -> Particles:
+    def at(
+        cls, shape_id, position, orientation=None, velocity=None, angular_velocity=None, material="default"
+    ) -> Particles:
         """Particles at given poses (orientation default identity, velocities default zero)."""
         position = np.asarray(position, dtype=np.float64).reshape(-1, 3)
         n = len(position)
@@ -236,21 +236,37 @@ class Particles:
         orientation = np.tile([1.0, 0, 0, 0], (n, 1)) if orientation is None else orientation
         velocity = np.zeros((n, 3)) if velocity is None else velocity
         angular_velocity = np.zeros((n, 3)) if angular_velocity is None else angular_velocity
-        return cls(shape_id, position, np.broadcast_to(orientation, (n, 4)),
-                   np.broadcast_to(velocity, (n, 3)), np.broadcast_to(angular_velocity, (n, 3)), material)
+        return cls(
+            shape_id,
+            position,
+            np.broadcast_to(orientation, (n, 4)),
+            np.broadcast_to(velocity, (n, 3)),
+            np.broadcast_to(angular_velocity, (n, 3)),
+            material,
+        )
 
     def concat(self, other: Particles) -> Particles:
-        return Particles(np.concatenate([self.shape_id, other.shape_id]),
-                         np.concatenate([self.position, other.position]),
-                         np.concatenate([self.orientation, other.orientation]),
-                         np.concatenate([self.velocity, other.velocity]),
-                         np.concatenate([self.angular_velocity, other.angular_velocity]),
-                         self.material + other.material)
+        return Particles(
+            np.concatenate([self.shape_id, other.shape_id]),
+            np.concatenate([self.position, other.position]),
+            np.concatenate([self.orientation, other.orientation]),
+            np.concatenate([self.velocity, other.velocity]),
+            np.concatenate([self.angular_velocity, other.angular_velocity]),
+            self.material + other.material,
+        )
 
 
-def place_random(bounding_radius, count: int, lower, upper, shapes=None, seed: int = 0,
-                 material: str = "default", existing: Particles | None = None,
-                 max_attempts: int = 200) -> Particles:
+def place_random(
+    bounding_radius,
+    count: int,
+    lower,
+    upper,
+    shapes=None,
+    seed: int = 0,
+    material: str = "default",
+    existing: Particles | None = None,
+    max_attempts: int = 200,
+) -> Particles:
     """Random non-overlapping placement of library shapes in a box.
 
     Bounding spheres never overlap (each other, those of ``existing`` particles, or the box
@@ -298,14 +314,15 @@ def place_random(bounding_radius, count: int, lower, upper, shapes=None, seed: i
                 break
         else:
             beside = f" ({n_existing} placed before, in existing)" if n_existing else ""
-            raise SceneError(f"random placement: no free spot for grain {len(placed_x) - n_existing + 1} of "
-                             f"{count}{beside} after {max_attempts} attempts; enlarge the box or place fewer "
-                             "grains")
+            raise SceneError(
+                f"random placement: no free spot for grain {len(placed_x) - n_existing + 1} of "
+                f"{count}{beside} after {max_attempts} attempts; enlarge the box or place fewer "
+                "grains"
+            )
         pos[k] = x
         placed_x.append(x)
         placed_r.append(r)
-    return Particles(ids, pos, random_quaternions(count, rng), np.zeros((count, 3)), np.zeros((count, 3)),
-                     material)
+    return Particles(ids, pos, random_quaternions(count, rng), np.zeros((count, 3)), np.zeros((count, 3)), material)
 
 
 @dataclass(frozen=True)
@@ -495,8 +512,7 @@ class Scene:
             raise SceneError(f"options.surrogate_miss_budget must lie in [0, 1); got {op.surrogate_miss_budget!r}")
         for k, pair in enumerate(self.material_pairs):
             if len(pair.materials) != 2 or any(m not in idx for m in pair.materials):
-                raise SceneError(f"material_pairs[{k}].materials must name two scene materials; "
-                                 f"got {pair.materials!r}")
+                raise SceneError(f"material_pairs[{k}].materials must name two scene materials; got {pair.materials!r}")
         self.pair_table  # noqa: B018 (built once here: mixing rules may fail for mixed laws)
 
     # ------------------------------------------------------------------ laws per pair
@@ -504,6 +520,7 @@ class Scene:
     def pair_table(self):
         """The material-pair table (:class:`lsdem.engine.pair_table.PairTable`), built once."""
         from .pair_table import PairTable
+
         return PairTable.from_scene(self)
 
     # ------------------------------------------------------------------ TOML
@@ -535,8 +552,18 @@ class Scene:
     @classmethod
     def from_dict(cls, data: dict, bounding_radius=None) -> Scene:
         """Build a scene from the parsed TOML structure (see the module docstring)."""
-        top = {"duration", "gravity", "time_step", "materials", "material_pairs", "walls", "particles",
-               "random_particles", "output", "options"}
+        top = {
+            "duration",
+            "gravity",
+            "time_step",
+            "materials",
+            "material_pairs",
+            "walls",
+            "particles",
+            "random_particles",
+            "output",
+            "options",
+        }
         _no_unknown(data, top, "scene")
         entries = data.get("materials", [{"name": "default"}])
         for k, d in enumerate(entries):
@@ -546,15 +573,21 @@ class Scene:
         pairs = []
         for k, d in enumerate(data.get("material_pairs", [])):
             d = dict(d)
-            pairs.append(MaterialPair(materials=tuple(d.pop("materials", ())),
-                                      **_fields(d, MaterialPair, f"material_pairs[{k}]", skip={"materials"})))
+            pairs.append(
+                MaterialPair(
+                    materials=tuple(d.pop("materials", ())),
+                    **_fields(d, MaterialPair, f"material_pairs[{k}]", skip={"materials"}),
+                )
+            )
         walls = []
         for k, d in enumerate(data.get("walls", [])):
             d = dict(d)
             kind = d.pop("type", None)
             if kind not in ("plane", "box"):
                 raise SceneError(f"walls[{k}].type must be 'plane' or 'box'; got {kind!r}")
-            allowed = {"material", "velocity", "name"} | ({"point", "normal"} if kind == "plane" else {"lower", "upper"})
+            allowed = {"material", "velocity", "name"} | (
+                {"point", "normal"} if kind == "plane" else {"lower", "upper"}
+            )
             _no_unknown(d, allowed, f"walls[{k}]")
             if "material" not in d:
                 raise SceneError(f"walls[{k}].material is required")
@@ -573,20 +606,31 @@ class Scene:
                     raise SceneError(f"particles[{k}].shape must be an integer; got {d['shape']!r}")
             particles = Particles(
                 np.array([d["shape"] for d in entries], dtype=np.int64),
-                _rows(entries, "position", 3, None), _rows(entries, "orientation", 4, [1.0, 0, 0, 0]),
-                _rows(entries, "velocity", 3, [0.0, 0, 0]), _rows(entries, "angular_velocity", 3, [0.0, 0, 0]),
-                tuple(d.get("material", default_mat) for d in entries))
+                _rows(entries, "position", 3, None),
+                _rows(entries, "orientation", 4, [1.0, 0, 0, 0]),
+                _rows(entries, "velocity", 3, [0.0, 0, 0]),
+                _rows(entries, "angular_velocity", 3, [0.0, 0, 0]),
+                tuple(d.get("material", default_mat) for d in entries),
+            )
         for k, d in enumerate(data.get("random_particles", [])):
             _no_unknown(d, {"count", "shapes", "lower", "upper", "material", "seed"}, f"random_particles[{k}]")
             if bounding_radius is None:
-                raise SceneError(f"random_particles[{k}] needs the particle library "
-                                 "(pass bounding_radius=packed.bounding_radius)")
+                raise SceneError(
+                    f"random_particles[{k}] needs the particle library (pass bounding_radius=packed.bounding_radius)"
+                )
             for req in ("count", "lower", "upper"):
                 if req not in d:
                     raise SceneError(f"random_particles[{k}].{req} is required")
-            more = place_random(bounding_radius, int(d["count"]), d["lower"], d["upper"], d.get("shapes"),
-                                int(d.get("seed", k)), d.get("material", default_mat),
-                                existing=particles if particles.n else None)
+            more = place_random(
+                bounding_radius,
+                int(d["count"]),
+                d["lower"],
+                d["upper"],
+                d.get("shapes"),
+                int(d.get("seed", k)),
+                d.get("material", default_mat),
+                existing=particles if particles.n else None,
+            )
             particles = particles.concat(more) if particles.n else more
         kw = {}
         if "time_step" in data:
@@ -598,9 +642,15 @@ class Scene:
             kw["output"] = Output(**d)
         if "options" in data:
             kw["options"] = EngineOptions(**_fields(data["options"], EngineOptions, "options"))
-        return cls(particles=particles, materials=materials, walls=tuple(walls), material_pairs=tuple(pairs),
-                   gravity=tuple(data.get("gravity", (0.0, 0.0, 0.0))), duration=float(data.get("duration", 0.0)),
-                   **kw)
+        return cls(
+            particles=particles,
+            materials=materials,
+            walls=tuple(walls),
+            material_pairs=tuple(pairs),
+            gravity=tuple(data.get("gravity", (0.0, 0.0, 0.0))),
+            duration=float(data.get("duration", 0.0)),
+            **kw,
+        )
 
     def with_particles(self, particles: Particles) -> Scene:
         """The same scene with other particles."""

@@ -115,8 +115,15 @@ class Simulation:
         :func:`lsdem.engine.contact.specialised_pair_forces` in a benchmark); None by default.
     """
 
-    def __init__(self, scene: Scene, packed: PackedLibrary, quiet: bool = True, parallel: bool | None = None,
-                 surrogate=None, checkpoint: dict | None = None):
+    def __init__(
+        self,
+        scene: Scene,
+        packed: PackedLibrary,
+        quiet: bool = True,
+        parallel: bool | None = None,
+        surrogate=None,
+        checkpoint: dict | None = None,
+    ):
         if not isinstance(scene, Scene):
             raise SceneError(f"scene must be a Scene; got {type(scene).__name__}")
         if not isinstance(packed, PackedLibrary):
@@ -141,11 +148,12 @@ class Simulation:
         self.refine = int(opts.contact_refinement)
         self.band = self.geometry.node_band if self.refine > 0 else np.zeros(packed.n_shapes)
         self.neighbours = NeighbourList(self.radius, self.skin)
-        self.coherence = (Coherence(self.state.position, self.state.quaternion, self.radius)
-                          if opts.coherence else None)
+        self.coherence = Coherence(self.state.position, self.state.quaternion, self.radius) if opts.coherence else None
         self.gate = self._make_gate(surrogate)
-        self.margin = max(float(opts.coherence_margin) * float(np.median(self.radius)) if opts.coherence else 0.0,
-                          self.gate.margin if self.gate is not None else 0.0)
+        self.margin = max(
+            float(opts.coherence_margin) * float(np.median(self.radius)) if opts.coherence else 0.0,
+            self.gate.margin if self.gate is not None else 0.0,
+        )
         self.dt, self.t_c = choose_time_step(scene, packed, self.state, self.table)
         self._allocate()
         self.time = 0.0
@@ -155,6 +163,7 @@ class Simulation:
         # pre-flight warnings (the coarse step is choose_time_step's) and the expected error of the
         # resolution in use, from the accuracy-cost study (lsdem.engine.preflight, lsdem.engine.accuracy)
         from . import accuracy, preflight
+
         self.findings = preflight.warn(preflight.preflight(scene, packed, simulation=self), skip=("dt",))
         self.expected_error = accuracy.simulation_expected_error(self)
         if not quiet:
@@ -178,8 +187,10 @@ class Simulation:
         bad = np.argwhere(s < 0)
         if len(bad):
             p, k = bad[0]
-            raise SceneError(f"particles[{int(p)}] at {self.state.position[p].tolist()} is outside "
-                             f"walls[{int(w.owner[k])}] ({len(np.unique(bad[:, 0]))} particles outside a wall)")
+            raise SceneError(
+                f"particles[{int(p)}] at {self.state.position[p].tolist()} is outside "
+                f"walls[{int(w.owner[k])}] ({len(np.unique(bad[:, 0]))} particles outside a wall)"
+            )
 
     def _choose_laws(self, used):
         """Which optional parts of the contact loop this scene needs."""
@@ -188,9 +199,15 @@ class Simulation:
         self.tangential_code = TANGENTIAL_LAWS[tang[0]] if tang else TANGENTIAL_LAWS["none"]
         self.rolling = bool(used["rolling"])
         self.per_node_friction = self.friction and any(normal_law(n).per_node for n in used["normal"])
-        self.uses = {"friction": self.friction, "rolling": self.rolling, "walls": self.walls.n > 0,
-                     "gravity": bool(np.any(self.gravity != 0)), "normal": sorted(used["normal"]),
-                     "damping": sorted(used["damping"]), "tangential": tang}
+        self.uses = {
+            "friction": self.friction,
+            "rolling": self.rolling,
+            "walls": self.walls.n > 0,
+            "gravity": bool(np.any(self.gravity != 0)),
+            "normal": sorted(used["normal"]),
+            "damping": sorted(used["damping"]),
+            "tangential": tang,
+        }
 
     def _make_gate(self, surrogate):
         """The contact-surrogate gate, or None; a surrogate that does not fit falls back to exact."""
@@ -199,17 +216,19 @@ class Simulation:
             return None
         from ..learned.gate import SurrogateGate
         from ..learned.surrogate import SurrogateError, library_fingerprint, load_surrogate
+
         try:
             if surrogate is None:
                 surrogate = load_surrogate(opts.surrogate, self.packed)
             elif surrogate.library_fingerprint != library_fingerprint(self.packed):
-                raise SurrogateError("the surrogate was trained on another library (fingerprint "
-                                     f"{surrogate.library_fingerprint[:12]} != {library_fingerprint(self.packed)[:12]})")
+                raise SurrogateError(
+                    "the surrogate was trained on another library (fingerprint "
+                    f"{surrogate.library_fingerprint[:12]} != {library_fingerprint(self.packed)[:12]})"
+                )
         except SurrogateError as exc:
             warnings.warn(f"{exc}; the run checks every pair exactly", RuntimeWarning, stacklevel=3)
             return None
-        return SurrogateGate(surrogate, self.radius, audit=opts.surrogate_audit,
-                             miss_budget=opts.surrogate_miss_budget)
+        return SurrogateGate(surrogate, self.radius, audit=opts.surrogate_audit, miss_budget=opts.surrogate_miss_budget)
 
     def _allocate(self):
         n = self.state.n
@@ -226,8 +245,12 @@ class Simulation:
         if self.tangential_code == TANGENTIAL_LAWS["elastic"]:
             opt = self.scene.options.max_contacts
             n_slots = int(opt) if opt is not None else (64 if self.per_node_friction else 8)
-        self.pairs = PairArrays(n_slots, n_chunks=max(1, 4 * nb.config.NUMBA_NUM_THREADS),
-                                scratch_width=2 * self.geometry.max_nodes, scratch_columns=C.N_SCRATCH)
+        self.pairs = PairArrays(
+            n_slots,
+            n_chunks=max(1, 4 * nb.config.NUMBA_NUM_THREADS),
+            scratch_width=2 * self.geometry.max_nodes,
+            scratch_columns=C.N_SCRATCH,
+        )
         self.wall_offset = self.walls.offset0.copy()
         self.n_bodies = n + self.walls.n
         self.totals = np.zeros(C.N_ENERGY)
@@ -252,8 +275,9 @@ class Simulation:
         """
         pairs = self.pairs
         old_keys = None if initial else pair_keys(pairs.pair_i, pairs.pair_j, self.n_bodies)
-        self.neighbours.build(self.state.position, self.walls.normal if self.walls.n else None,
-                              self.wall_offset if self.walls.n else None)
+        self.neighbours.build(
+            self.state.position, self.walls.normal if self.walls.n else None, self.wall_offset if self.walls.n else None
+        )
         pair_i, pair_j = self.neighbours.pair_i, self.neighbours.pair_j
         memories = [m for m in (self.coherence, self.gate) if m is not None]
         where = hit = None
@@ -270,9 +294,13 @@ class Simulation:
             limit = 0.5 * float(self.geometry.node_spacing.min())
             if vmax * self.dt > limit:
                 self._speed_warned = True
-                warnings.warn(f"fastest particle moves {vmax * self.dt:.3g} m per step, more than half a node "
-                              f"spacing ({limit:.3g} m): nodes may tunnel through thin parts; reduce "
-                              "time_step.safety", RuntimeWarning, stacklevel=3)
+                warnings.warn(
+                    f"fastest particle moves {vmax * self.dt:.3g} m per step, more than half a node "
+                    f"spacing ({limit:.3g} m): nodes may tunnel through thin parts; reduce "
+                    "time_step.safety",
+                    RuntimeWarning,
+                    stacklevel=3,
+                )
 
     # ------------------------------------------------------------------ forces
     def compute_forces(self, spring_dt: float) -> None:
@@ -282,8 +310,20 @@ class Simulation:
         """
         st, pairs = self.state, self.pairs
         h = 0.5 * self.dt if spring_dt > 0 else 0.0
-        kinematics(st.quaternion, st.angular_momentum, self.inv_inertia, st.velocity, self.force, self.torque,
-                   self.inv_mass, h, self.rot, self.omega_h, self.vel_p, self.omega_p)
+        kinematics(
+            st.quaternion,
+            st.angular_momentum,
+            self.inv_inertia,
+            st.velocity,
+            self.force,
+            self.torque,
+            self.inv_mass,
+            h,
+            self.rot,
+            self.omega_h,
+            self.vel_p,
+            self.omega_p,
+        )
         self.vel_h[:] = st.velocity
         self._mark("kinematics")
         if self.coherence is not None:
@@ -319,23 +359,63 @@ class Simulation:
     def _kernel(self, n_pairs: int):
         if self.kernel_override is not None:
             return self.kernel_override
-        parallel = self.parallel if self.parallel is not None else (
-            n_pairs >= PARALLEL_MIN_PAIRS and nb.get_num_threads() > 1)
+        parallel = (
+            self.parallel if self.parallel is not None else (n_pairs >= PARALLEL_MIN_PAIRS and nb.get_num_threads() > 1)
+        )
         return C.contact_kernel(parallel)
 
     def _loop_arguments(self, springs, outputs, records, n_records, spring_dt):
         st, pk, g, w = self.state, self.packed, self.geometry, self.walls
         pairs = self.pairs
-        return (self.tangential_code, self.friction, self.rolling,
-                pk.phi, pk.grid_offset, pk.grid_dims, pk.grid_origin, pk.grid_spacing, pk.nodes,
-                pk.node_areas, pk.bounding_radius,
-                g.cluster_start, g.cluster_centre, g.cluster_radius, g.cluster_node_start, g.cluster_nodes,
-                g.node_spacing, self.band,
-                st.position, self.rot, self.vel_h, self.omega_h, self.vel_p, self.omega_p, st.shape_id,
-                st.material_id, st.mass, w.normal, self.wall_offset, w.velocity, w.material,
-                pairs.pair_i, pairs.pair_j, pairs.pair_skip, self.params, *springs, *outputs,
-                pairs.scratch_i, pairs.scratch_f, pairs.scratch_claim, records, n_records,
-                float(spring_dt), self.margin, self.link, self.w_reg, self.refine)
+        return (
+            self.tangential_code,
+            self.friction,
+            self.rolling,
+            pk.phi,
+            pk.grid_offset,
+            pk.grid_dims,
+            pk.grid_origin,
+            pk.grid_spacing,
+            pk.nodes,
+            pk.node_areas,
+            pk.bounding_radius,
+            g.cluster_start,
+            g.cluster_centre,
+            g.cluster_radius,
+            g.cluster_node_start,
+            g.cluster_nodes,
+            g.node_spacing,
+            self.band,
+            st.position,
+            self.rot,
+            self.vel_h,
+            self.omega_h,
+            self.vel_p,
+            self.omega_p,
+            st.shape_id,
+            st.material_id,
+            st.mass,
+            w.normal,
+            self.wall_offset,
+            w.velocity,
+            w.material,
+            pairs.pair_i,
+            pairs.pair_j,
+            pairs.pair_skip,
+            self.params,
+            *springs,
+            *outputs,
+            pairs.scratch_i,
+            pairs.scratch_f,
+            pairs.scratch_claim,
+            records,
+            n_records,
+            float(spring_dt),
+            self.margin,
+            self.link,
+            self.w_reg,
+            self.refine,
+        )
 
     def contact_loop(self, spring_dt: float | None = None) -> None:
         """One call of the contact loop on the current pairs, skip mask and springs, into
@@ -347,10 +427,22 @@ class Simulation:
         pairs = self.pairs
         n_pairs = pairs.n
         springs = (pairs.hist_key, pairs.hist_xi, pairs.hist_pt)
-        outputs = (pairs.hk_out, pairs.hx_out, pairs.hp_out, pairs.out_f, pairs.out_ti, pairs.out_tj, pairs.out_e,
-                   pairs.out_gap, pairs.out_status)
-        self._kernel(n_pairs)(*self._loop_arguments(springs, outputs, np.zeros((n_pairs, 0, C.N_RECORD)),
-                                                    np.zeros(n_pairs, np.int64), spring_dt))
+        outputs = (
+            pairs.hk_out,
+            pairs.hx_out,
+            pairs.hp_out,
+            pairs.out_f,
+            pairs.out_ti,
+            pairs.out_tj,
+            pairs.out_e,
+            pairs.out_gap,
+            pairs.out_status,
+        )
+        self._kernel(n_pairs)(
+            *self._loop_arguments(
+                springs, outputs, np.zeros((n_pairs, 0, C.N_RECORD)), np.zeros(n_pairs, np.int64), spring_dt
+            )
+        )
         self._spring_dt = spring_dt
 
     def contact_records(self, capacity: int = 4) -> dict:
@@ -380,9 +472,17 @@ class Simulation:
         springs = pairs.previous_springs()
         while True:
             k = springs[0].shape[1]
-            outputs = (np.full((n_pairs, k), -1, np.int64), np.zeros((n_pairs, k, 3)), np.zeros((n_pairs, k, 3)),
-                       np.zeros((n_pairs, 3)), np.zeros((n_pairs, 3)), np.zeros((n_pairs, 3)),
-                       np.zeros((n_pairs, C.N_ENERGY)), pairs.out_gap.copy(), np.zeros(n_pairs, np.int64))
+            outputs = (
+                np.full((n_pairs, k), -1, np.int64),
+                np.zeros((n_pairs, k, 3)),
+                np.zeros((n_pairs, k, 3)),
+                np.zeros((n_pairs, 3)),
+                np.zeros((n_pairs, 3)),
+                np.zeros((n_pairs, 3)),
+                np.zeros((n_pairs, C.N_ENERGY)),
+                pairs.out_gap.copy(),
+                np.zeros(n_pairs, np.int64),
+            )
             records = np.zeros((n_pairs, capacity, C.N_RECORD))
             count = np.zeros(n_pairs, np.int64)
             self._kernel(n_pairs)(*self._loop_arguments(springs, outputs, records, count, self._spring_dt))
@@ -397,30 +497,40 @@ class Simulation:
 
     def _stored_total(self) -> float:
         st = self.state
-        return (kinetic_energy(st.mass, st.velocity) + rotational_energy(st.angular_momentum, st.inertia)
-                + gravitational_energy(st.mass, st.position, self.gravity) + self.totals[C.E_UN]
-                + self.totals[C.E_UT])
+        return (
+            kinetic_energy(st.mass, st.velocity)
+            + rotational_energy(st.angular_momentum, st.inertia)
+            + gravitational_energy(st.mass, st.position, self.gravity)
+            + self.totals[C.E_UN]
+            + self.totals[C.E_UT]
+        )
 
     def _stored_scale(self) -> float:
         st = self.state
-        return (kinetic_energy(st.mass, st.velocity) + rotational_energy(st.angular_momentum, st.inertia)
-                + abs(self.totals[C.E_UN]))
+        return (
+            kinetic_energy(st.mass, st.velocity)
+            + rotational_energy(st.angular_momentum, st.inertia)
+            + abs(self.totals[C.E_UN])
+        )
 
     def _check_initial_overlaps(self):
         if len(self.pairs.out_e) == 0:
             return
         depth = self.pairs.out_e[:, C.E_DEPTH]
-        rmin = np.minimum(self.radius[self.pair_i],
-                          np.where(self.pair_j < self.state.n, self.radius[np.minimum(self.pair_j, self.state.n - 1)],
-                                   np.inf))
+        rmin = np.minimum(
+            self.radius[self.pair_i],
+            np.where(self.pair_j < self.state.n, self.radius[np.minimum(self.pair_j, self.state.n - 1)], np.inf),
+        )
         ratio = depth / rmin
         p = int(np.argmax(ratio))
         if ratio[p] > self.scene.options.overlap_tolerance:
             j = int(self.pair_j[p])
             other = f"particles[{j}]" if j < self.state.n else f"walls[{int(self.walls.owner[j - self.state.n])}]"
-            raise SceneError(f"particles[{int(self.pair_i[p])}] overlaps {other} by {depth[p]:.3g} m "
-                             f"({100 * ratio[p]:.1f}% of its bounding radius; tolerance "
-                             f"{100 * self.scene.options.overlap_tolerance:.1f}%, options.overlap_tolerance)")
+            raise SceneError(
+                f"particles[{int(self.pair_i[p])}] overlaps {other} by {depth[p]:.3g} m "
+                f"({100 * ratio[p]:.1f}% of its bounding radius; tolerance "
+                f"{100 * self.scene.options.overlap_tolerance:.1f}%, options.overlap_tolerance)"
+            )
 
     # ------------------------------------------------------------------ stepping
     def step(self, n_steps: int = 1) -> None:
@@ -457,14 +567,21 @@ class Simulation:
 
     def _check_stability(self):
         st = self.state
-        if not (np.isfinite(st.velocity).all() and np.isfinite(st.angular_momentum).all()
-                and np.isfinite(st.position).all()):
-            bad = np.nonzero(~(np.isfinite(st.velocity).all(1) & np.isfinite(st.position).all(1)
-                               & np.isfinite(st.angular_momentum).all(1)))[0]
+        if not (
+            np.isfinite(st.velocity).all() and np.isfinite(st.angular_momentum).all() and np.isfinite(st.position).all()
+        ):
+            bad = np.nonzero(
+                ~(
+                    np.isfinite(st.velocity).all(1)
+                    & np.isfinite(st.position).all(1)
+                    & np.isfinite(st.angular_momentum).all(1)
+                )
+            )[0]
             raise SimulationError(
                 f"step {self.step_count} (t = {self.time:.6g} s): non-finite state of particles "
                 f"{bad[:10].tolist()}; the run is unstable: reduce time_step.safety (now dt = t_c/"
-                f"{self.t_c / self.dt:.0f}) or the stiffness")
+                f"{self.t_c / self.dt:.0f}) or the stiffness"
+            )
         if len(self.pairs.out_e):
             depth = self.pairs.out_e[:, C.E_DEPTH]
             p = int(np.argmax(depth))
@@ -475,7 +592,8 @@ class Simulation:
                     f"{'particle' if self.pair_j[p] < st.n else 'wall plane'} "
                     f"{int(self.pair_j[p]) if self.pair_j[p] < st.n else int(self.pair_j[p] - st.n)} by "
                     f"{depth[p]:.3g} m, half its bounding radius: the contacts are too soft for the loads or "
-                    "the impact too fast; increase kn or reduce the time step")
+                    "the impact too fast; increase kn or reduce the time step"
+                )
 
     def run(self, duration: float | None = None, callback=None) -> RunResult:
         """Advance the simulation by ``duration`` (default ``scene.duration``).
@@ -510,6 +628,7 @@ class Simulation:
         RunResult
         """
         from .output import Recorder
+
         duration = self.scene.duration if duration is None else float(duration)
         if not (math.isfinite(duration) and duration >= 0):
             raise SimulationError(f"duration must be >= 0; got {duration}")
@@ -532,18 +651,27 @@ class Simulation:
         except BaseException:
             rec.abort()
             raise
-        return RunResult(steps=self.step_count - start, time=self.time, dt=self.dt, energy=self.energy(),
-                         neighbour_builds=self.neighbours.builds, max_depth=self.max_depth(),
-                         surrogate=self.gate.report() if self.gate is not None else None)
+        return RunResult(
+            steps=self.step_count - start,
+            time=self.time,
+            dt=self.dt,
+            energy=self.energy(),
+            neighbour_builds=self.neighbours.builds,
+            max_depth=self.max_depth(),
+            surrogate=self.gate.report() if self.gate is not None else None,
+        )
 
     # ------------------------------------------------------------------ diagnostics
     def energy(self) -> EnergyReport:
         """Energy ledger now."""
         st = self.state
-        return self.ledger.report(kinetic_energy(st.mass, st.velocity),
-                                  rotational_energy(st.angular_momentum, st.inertia),
-                                  gravitational_energy(st.mass, st.position, self.gravity),
-                                  float(self.totals[C.E_UN]), float(self.totals[C.E_UT]))
+        return self.ledger.report(
+            kinetic_energy(st.mass, st.velocity),
+            rotational_energy(st.angular_momentum, st.inertia),
+            gravitational_energy(st.mass, st.position, self.gravity),
+            float(self.totals[C.E_UN]),
+            float(self.totals[C.E_UT]),
+        )
 
     def max_depth(self) -> float:
         """Largest penetration depth over all contacts (m)."""
@@ -564,9 +692,13 @@ class Simulation:
             ``depth`` (P,) deepest penetration (m), ``patches`` (P,) number of contact patches.
         """
         sel = self.pairs.out_e[:, C.E_PATCHES] > 0
-        return {"pair_i": self.pair_i[sel].copy(), "pair_j": self.pair_j[sel].copy(),
-                "force": self.pairs.out_f[sel].copy(), "depth": self.pairs.out_e[sel, C.E_DEPTH].copy(),
-                "patches": self.pairs.out_e[sel, C.E_PATCHES].astype(np.int64)}
+        return {
+            "pair_i": self.pair_i[sel].copy(),
+            "pair_j": self.pair_j[sel].copy(),
+            "force": self.pairs.out_f[sel].copy(),
+            "depth": self.pairs.out_e[sel, C.E_DEPTH].copy(),
+            "patches": self.pairs.out_e[sel, C.E_PATCHES].astype(np.int64),
+        }
 
     def contact_count(self) -> int:
         """Number of contact patches now."""
@@ -587,13 +719,26 @@ class Simulation:
         """
         st, nb_ = self.state, self.neighbours
         out = {f"state/{k}": getattr(st, k) for k in ("position", "quaternion", "velocity", "angular_momentum")}
-        out.update(force=self.force, torque=self.torque, wall_offset=self.wall_offset, totals=self.totals,
-                   neighbour_reference=nb_.reference, ledger=self.ledger.to_array())
+        out.update(
+            force=self.force,
+            torque=self.torque,
+            wall_offset=self.wall_offset,
+            totals=self.totals,
+            neighbour_reference=nb_.reference,
+            ledger=self.ledger.to_array(),
+        )
         if nb_.wall_reference is not None:
             out["neighbour_wall_reference"] = nb_.wall_reference
         out.update({f"pairs/{k}": v for k, v in self.pairs.to_arrays().items()})
-        out.update(step_count=self.step_count, time=self.time, dt=self.dt, n_particles=self.state.n,
-                   builds=nb_.builds, speed_warned=self._speed_warned, spring_dt=self._spring_dt)
+        out.update(
+            step_count=self.step_count,
+            time=self.time,
+            dt=self.dt,
+            n_particles=self.state.n,
+            builds=nb_.builds,
+            speed_warned=self._speed_warned,
+            spring_dt=self._spring_dt,
+        )
         return out
 
     def restore(self, data: dict) -> None:
@@ -617,7 +762,7 @@ class Simulation:
         self.torque[:] = data["torque"]
         self.wall_offset[:] = data["wall_offset"]
         self.totals[:] = data["totals"]
-        self.pairs.from_arrays({k[len("pairs/"):]: v for k, v in data.items() if k.startswith("pairs/")})
+        self.pairs.from_arrays({k[len("pairs/") :]: v for k, v in data.items() if k.startswith("pairs/")})
         nb_ = self.neighbours
         nb_.pair_i, nb_.pair_j = self.pairs.pair_i, self.pairs.pair_j
         nb_.reference, nb_.wall_reference = data["neighbour_reference"], data.get("neighbour_wall_reference")
@@ -636,11 +781,14 @@ class Simulation:
     def save_checkpoint(self, path):
         """Write everything needed to continue bit for bit (:func:`lsdem.engine.output.save_checkpoint`)."""
         from .output import save_checkpoint
+
         return save_checkpoint(self, path)
 
     @classmethod
-    def from_checkpoint(cls, path, scene: Scene, packed: PackedLibrary, quiet: bool = True,
-                        parallel: bool | None = None) -> Simulation:
+    def from_checkpoint(
+        cls, path, scene: Scene, packed: PackedLibrary, quiet: bool = True, parallel: bool | None = None
+    ) -> Simulation:
         """Continue a simulation from a checkpoint written by :meth:`save_checkpoint`."""
         from .output import load_checkpoint
+
         return cls(scene, packed, quiet=quiet, parallel=parallel, checkpoint=load_checkpoint(path))

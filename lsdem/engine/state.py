@@ -57,9 +57,16 @@ class State:
 
     def __post_init__(self):
         n = len(np.asarray(self.position))
-        spec = {"position": (3, np.float64), "quaternion": (4, np.float64), "velocity": (3, np.float64),
-                "angular_momentum": (3, np.float64), "shape_id": (None, np.int64),
-                "material_id": (None, np.int64), "mass": (None, np.float64), "inertia": (3, np.float64)}
+        spec = {
+            "position": (3, np.float64),
+            "quaternion": (4, np.float64),
+            "velocity": (3, np.float64),
+            "angular_momentum": (3, np.float64),
+            "shape_id": (None, np.int64),
+            "material_id": (None, np.int64),
+            "mass": (None, np.float64),
+            "inertia": (3, np.float64),
+        }
         for f in fields(self):
             width, dtype = spec[f.name]
             a = np.array(getattr(self, f.name), dtype=dtype, order="C")
@@ -100,9 +107,17 @@ class State:
 @nb.njit(cache=True, inline="always")
 def quat_matrix(w, x, y, z):
     """Rotation matrix entries (row-major r00..r22) of the unit quaternion (w, x, y, z)."""
-    return (1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y),
-            2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x),
-            2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y))
+    return (
+        1.0 - 2.0 * (y * y + z * z),
+        2.0 * (x * y - w * z),
+        2.0 * (x * z + w * y),
+        2.0 * (x * y + w * z),
+        1.0 - 2.0 * (x * x + z * z),
+        2.0 * (y * z - w * x),
+        2.0 * (x * z - w * y),
+        2.0 * (y * z + w * x),
+        1.0 - 2.0 * (x * x + y * y),
+    )
 
 
 @nb.njit(cache=True)
@@ -129,9 +144,12 @@ def _angular_velocity(quaternion, angmom, inertia, out):
 def angular_velocity(quaternion, angular_momentum, inertia) -> np.ndarray:
     """World-frame angular velocity (N, 3) from body-frame angular momentum and principal inertia."""
     out = np.empty((len(quaternion), 3))
-    _angular_velocity(np.ascontiguousarray(quaternion, dtype=np.float64),
-                      np.ascontiguousarray(angular_momentum, dtype=np.float64),
-                      np.ascontiguousarray(inertia, dtype=np.float64), out)
+    _angular_velocity(
+        np.ascontiguousarray(quaternion, dtype=np.float64),
+        np.ascontiguousarray(angular_momentum, dtype=np.float64),
+        np.ascontiguousarray(inertia, dtype=np.float64),
+        out,
+    )
     return out
 
 
@@ -176,8 +194,15 @@ def random_quaternions(n: int, rng: np.random.Generator) -> np.ndarray:
     """``n`` uniformly distributed random rotations (Shoemake), shape (n, 4)."""
     u1, u2, u3 = rng.random((3, n))
     a, b = np.sqrt(1.0 - u1), np.sqrt(u1)
-    q = np.stack([a * np.sin(2 * np.pi * u2), a * np.cos(2 * np.pi * u2),
-                  b * np.sin(2 * np.pi * u3), b * np.cos(2 * np.pi * u3)], axis=1)
+    q = np.stack(
+        [
+            a * np.sin(2 * np.pi * u2),
+            a * np.cos(2 * np.pi * u2),
+            b * np.sin(2 * np.pi * u3),
+            b * np.cos(2 * np.pi * u3),
+        ],
+        axis=1,
+    )
     return q[:, [3, 0, 1, 2]] * np.where(q[:, [3]] < 0, -1.0, 1.0)
 
 
@@ -202,13 +227,21 @@ def build_state(scene, packed) -> State:
         raise SceneError("scene.particles is empty")
     bad = np.nonzero(parts.shape_id >= packed.n_shapes)[0]
     if len(bad):
-        raise SceneError(f"particles{bad[:10].tolist()}.shape: id {int(parts.shape_id[bad[0]])} out of range "
-                         f"[0, {packed.n_shapes}) of the library")
+        raise SceneError(
+            f"particles{bad[:10].tolist()}.shape: id {int(parts.shape_id[bad[0]])} out of range "
+            f"[0, {packed.n_shapes}) of the library"
+        )
     midx = scene.material_index
     mat_id = np.array([midx[m] for m in parts.material], dtype=np.int64)
     density = np.array([scene.materials[k].density for k in mat_id])
     inertia = density[:, None] * packed.inertia[parts.shape_id]
-    return State(position=parts.position.copy(), quaternion=parts.orientation.copy(), velocity=parts.velocity.copy(),
-                 angular_momentum=body_angular_momentum(parts.orientation, parts.angular_velocity, inertia),
-                 shape_id=parts.shape_id.copy(), material_id=mat_id,
-                 mass=density * packed.volume[parts.shape_id], inertia=inertia)
+    return State(
+        position=parts.position.copy(),
+        quaternion=parts.orientation.copy(),
+        velocity=parts.velocity.copy(),
+        angular_momentum=body_angular_momentum(parts.orientation, parts.angular_velocity, inertia),
+        shape_id=parts.shape_id.copy(),
+        material_id=mat_id,
+        mass=density * packed.volume[parts.shape_id],
+        inertia=inertia,
+    )

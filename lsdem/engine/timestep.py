@@ -23,7 +23,9 @@ from .state import State
 from .walls import wall_planes
 
 
-def contact_area_profile(packed: PackedLibrary, shape_id: int, heights: np.ndarray, n_directions: int = 256) -> np.ndarray:
+def contact_area_profile(
+    packed: PackedLibrary, shape_id: int, heights: np.ndarray, n_directions: int = 256
+) -> np.ndarray:
     """Largest node area within ``heights`` of a support plane of a shape, over directions.
 
     For a direction ``n`` the support plane touches the shape's nodes at ``max n . x``; the area
@@ -51,8 +53,7 @@ def contact_area_profile(packed: PackedLibrary, shape_id: int, heights: np.ndarr
     u = 1.0 - 2.0 * k / n_directions
     r = np.sqrt(np.maximum(1.0 - u * u, 0.0))
     golden = np.pi * (3.0 - np.sqrt(5.0))
-    dirs = np.concatenate([np.eye(3), -np.eye(3),
-                           np.column_stack([r * np.cos(golden * k), r * np.sin(golden * k), u])])
+    dirs = np.concatenate([np.eye(3), -np.eye(3), np.column_stack([r * np.cos(golden * k), r * np.sin(golden * k), u])])
     proj = x @ dirs.T  # (nodes, directions)
     depth = proj.max(axis=0)[None, :] - proj
     out = np.zeros(len(heights))
@@ -154,10 +155,18 @@ def collision_time_scale(scene: Scene, packed: PackedLibrary, state: State, tabl
         grid = area = None
         if law.per_node:
             grid, area = _pair_area(profiles, shapes_of[a], None if wall else shapes_of[b])
-        k = law.reference_stiffness(StiffnessInput(
-            kn=kn, energy=0.5 * mstar * v * v, load=mstar * gn * max(1.0, height / (2.0 * r)),
-            cap=scene.time_step.reference_overlap * r, radius=r, overlap=grid, area=area,
-            min_node_area=float(packed.node_areas.min())))
+        k = law.reference_stiffness(
+            StiffnessInput(
+                kn=kn,
+                energy=0.5 * mstar * v * v,
+                load=mstar * gn * max(1.0, height / (2.0 * r)),
+                cap=scene.time_step.reference_overlap * r,
+                radius=r,
+                overlap=grid,
+                area=area,
+                min_node_area=float(packed.node_areas.min()),
+            )
+        )
         tc = collision_time(mstar, k, min(alpha, 0.99))
         if tc < best:
             best, where = tc, f"({names[a]}, {'wall' if wall else names[b]})"
@@ -185,8 +194,9 @@ def _pair_area(profiles: dict, shapes_a, shapes_b):
     return grid, area
 
 
-def choose_time_step(scene: Scene, packed: PackedLibrary, state: State, table: PairTable,
-                     stacklevel: int = 4) -> tuple[float, float]:
+def choose_time_step(
+    scene: Scene, packed: PackedLibrary, state: State, table: PairTable, stacklevel: int = 4
+) -> tuple[float, float]:
     """The time step of a scene and the collision time it comes from.
 
     Returns
@@ -206,10 +216,15 @@ def choose_time_step(scene: Scene, packed: PackedLibrary, state: State, table: P
     if not math.isfinite(dt):
         raise SceneError("time_step: no finite collision time (no stiffness?); give time_step.dt")
     if dt > 0.5 * tc:
-        raise SceneError(f"time_step.dt = {dt:.3g} s exceeds half the collision time t_c = {tc:.3g} s of "
-                         f"material pair {where} (eq. 6): the integration is unstable; use dt <= t_c/20")
+        raise SceneError(
+            f"time_step.dt = {dt:.3g} s exceeds half the collision time t_c = {tc:.3g} s of "
+            f"material pair {where} (eq. 6): the integration is unstable; use dt <= t_c/20"
+        )
     if dt > 0.1 * tc:
-        warnings.warn(f"time step {dt:.3g} s is coarse for the collision time {tc:.3g} s of {where} "
-                      f"(t_c/dt = {tc / dt:.1f}); restitution errors exceed a few percent below t_c/50",
-                      RuntimeWarning, stacklevel=stacklevel)
+        warnings.warn(
+            f"time step {dt:.3g} s is coarse for the collision time {tc:.3g} s of {where} "
+            f"(t_c/dt = {tc / dt:.1f}); restitution errors exceed a few percent below t_c/50",
+            RuntimeWarning,
+            stacklevel=stacklevel,
+        )
     return dt, tc

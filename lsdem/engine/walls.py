@@ -101,8 +101,9 @@ def wall_planes(walls, material_index: dict) -> WallPlanes:
     for k, wall in enumerate(walls):
         where = f"walls[{k}]"
         if wall.material not in material_index:
-            raise SceneError(f"{where}.material {wall.material!r} is not a scene material "
-                             f"(known: {sorted(material_index)})")
+            raise SceneError(
+                f"{where}.material {wall.material!r} is not a scene material (known: {sorted(material_index)})"
+            )
         v = _vec(wall.velocity, f"{where}.velocity")
         for n, o in wall.planes(where):
             normal.append(n)
@@ -110,9 +111,13 @@ def wall_planes(walls, material_index: dict) -> WallPlanes:
             vel.append(v)
             mat.append(material_index[wall.material])
             owner.append(k)
-    return WallPlanes(np.asarray(normal, dtype=np.float64).reshape(-1, 3),
-                      np.asarray(offset, dtype=np.float64), np.asarray(vel, dtype=np.float64).reshape(-1, 3),
-                      np.asarray(mat, dtype=np.int64), np.asarray(owner, dtype=np.int64))
+    return WallPlanes(
+        np.asarray(normal, dtype=np.float64).reshape(-1, 3),
+        np.asarray(offset, dtype=np.float64),
+        np.asarray(vel, dtype=np.float64).reshape(-1, 3),
+        np.asarray(mat, dtype=np.int64),
+        np.asarray(owner, dtype=np.int64),
+    )
 
 
 def _vec(v, where):

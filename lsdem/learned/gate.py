@@ -103,9 +103,9 @@ class SurrogateGate:
         every pair closer than the surrogate's margin.
     """
 
-    def __init__(self, surrogate, radius: np.ndarray, audit: float = 0.05, miss_budget: float = 1e-3,
-                 seed: int = 0):
+    def __init__(self, surrogate, radius: np.ndarray, audit: float = 0.05, miss_budget: float = 1e-3, seed: int = 0):
         from .surrogate import gate_arrays
+
         self.surrogate = surrogate
         self.arrays = gate_arrays(surrogate)
         self.threshold = float(surrogate.threshold)
@@ -123,8 +123,16 @@ class SurrogateGate:
         self.code = np.zeros(0, np.int8)
         self.prob = np.zeros(0)
         self.audited = np.zeros(0, np.bool_)
-        self.counts = {"steps": 0, "candidates": 0, "proven": 0, "gated": 0, "skipped": 0, "audited": 0,
-                       "misses": 0, "audited_within_margin": 0}
+        self.counts = {
+            "steps": 0,
+            "candidates": 0,
+            "proven": 0,
+            "gated": 0,
+            "skipped": 0,
+            "audited": 0,
+            "misses": 0,
+            "audited_within_margin": 0,
+        }
         self.miss_depths: list[float] = []
 
     # ------------------------------------------------------------------ pair list
@@ -153,6 +161,7 @@ class SurrogateGate:
         Pairs already in ``skip`` (proven apart, :mod:`lsdem.engine.coherence`) are not evaluated.
         """
         from .surrogate import gate_kernel
+
         if not self.active:
             return
         classify_pairs(pos, self.radius, pair_i, pair_j, self.last_gap, self.delta, self.code)
@@ -197,7 +206,9 @@ class SurrogateGate:
                     f"skipped pairs were in contact (rate {rate:.2g} > budget {self.miss_budget:.2g}, "
                     f"options.surrogate_miss_budget; deepest {100 * max(self.miss_depths):.2g}% of the smaller "
                     "bounding radius); the rest of the run checks every pair exactly",
-                    RuntimeWarning, stacklevel=4)
+                    RuntimeWarning,
+                    stacklevel=4,
+                )
 
     # ------------------------------------------------------------------ report
     def report(self) -> dict:

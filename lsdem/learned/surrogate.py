@@ -200,14 +200,25 @@ def gate_arrays(sur: Surrogate) -> tuple:
     rest_w = sur.weights[1:]
     rest_b = sur.biases[1:]
     sizes = [w0.shape[0]] + [w.shape[0] for w in rest_w]
-    w_off = np.concatenate([[0], np.cumsum([w.size for w in rest_w])]).astype(np.int64)[:len(sizes)]
-    b_off = np.concatenate([[0], np.cumsum([b.size for b in rest_b])]).astype(np.int64)[:len(sizes)]
+    w_off = np.concatenate([[0], np.cumsum([w.size for w in rest_w])]).astype(np.int64)[: len(sizes)]
+    b_off = np.concatenate([[0], np.cumsum([b.size for b in rest_b])]).astype(np.int64)[: len(sizes)]
     weights = np.concatenate([np.ascontiguousarray(w, dtype=np.float64).ravel() for w in rest_w] + [np.zeros(0)])
     biases = np.concatenate([np.ascontiguousarray(b, dtype=np.float64) for b in rest_b] + [np.zeros(0)])
     c = np.ascontiguousarray
-    return (c(sur.bounding_radius, dtype=np.float64), c(sur.support_start, dtype=np.int64),
-            c(sur.support_points, dtype=np.float64), c(w_pose), c(b_pose), c(proj_a), c(proj_b),
-            weights, w_off, biases, b_off, np.asarray(sizes, dtype=np.int64))
+    return (
+        c(sur.bounding_radius, dtype=np.float64),
+        c(sur.support_start, dtype=np.int64),
+        c(sur.support_points, dtype=np.float64),
+        c(w_pose),
+        c(b_pose),
+        c(proj_a),
+        c(proj_b),
+        weights,
+        w_off,
+        biases,
+        b_off,
+        np.asarray(sizes, dtype=np.int64),
+    )
 
 
 @nb.njit(cache=True, inline="always")
@@ -296,8 +307,27 @@ def _pose_pair(radius, sup_start, sup_points, xa, Ra, xb, Rb, sa, sb, fab, fba):
 
 
 @nb.njit(cache=True)
-def gate_kernel(radius, sup_start, sup_points, w_pose, b_pose, proj_a, proj_b, weights, w_off, biases, b_off,
-                sizes, position, rot, shape_id, pair_i, pair_j, exact, out):
+def gate_kernel(
+    radius,
+    sup_start,
+    sup_points,
+    w_pose,
+    b_pose,
+    proj_a,
+    proj_b,
+    weights,
+    w_off,
+    biases,
+    b_off,
+    sizes,
+    position,
+    rot,
+    shape_id,
+    pair_i,
+    pair_j,
+    exact,
+    out,
+):
     """P(gap < delta) of every candidate pair (the surrogate gate).
 
     Parameters
@@ -396,16 +426,22 @@ def save_surrogate(path, sur: Surrogate) -> Path:
     from ..atomic import atomic_path
 
     path = Path(path)
-    arrays = {"layout_version": np.int64(LAYOUT_VERSION), "n_layers": np.int64(len(sur.weights)),
-              "activation": np.str_("relu"), "shape_table": np.asarray(sur.shape_table, np.float64),
-              "bounding_radius": np.asarray(sur.bounding_radius, np.float64),
-              "support_start": np.asarray(sur.support_start, np.int64),
-              "support_points": np.asarray(sur.support_points, np.float64),
-              "feature_mean": np.asarray(sur.feature_mean, np.float64),
-              "feature_std": np.asarray(sur.feature_std, np.float64),
-              "threshold": np.float64(sur.threshold), "delta": np.float64(sur.delta),
-              "library_fingerprint": np.str_(sur.library_fingerprint), "lsdem_version": np.str_(sur.lsdem_version),
-              "metadata": np.str_(json.dumps(sur.metadata, sort_keys=True))}
+    arrays = {
+        "layout_version": np.int64(LAYOUT_VERSION),
+        "n_layers": np.int64(len(sur.weights)),
+        "activation": np.str_("relu"),
+        "shape_table": np.asarray(sur.shape_table, np.float64),
+        "bounding_radius": np.asarray(sur.bounding_radius, np.float64),
+        "support_start": np.asarray(sur.support_start, np.int64),
+        "support_points": np.asarray(sur.support_points, np.float64),
+        "feature_mean": np.asarray(sur.feature_mean, np.float64),
+        "feature_std": np.asarray(sur.feature_std, np.float64),
+        "threshold": np.float64(sur.threshold),
+        "delta": np.float64(sur.delta),
+        "library_fingerprint": np.str_(sur.library_fingerprint),
+        "lsdem_version": np.str_(sur.lsdem_version),
+        "metadata": np.str_(json.dumps(sur.metadata, sort_keys=True)),
+    }
     for k, (w, b) in enumerate(zip(sur.weights, sur.biases)):
         arrays[f"W{k}"] = np.asarray(w, np.float64)
         arrays[f"b{k}"] = np.asarray(b, np.float64)
@@ -416,8 +452,9 @@ def save_surrogate(path, sur: Surrogate) -> Path:
 
 def _field(path, data, name, kind="array"):
     if name not in data:
-        raise SurrogateError(f"{path}: field '{name}' is missing (not a surrogate file of layout "
-                             f"v{LAYOUT_VERSION}, or truncated)")
+        raise SurrogateError(
+            f"{path}: field '{name}' is missing (not a surrogate file of layout v{LAYOUT_VERSION}, or truncated)"
+        )
     value = data[name]
     if kind == "str":
         if value.ndim != 0 or value.dtype.kind not in "US":
@@ -466,8 +503,10 @@ def load_surrogate(path, packed: PackedLibrary) -> Surrogate:
     data = read_npz(path, SurrogateError, "surrogate file")
     version = _field(path, data, "layout_version", "int")
     if version != LAYOUT_VERSION:
-        raise SurrogateError(f"{path}: field 'layout_version' is {version}; this lsdem reads layout "
-                             f"v{LAYOUT_VERSION}: re-export the surrogate")
+        raise SurrogateError(
+            f"{path}: field 'layout_version' is {version}; this lsdem reads layout "
+            f"v{LAYOUT_VERSION}: re-export the surrogate"
+        )
     activation = _field(path, data, "activation", "str")
     if activation not in ACTIVATIONS:
         raise SurrogateError(f"{path}: field 'activation' is {activation!r}; the kernel supports {ACTIVATIONS}")
@@ -504,17 +543,27 @@ def load_surrogate(path, packed: PackedLibrary) -> Surrogate:
         raise SurrogateError(f"{path}: field 'feature_std' must be positive")
     radius = _field(path, data, "bounding_radius")
     if radius.shape != (table.shape[0],):
-        raise SurrogateError(f"{path}: field 'bounding_radius' has shape {radius.shape}; the layout needs "
-                             f"({table.shape[0]},), one per row of 'shape_table'")
+        raise SurrogateError(
+            f"{path}: field 'bounding_radius' has shape {radius.shape}; the layout needs "
+            f"({table.shape[0]},), one per row of 'shape_table'"
+        )
     sup_start = _field(path, data, "support_start")
     sup_points = _field(path, data, "support_points")
-    if (sup_start.shape != (table.shape[0] + 1,) or sup_start[0] != 0 or np.any(np.diff(sup_start) < 1)
-            or np.any(sup_start != np.round(sup_start))):
-        raise SurrogateError(f"{path}: field 'support_start' must be a CSR pointer of shape ({table.shape[0] + 1},) "
-                             "starting at 0 with at least one point per shape")
+    if (
+        sup_start.shape != (table.shape[0] + 1,)
+        or sup_start[0] != 0
+        or np.any(np.diff(sup_start) < 1)
+        or np.any(sup_start != np.round(sup_start))
+    ):
+        raise SurrogateError(
+            f"{path}: field 'support_start' must be a CSR pointer of shape ({table.shape[0] + 1},) "
+            "starting at 0 with at least one point per shape"
+        )
     if sup_points.ndim != 2 or sup_points.shape != (int(sup_start[-1]), 3):
-        raise SurrogateError(f"{path}: field 'support_points' has shape {sup_points.shape}; the layout needs "
-                             f"({int(sup_start[-1])}, 3) after 'support_start'")
+        raise SurrogateError(
+            f"{path}: field 'support_points' has shape {sup_points.shape}; the layout needs "
+            f"({int(sup_start[-1])}, 3) after 'support_start'"
+        )
     sup_start = sup_start.astype(np.int64)
     threshold = _field(path, data, "threshold", "float")
     if not 0.0 <= threshold <= 1.0:
@@ -529,16 +578,35 @@ def load_surrogate(path, packed: PackedLibrary) -> Surrogate:
     except json.JSONDecodeError as exc:
         raise SurrogateError(f"{path}: field 'metadata' is not JSON: {exc}") from exc
     if table.shape[0] != packed.n_shapes:
-        raise SurrogateError(f"{path}: field 'shape_table' has {table.shape[0]} shapes; the simulation's library "
-                             f"has {packed.n_shapes}: the surrogate was trained on another library")
+        raise SurrogateError(
+            f"{path}: field 'shape_table' has {table.shape[0]} shapes; the simulation's library "
+            f"has {packed.n_shapes}: the surrogate was trained on another library"
+        )
     mine = library_fingerprint(packed)
     if fingerprint != mine:
-        raise SurrogateError(f"{path}: field 'library_fingerprint' {fingerprint} differs from the simulation's "
-                             f"library ({mine}): the surrogate was trained on another library; retrain it")
+        raise SurrogateError(
+            f"{path}: field 'library_fingerprint' {fingerprint} differs from the simulation's "
+            f"library ({mine}): the surrogate was trained on another library; retrain it"
+        )
     if trained_version != __version__:
-        warnings.warn(f"{path}: surrogate made with lsdem {trained_version}, this is lsdem {__version__}: the exact "
-                      "narrow phase it imitates may have changed; check it or retrain", RuntimeWarning, stacklevel=2)
-    return Surrogate(weights=tuple(weights), biases=tuple(biases), shape_table=table, bounding_radius=radius,
-                     support_start=sup_start, support_points=sup_points,
-                     feature_mean=mean, feature_std=std, threshold=threshold, delta=delta,
-                     library_fingerprint=fingerprint, lsdem_version=trained_version, metadata=metadata)
+        warnings.warn(
+            f"{path}: surrogate made with lsdem {trained_version}, this is lsdem {__version__}: the exact "
+            "narrow phase it imitates may have changed; check it or retrain",
+            RuntimeWarning,
+            stacklevel=2,
+        )
+    return Surrogate(
+        weights=tuple(weights),
+        biases=tuple(biases),
+        shape_table=table,
+        bounding_radius=radius,
+        support_start=sup_start,
+        support_points=sup_points,
+        feature_mean=mean,
+        feature_std=std,
+        threshold=threshold,
+        delta=delta,
+        library_fingerprint=fingerprint,
+        lsdem_version=trained_version,
+        metadata=metadata,
+    )

@@ -114,8 +114,7 @@ def compensate_interpolation(distance: np.ndarray, spacing: float) -> np.ndarray
     trilinear zero set of the result lies on the surface of ``distance`` up to a residual of zero
     mean over each cell, instead of ``h**2 / 12 * laplacian`` inside it.
     """
-    return np.asarray(distance, dtype=np.float64) - curvature_shift(distance, spacing,
-                                                                    TRILINEAR_VARIANCE * spacing**2)
+    return np.asarray(distance, dtype=np.float64) - curvature_shift(distance, spacing, TRILINEAR_VARIANCE * spacing**2)
 
 
 def smooth_samples(stored: np.ndarray, spacing: float) -> np.ndarray:
@@ -127,5 +126,4 @@ def smooth_samples(stored: np.ndarray, spacing: float) -> np.ndarray:
     grid of plain distance samples it is the distance of the body that trilinear interpolation
     actually represents (``h**2 / 12`` times the Laplacian inside a convex surface).
     """
-    return np.asarray(stored, dtype=np.float64) + curvature_shift(stored, spacing,
-                                                                  TRILINEAR_VARIANCE * spacing**2)
+    return np.asarray(stored, dtype=np.float64) + curvature_shift(stored, spacing, TRILINEAR_VARIANCE * spacing**2)

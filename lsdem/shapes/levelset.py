@@ -105,12 +105,12 @@ class LevelSet:
             raise ShapeError(f"origin must be 3 finite values; got {self.origin!r}")
         if not np.any(phi < 0):
             raise ShapeError("phi has no negative value: the level set encloses no volume")
-        boundary_min = min(float(phi[[0, -1]].min()), float(phi[:, [0, -1]].min()),
-                           float(phi[:, :, [0, -1]].min()))
+        boundary_min = min(float(phi[[0, -1]].min()), float(phi[:, [0, -1]].min()), float(phi[:, :, [0, -1]].min()))
         if boundary_min <= 0:
             raise ShapeError(
                 f"phi is {boundary_min:.3g} <= 0 on the grid boundary: the shape is cut by its grid; "
-                "build it with more padding")
+                "build it with more padding"
+            )
         phi.setflags(write=False)
         origin.setflags(write=False)
         object.__setattr__(self, "phi", phi)
@@ -160,8 +160,9 @@ class LevelSet:
         pts = pts.reshape(-1, 3)
         if not np.all(np.isfinite(pts)):
             raise ShapeError("points to evaluate contain NaN or inf")
-        phi, grad = trilinear.evaluate_flat(self.phi.reshape(-1), 0, self.phi.shape, self.origin,
-                                             self.spacing, pts, parallel=parallel)
+        phi, grad = trilinear.evaluate_flat(
+            self.phi.reshape(-1), 0, self.phi.shape, self.origin, self.spacing, pts, parallel=parallel
+        )
         return (phi[0], grad[0]) if single else (phi, grad)
 
     def to_mesh(self, level: float = 0.0, oversample: int = 1) -> trimesh.Trimesh:
@@ -231,8 +232,9 @@ class LevelSet:
         return cls(values, origin, spacing)
 
     @classmethod
-    def sphere(cls, radius: float, spacing: float, padding: int = DEFAULT_PADDING, *,
-               compensate: bool = True) -> LevelSet:
+    def sphere(
+        cls, radius: float, spacing: float, padding: int = DEFAULT_PADDING, *, compensate: bool = True
+    ) -> LevelSet:
         """Exact signed distance of a sphere of ``radius`` centred at the origin (``compensate``:
         see :meth:`from_distance`)."""
         radius = _positive(radius, "radius")
@@ -242,8 +244,9 @@ class LevelSet:
         return cls.from_distance(np.linalg.norm(pts, axis=-1) - radius, grid[0], spacing, compensate=compensate)
 
     @classmethod
-    def ellipsoid(cls, semi_axes, spacing: float, padding: int = DEFAULT_PADDING, *,
-                  compensate: bool = True) -> LevelSet:
+    def ellipsoid(
+        cls, semi_axes, spacing: float, padding: int = DEFAULT_PADDING, *, compensate: bool = True
+    ) -> LevelSet:
         """Exact signed distance of an axis-aligned ellipsoid with ``semi_axes`` (a, b, c)
         (``compensate``: see :meth:`from_distance`)."""
         semi = check_spacing(semi_axes, name="semi_axes")
@@ -254,8 +257,16 @@ class LevelSet:
         return cls.from_distance(phi, grid[0], spacing, compensate=compensate)
 
     @classmethod
-    def superellipsoid(cls, semi_axes, exponents, spacing: float, padding: int = DEFAULT_PADDING,
-                       oversample: int = 3, *, compensate: bool = True) -> LevelSet:
+    def superellipsoid(
+        cls,
+        semi_axes,
+        exponents,
+        spacing: float,
+        padding: int = DEFAULT_PADDING,
+        oversample: int = 3,
+        *,
+        compensate: bool = True,
+    ) -> LevelSet:
         """Signed distance of a superellipsoid.
 
         The surface is ``(|x/a|^(2/e2) + |y/b|^(2/e2))^(e2/e1) + |z/c|^(2/e1) = 1`` with
@@ -275,8 +286,17 @@ class LevelSet:
         return cls.from_implicit(inside_outside, -semi, semi, spacing, padding, oversample, compensate=compensate)
 
     @classmethod
-    def from_implicit(cls, func, lower, upper, spacing: float, padding: int = DEFAULT_PADDING,
-                      oversample: int = 3, *, compensate: bool = True) -> LevelSet:
+    def from_implicit(
+        cls,
+        func,
+        lower,
+        upper,
+        spacing: float,
+        padding: int = DEFAULT_PADDING,
+        oversample: int = 3,
+        *,
+        compensate: bool = True,
+    ) -> LevelSet:
         """Signed distance of the region ``func(points) < 0`` inside the box [lower, upper].
 
         Parameters
@@ -308,8 +328,7 @@ class LevelSet:
         return cls.from_surface(verts, faces, spacing, padding, compensate=compensate)
 
     @classmethod
-    def from_mesh(cls, mesh, spacing: float, padding: int = DEFAULT_PADDING, *,
-                  compensate: bool = True) -> LevelSet:
+    def from_mesh(cls, mesh, spacing: float, padding: int = DEFAULT_PADDING, *, compensate: bool = True) -> LevelSet:
         """Signed distance of a closed triangle mesh.
 
         Parameters
@@ -339,12 +358,14 @@ class LevelSet:
             raise ShapeError(
                 f"{source}: mesh is not watertight ({len(mesh.faces)} faces, "
                 f"{int(np.count_nonzero(trimesh.grouping.group_rows(mesh.edges_sorted, require_count=1)))} "
-                "open edges); close its holes first (e.g. trimesh.repair.fill_holes)")
+                "open edges); close its holes first (e.g. trimesh.repair.fill_holes)"
+            )
         return cls.from_surface(mesh.vertices, mesh.faces, spacing, padding, compensate=compensate)
 
     @classmethod
-    def from_surface(cls, vertices, faces, spacing: float, padding: int = DEFAULT_PADDING, *,
-                     compensate: bool = True) -> LevelSet:
+    def from_surface(
+        cls, vertices, faces, spacing: float, padding: int = DEFAULT_PADDING, *, compensate: bool = True
+    ) -> LevelSet:
         """Signed distance to a closed triangle surface (vertices (nv, 3), faces (nf, 3))
         (``compensate``: see :meth:`from_distance`)."""
         spacing = _positive(spacing, "spacing")
@@ -352,10 +373,19 @@ class LevelSet:
         return cls.from_distance(phi, origin, spacing, compensate=compensate)
 
     @classmethod
-    def from_mask(cls, mask_zyx, spacing_zyx, origin_zyx=(0.0, 0.0, 0.0), *, spacing: float | None = None,
-                  smoothing: float | None = None, padding: int = DEFAULT_PADDING,
-                  correct_smoothing: bool = True, preserve_volume: bool = True,
-                  compensate: bool = True) -> LevelSet:
+    def from_mask(
+        cls,
+        mask_zyx,
+        spacing_zyx,
+        origin_zyx=(0.0, 0.0, 0.0),
+        *,
+        spacing: float | None = None,
+        smoothing: float | None = None,
+        padding: int = DEFAULT_PADDING,
+        correct_smoothing: bool = True,
+        preserve_volume: bool = True,
+        compensate: bool = True,
+    ) -> LevelSet:
         """Sub-voxel signed distance of a grain given as a voxel mask.
 
         Parameters
@@ -421,12 +451,15 @@ class LevelSet:
         for axis, name in enumerate("zyx"):
             faces = np.take(m, [0, -1], axis=axis)
             if np.any(faces > 0):
-                raise ShapeError(f"mask touches its crop border on axis {name}: the grain is cut; "
-                                 "crop with at least one voxel of background around it")
+                raise ShapeError(
+                    f"mask touches its crop border on axis {name}: the grain is cut; "
+                    "crop with at least one voxel of background around it"
+                )
         volume_voxels = float(m.sum()) if not binary else float(np.count_nonzero(m))
         if volume_voxels < 8:
-            raise ShapeError(f"mask holds only {volume_voxels:.3g} voxels of material; "
-                             "at least 8 are needed to resolve a shape")
+            raise ShapeError(
+                f"mask holds only {volume_voxels:.3g} voxels of material; at least 8 are needed to resolve a shape"
+            )
         m_xyz, s_xyz = image_to_physical(m, spacing_zyx)
         o_xyz = np.asarray(origin_zyx, dtype=np.float64)[::-1]
         sigma = (0.7 if binary else 0.3) if smoothing is None else float(smoothing)
@@ -435,8 +468,10 @@ class LevelSet:
         if sigma > 0:
             m_xyz = ndi.gaussian_filter(m_xyz, sigma, mode="constant")
         if not np.any(m_xyz >= 0.5):
-            raise ShapeError("mask is too thin: nothing remains at or above 0.5 after smoothing "
-                             f"with sigma {sigma} voxel; use smoothing=0 or a finer scan")
+            raise ShapeError(
+                "mask is too thin: nothing remains at or above 0.5 after smoothing "
+                f"with sigma {sigma} voxel; use smoothing=0 or a finer scan"
+            )
         across = (6.0 / np.pi * volume_voxels * np.prod(s_xyz) / s_xyz.min() ** 3) ** (1.0 / 3.0)
         k = MASK_OVERSAMPLE if across < MASK_OVERSAMPLE_BELOW else 1
         if k > 1:

@@ -96,8 +96,9 @@ class ParticleLibrary:
             raise ShapeError("subset selects no shape")
         provenance = dict(self.provenance)
         provenance["subset_of"] = provenance.get("name", "library")
-        return ParticleLibrary(tuple(self.shapes[i] for i in idx), provenance,
-                               {k: v[idx] for k, v in self.columns.items()})
+        return ParticleLibrary(
+            tuple(self.shapes[i] for i in idx), provenance, {k: v[idx] for k, v in self.columns.items()}
+        )
 
     def filter(self, predicate) -> ParticleLibrary:
         """Shapes whose table row satisfies ``predicate(table) -> bool array``,
@@ -147,11 +148,13 @@ class ParticleLibrary:
         return paths
 
     @classmethod
-    def from_meshes(cls, paths, spacing: float, n_nodes: int | None = None, seed: int = 0,
-                    **shape_options) -> ParticleLibrary:
+    def from_meshes(
+        cls, paths, spacing: float, n_nodes: int | None = None, seed: int = 0, **shape_options
+    ) -> ParticleLibrary:
         """Build a library from closed mesh files, one shape per file."""
         paths = [Path(p) for p in paths]
         shapes = tuple(
             Shape.from_level_set(LevelSet.from_mesh(p, spacing), n_nodes, seed=seed, name=p.stem, **shape_options)
-            for p in paths)
+            for p in paths
+        )
         return cls(shapes, {"source": "meshes", "files": [str(p) for p in paths], "grid_spacing": spacing})

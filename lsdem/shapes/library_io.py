@@ -39,7 +39,11 @@ def save_library(library, path) -> Path:
         g = f.create_group("grids")
         g.create_dataset("phi", data=packed.phi, compression="gzip", shuffle=True)
         g["offset"], g["dims"], g["origin"], g["spacing"] = (
-            packed.grid_offset, packed.grid_dims, packed.grid_origin, packed.grid_spacing)
+            packed.grid_offset,
+            packed.grid_dims,
+            packed.grid_origin,
+            packed.grid_spacing,
+        )
         n = f.create_group("nodes")
         n["start"], n["points"], n["areas"] = packed.node_start, packed.nodes, packed.node_areas
         n["normals"] = np.concatenate([s.node_normals for s in shapes])
@@ -48,8 +52,9 @@ def save_library(library, path) -> Path:
         s["pose_rotation"] = np.array([sh.pose.rotation for sh in shapes])
         s["pose_translation"] = np.array([sh.pose.translation for sh in shapes])
         s.create_dataset("name", data=[sh.name for sh in shapes], dtype=h5py.string_dtype())
-        _write_table(f.create_group("descriptors"), {k: [sh.descriptors[k] for sh in shapes]
-                                                     for k in shapes[0].descriptors})
+        _write_table(
+            f.create_group("descriptors"), {k: [sh.descriptors[k] for sh in shapes] for k in shapes[0].descriptors}
+        )
         _write_table(f.create_group("columns"), library.columns)
     return path
 
@@ -77,12 +82,20 @@ def _read_v1(f) -> dict:
     """Every array of a schema-v1 file, by name (the form every migration also returns)."""
     g, n, s = f["grids"], f["nodes"], f["shapes"]
     return {
-        "phi": g["phi"][()], "offset": g["offset"][()], "dims": g["dims"][()],
-        "origin": g["origin"][()], "spacing": g["spacing"][()],
-        "start": n["start"][()], "points": n["points"][()], "areas": n["areas"][()],
+        "phi": g["phi"][()],
+        "offset": g["offset"][()],
+        "dims": g["dims"][()],
+        "origin": g["origin"][()],
+        "spacing": g["spacing"][()],
+        "start": n["start"][()],
+        "points": n["points"][()],
+        "areas": n["areas"][()],
         "normals": n["normals"][()],
-        "volume": s["volume"][()], "inertia": s["inertia"][()], "radius": s["bounding_radius"][()],
-        "rotation": s["pose_rotation"][()], "translation": s["pose_translation"][()],
+        "volume": s["volume"][()],
+        "inertia": s["inertia"][()],
+        "radius": s["bounding_radius"][()],
+        "rotation": s["pose_rotation"][()],
+        "translation": s["pose_translation"][()],
         "names": [v.decode() if isinstance(v, bytes) else str(v) for v in s["name"][()]],
         "descriptors": _read_table(f["descriptors"]),
         "columns": _read_table(f["columns"]),
@@ -114,11 +127,13 @@ def load_library(path):
             version = int(f.attrs.get("schema_version", -1))
         except (TypeError, ValueError) as exc:
             raise LibraryFormatError(
-                f"{path}: schema_version attribute {f.attrs.get('schema_version')!r} is not an integer") from exc
+                f"{path}: schema_version attribute {f.attrs.get('schema_version')!r} is not an integer"
+            ) from exc
         if version > SCHEMA_VERSION:
             raise LibraryFormatError(
                 f"{path}: written with library schema v{version} by lsdem {f.attrs.get('lsdem_version')}; "
-                f"this lsdem {__version__} reads up to v{SCHEMA_VERSION}: upgrade lsdem")
+                f"this lsdem {__version__} reads up to v{SCHEMA_VERSION}: upgrade lsdem"
+            )
         if version != SCHEMA_VERSION and version not in MIGRATIONS:
             raise LibraryFormatError(f"{path}: library schema v{version} is not supported")
         reader = _read_v1 if version == SCHEMA_VERSION else MIGRATIONS[version]
@@ -130,8 +145,12 @@ def load_library(path):
             raise LibraryFormatError(f"{path}: data cannot be read (truncated file?): {exc}") from exc
     phi, offset, dims, start = data["phi"], data["offset"], data["dims"], data["start"]
     count = int(len(offset))
-    for name, arr in (("grids/dims", dims), ("nodes/start", start[:-1]), ("shapes/volume", data["volume"]),
-                      ("shapes/name", data["names"])):
+    for name, arr in (
+        ("grids/dims", dims),
+        ("nodes/start", start[:-1]),
+        ("shapes/volume", data["volume"]),
+        ("shapes/name", data["names"]),
+    ):
         if len(arr) != count:
             raise LibraryFormatError(f"{path}: {name} has {len(arr)} rows for {count} shapes")
     shapes = []
@@ -141,15 +160,24 @@ def load_library(path):
             raise LibraryFormatError(f"{path}: grid of shape {i} runs past the end of grids/phi")
         sl = slice(start[i], start[i + 1])
         try:
-            ls = LevelSet(phi[offset[i]:offset[i] + size].reshape(dims[i]), data["origin"][i], data["spacing"][i])
+            ls = LevelSet(phi[offset[i] : offset[i] + size].reshape(dims[i]), data["origin"][i], data["spacing"][i])
             pose = Pose(data["rotation"][i], data["translation"][i])
         except LsdemError as exc:
             raise LibraryFormatError(f"{path}: shape {i} is invalid: {exc}") from exc
-        shapes.append(Shape(level_set=ls, nodes=data["points"][sl], node_areas=data["areas"][sl],
-                            node_normals=data["normals"][sl], volume=float(data["volume"][i]),
-                            inertia=data["inertia"][i], bounding_radius=float(data["radius"][i]),
-                            descriptors={k: _scalar(v[i]) for k, v in data["descriptors"].items()},
-                            pose=pose, name=data["names"][i]))
+        shapes.append(
+            Shape(
+                level_set=ls,
+                nodes=data["points"][sl],
+                node_areas=data["areas"][sl],
+                node_normals=data["normals"][sl],
+                volume=float(data["volume"][i]),
+                inertia=data["inertia"][i],
+                bounding_radius=float(data["radius"][i]),
+                descriptors={k: _scalar(v[i]) for k, v in data["descriptors"].items()},
+                pose=pose,
+                name=data["names"][i],
+            )
+        )
     return ParticleLibrary(tuple(shapes), data["provenance"], data["columns"])
 
 

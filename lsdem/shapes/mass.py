@@ -132,8 +132,7 @@ def level_set_mass_properties(level_set) -> MassProperties:
 def mesh_mass_properties(mesh: trimesh.Trimesh) -> MassProperties:
     """Mass properties of a closed, outward-oriented triangle mesh (divergence theorem)."""
     props = trimesh.triangles.mass_properties(mesh.triangles, density=1.0)
-    return MassProperties(float(props.volume), np.asarray(props.center_mass),
-                          np.asarray(props.inertia))
+    return MassProperties(float(props.volume), np.asarray(props.center_mass), np.asarray(props.inertia))
 
 
 def smoothed_delta(s: np.ndarray, eps: float) -> np.ndarray:

@@ -13,8 +13,9 @@ import open3d as o3d
 from ..errors import ShapeError
 
 
-def signed_distance_to_mesh(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray,
-                            scale: float = 1.0) -> np.ndarray:
+def signed_distance_to_mesh(
+    vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, scale: float = 1.0
+) -> np.ndarray:
     """Signed distance (negative inside) from ``points`` to a closed triangle mesh.
 
     Parameters

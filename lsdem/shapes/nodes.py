@@ -68,8 +68,9 @@ def surface_nodes(level_set, mesh: trimesh.Trimesh, n_nodes: int, area: float, s
     if n_nodes < 4:
         raise ShapeError(f"n_nodes must be at least 4; got {n_nodes}")
     o3d.utility.random.seed(int(seed))
-    o3d_mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(mesh.vertices),
-                                         o3d.utility.Vector3iVector(mesh.faces))
+    o3d_mesh = o3d.geometry.TriangleMesh(
+        o3d.utility.Vector3dVector(mesh.vertices), o3d.utility.Vector3iVector(mesh.faces)
+    )
     cloud = o3d_mesh.sample_points_poisson_disk(number_of_points=n_nodes, init_factor=5)
     points = np.asarray(cloud.points, dtype=np.float64)
     points, normals = project_to_surface(level_set, points)
@@ -127,8 +128,13 @@ def surface_normals(level_set, points: np.ndarray) -> np.ndarray:
     """
     h = level_set.spacing
     coords = ((np.asarray(points, dtype=np.float64) - level_set.origin) / h).T
-    grad = np.stack([ndi.map_coordinates(g, coords, order=1, mode="nearest")
-                     for g in np.gradient(level_set.phi.astype(np.float64), h)], axis=1)
+    grad = np.stack(
+        [
+            ndi.map_coordinates(g, coords, order=1, mode="nearest")
+            for g in np.gradient(level_set.phi.astype(np.float64), h)
+        ],
+        axis=1,
+    )
     return grad / np.maximum(np.linalg.norm(grad, axis=1, keepdims=True), 1e-12)
 
 

@@ -80,14 +80,20 @@ class PackedLibrary:
 
     def nodes_of(self, shape_id: int) -> np.ndarray:
         """Body-frame nodes of one shape, shape (n, 3) (a read-only view)."""
-        return self.nodes[self.node_start[shape_id]:self.node_start[shape_id + 1]]
+        return self.nodes[self.node_start[shape_id] : self.node_start[shape_id + 1]]
 
     def evaluate(self, shape_id: int, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """phi and grad phi of shape ``shape_id`` at body-frame ``points`` (n, 3)."""
         if not 0 <= shape_id < self.n_shapes:
             raise ShapeError(f"shape id {shape_id} out of range [0, {self.n_shapes})")
-        return trilinear.evaluate_flat(self.phi, self.grid_offset[shape_id], self.grid_dims[shape_id],
-                                        self.grid_origin[shape_id], self.grid_spacing[shape_id], points)
+        return trilinear.evaluate_flat(
+            self.phi,
+            self.grid_offset[shape_id],
+            self.grid_dims[shape_id],
+            self.grid_origin[shape_id],
+            self.grid_spacing[shape_id],
+            points,
+        )
 
 
 def pack(shapes) -> PackedLibrary:

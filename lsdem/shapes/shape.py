@@ -86,9 +86,16 @@ class Shape:
         return float(self.descriptors["surface_area"])
 
     @classmethod
-    def from_level_set(cls, level_set: LevelSet, n_nodes: int | None = None, *,
-                       node_spacing: float | None = None, seed: int = 0, name: str = "",
-                       padding: int = DEFAULT_PADDING) -> Shape:
+    def from_level_set(
+        cls,
+        level_set: LevelSet,
+        n_nodes: int | None = None,
+        *,
+        node_spacing: float | None = None,
+        seed: int = 0,
+        name: str = "",
+        padding: int = DEFAULT_PADDING,
+    ) -> Shape:
         """Build a shape from a level set in any frame.
 
         Parameters
@@ -121,8 +128,10 @@ class Shape:
         h = level_set.spacing
         source = level_set_mass_properties(level_set)
         if source.volume < MIN_VOLUME_CELLS * h**3:
-            raise ShapeError(f"shape volume {source.volume:.3g} is below {MIN_VOLUME_CELLS:g} grid cells "
-                             f"(spacing {h:.3g}): zero-volume or one-voxel shapes cannot be resolved")
+            raise ShapeError(
+                f"shape volume {source.volume:.3g} is below {MIN_VOLUME_CELLS:g} grid cells "
+                f"(spacing {h:.3g}): zero-volume or one-voxel shapes cannot be resolved"
+            )
         moments, axes = source.principal()
         body_ls = _to_body_frame(level_set, axes, source.centroid, padding)
         # remove the residual offset of a re-sampled grid exactly, by moving its origin
@@ -141,13 +150,24 @@ class Shape:
         mesh_volume = mesh_mass_properties(mesh).volume
         descriptors["mass_check"] = float(mesh_volume / source.volume - 1.0)
         if abs(descriptors["mass_check"]) > MASS_CHECK_TOLERANCE:
-            warnings.warn(f"shape {name or '(unnamed)'}: marching-cubes volume differs from the level-set "
-                          f"volume by {100 * descriptors['mass_check']:.1f}%: the grid is too coarse for "
-                          "this shape", stacklevel=2)
-        return cls(level_set=body_ls, nodes=nodes.points, node_areas=nodes.areas,
-                   node_normals=nodes.normals, volume=source.volume, inertia=moments,
-                   bounding_radius=descriptors["bounding_radius"], descriptors=descriptors,
-                   pose=pose, name=name)
+            warnings.warn(
+                f"shape {name or '(unnamed)'}: marching-cubes volume differs from the level-set "
+                f"volume by {100 * descriptors['mass_check']:.1f}%: the grid is too coarse for "
+                "this shape",
+                stacklevel=2,
+            )
+        return cls(
+            level_set=body_ls,
+            nodes=nodes.points,
+            node_areas=nodes.areas,
+            node_normals=nodes.normals,
+            volume=source.volume,
+            inertia=moments,
+            bounding_radius=descriptors["bounding_radius"],
+            descriptors=descriptors,
+            pose=pose,
+            name=name,
+        )
 
     def surface_mesh(self, frame: str = "body", oversample: int = 2):
         """Surface (trimesh) in the ``"body"`` frame or the ``"source"`` frame.

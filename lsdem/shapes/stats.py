@@ -126,7 +126,12 @@ def compare_libraries(library_a, library_b, descriptors=None, size: str = "equiv
             raise ShapeError(f"descriptor {name!r} is not in both libraries")
         a, b = np.asarray(ta[name], float), np.asarray(tb[name], float)
         ks = sps.ks_2samp(a, b)
-        out[name] = {"area_metric": area_metric(a, b), "ks": float(ks.statistic),
-                     "ks_pvalue": float(ks.pvalue), "mean_a": float(a.mean()), "mean_b": float(b.mean())}
+        out[name] = {
+            "area_metric": area_metric(a, b),
+            "ks": float(ks.statistic),
+            "ks_pvalue": float(ks.pvalue),
+            "mean_a": float(a.mean()),
+            "mean_b": float(b.mean()),
+        }
     out["size_by_mass"] = {"area_metric": area_metric(ta[size], tb[size], ta["volume"], tb["volume"])}
     return out

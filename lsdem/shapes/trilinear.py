@@ -110,9 +110,7 @@ def _evaluate_points(phi, off, nx, ny, nz, ox, oy, oz, h, points, out_phi, out_g
     """Fill ``out_phi[n]`` and ``out_grad[n, 3]`` at ``points[n, 3]`` (preallocated outputs;
     each point independent, so the parallel variant has no races)."""
     for n in nb.prange(points.shape[0]):
-        value, gx, gy, gz = phi_grad_at(
-            phi, off, nx, ny, nz, ox, oy, oz, h, points[n, 0], points[n, 1], points[n, 2]
-        )
+        value, gx, gy, gz = phi_grad_at(phi, off, nx, ny, nz, ox, oy, oz, h, points[n, 0], points[n, 1], points[n, 2])
         out_phi[n] = value
         out_grad[n, 0] = gx
         out_grad[n, 1] = gy
@@ -123,7 +121,8 @@ def _evaluate_points(phi, off, nx, ny, nz, ox, oy, oz, h, points, out_phi, out_g
 evaluate_points = nb.njit(cache=True, nogil=True)(variant(_evaluate_points, "evaluate_points"))
 #: :func:`_evaluate_points` multi-threaded.
 evaluate_points_parallel = nb.njit(cache=True, nogil=True, parallel=True)(
-    variant(_evaluate_points, "evaluate_points_parallel"))
+    variant(_evaluate_points, "evaluate_points_parallel")
+)
 
 
 def evaluate_flat(phi_flat, offset, dims, origin, spacing, points, parallel=False):
@@ -133,9 +132,18 @@ def evaluate_flat(phi_flat, offset, dims, origin, spacing, points, parallel=Fals
     out_grad = np.empty((points.shape[0], 3), dtype=np.float64)
     kernel = evaluate_points_parallel if parallel else evaluate_points
     kernel(
-        phi_flat, int(offset), int(dims[0]), int(dims[1]), int(dims[2]),
-        float(origin[0]), float(origin[1]), float(origin[2]), float(spacing),
-        points, out_phi, out_grad,
+        phi_flat,
+        int(offset),
+        int(dims[0]),
+        int(dims[1]),
+        int(dims[2]),
+        float(origin[0]),
+        float(origin[1]),
+        float(origin[2]),
+        float(spacing),
+        points,
+        out_phi,
+        out_grad,
     )
     return out_phi, out_grad
 
@@ -156,10 +164,16 @@ def phi_grad_central_at(phi, off, nx, ny, nz, ox, oy, oz, h, x, y, z):
         gradient, or normalise for a direction).
     """
     e = 0.5 * h
-    gx = (phi_grad_at(phi, off, nx, ny, nz, ox, oy, oz, h, x + e, y, z)[0]
-          - phi_grad_at(phi, off, nx, ny, nz, ox, oy, oz, h, x - e, y, z)[0])
-    gy = (phi_grad_at(phi, off, nx, ny, nz, ox, oy, oz, h, x, y + e, z)[0]
-          - phi_grad_at(phi, off, nx, ny, nz, ox, oy, oz, h, x, y - e, z)[0])
-    gz = (phi_grad_at(phi, off, nx, ny, nz, ox, oy, oz, h, x, y, z + e)[0]
-          - phi_grad_at(phi, off, nx, ny, nz, ox, oy, oz, h, x, y, z - e)[0])
+    gx = (
+        phi_grad_at(phi, off, nx, ny, nz, ox, oy, oz, h, x + e, y, z)[0]
+        - phi_grad_at(phi, off, nx, ny, nz, ox, oy, oz, h, x - e, y, z)[0]
+    )
+    gy = (
+        phi_grad_at(phi, off, nx, ny, nz, ox, oy, oz, h, x, y + e, z)[0]
+        - phi_grad_at(phi, off, nx, ny, nz, ox, oy, oz, h, x, y - e, z)[0]
+    )
+    gz = (
+        phi_grad_at(phi, off, nx, ny, nz, ox, oy, oz, h, x, y, z + e)[0]
+        - phi_grad_at(phi, off, nx, ny, nz, ox, oy, oz, h, x, y, z - e)[0]
+    )
     return gx, gy, gz

@@ -19,9 +19,12 @@ def test_blockwise_features_equal_whole_volume_scipy_filters(noise):
     assert feats.shape == (cfg.n_features,) + noise.shape
     c = 0
     for s in cfg.scales:
-        refs = [ndi.gaussian_filter(noise, s, truncate=4.0), ndi.gaussian_laplace(noise, s, truncate=4.0),
-                ndi.gaussian_gradient_magnitude(noise, s, truncate=4.0),
-                ndi.gaussian_filter(noise, s, truncate=4.0) - ndi.gaussian_filter(noise, 1.6 * s, truncate=4.0)]
+        refs = [
+            ndi.gaussian_filter(noise, s, truncate=4.0),
+            ndi.gaussian_laplace(noise, s, truncate=4.0),
+            ndi.gaussian_gradient_magnitude(noise, s, truncate=4.0),
+            ndi.gaussian_filter(noise, s, truncate=4.0) - ndi.gaussian_filter(noise, 1.6 * s, truncate=4.0),
+        ]
         for ref in refs:
             np.testing.assert_allclose(feats[c], ref, atol=2e-5)
             c += 1
@@ -29,8 +32,9 @@ def test_blockwise_features_equal_whole_volume_scipy_filters(noise):
 
 def test_block_size_does_not_change_any_feature(noise):
     cfg = FeatureConfig(scales=(1.0,))
-    np.testing.assert_allclose(compute_features(noise, cfg, block=10), compute_features(noise, cfg, block=64),
-                               atol=1e-5)
+    np.testing.assert_allclose(
+        compute_features(noise, cfg, block=10), compute_features(noise, cfg, block=64), atol=1e-5
+    )
 
 
 def test_hessian_eigenvalues_of_a_quadratic():

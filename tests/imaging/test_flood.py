@@ -87,8 +87,11 @@ def naive_markers(levels, h):
 
 def _same_partition(a, b):
     pairs = np.unique(np.stack([a.ravel(), b.ravel()]), axis=1)
-    return (np.array_equal(a > 0, b > 0) and len(np.unique(pairs[0])) == pairs.shape[1]
-            and len(np.unique(pairs[1])) == pairs.shape[1])
+    return (
+        np.array_equal(a > 0, b > 0)
+        and len(np.unique(pairs[0])) == pairs.shape[1]
+        and len(np.unique(pairs[1])) == pairs.shape[1]
+    )
 
 
 @pytest.mark.parametrize("seed, h", [(0, 1), (1, 2), (2, 3), (3, 2)])

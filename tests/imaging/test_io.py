@@ -47,8 +47,13 @@ def test_compressed_tiff_is_read_into_memory(tmp_path):
 def test_imagej_calibration_gives_the_spacing(tmp_path):
     data = _scan(np.uint16)
     # 2.5 um pixels, 4 um slice step.
-    tifffile.imwrite(tmp_path / "ij.tif", data, imagej=True, resolution=(1 / 2.5, 1 / 2.5),
-                     metadata={"spacing": 4.0, "unit": "um", "axes": "ZYX"})
+    tifffile.imwrite(
+        tmp_path / "ij.tif",
+        data,
+        imagej=True,
+        resolution=(1 / 2.5, 1 / 2.5),
+        metadata={"spacing": 4.0, "unit": "um", "axes": "ZYX"},
+    )
     vol = read_volume(tmp_path / "ij.tif")
     assert vol.spacing == pytest.approx([4e-6, 2.5e-6, 2.5e-6])
     assert vol.meta["spacing_source"] == "file" and vol.meta["units"] == "m"
@@ -93,8 +98,9 @@ def test_empty_folder_raises(tmp_path):
 def test_raw_with_arguments(tmp_path, dtype, byte_order):
     data = _scan(dtype)
     data.astype(np.dtype(dtype).newbyteorder("<" if byte_order == "little" else ">")).tofile(tmp_path / "scan.raw")
-    vol = read_volume(tmp_path / "scan.raw", shape=data.shape, dtype=np.dtype(dtype).name, byte_order=byte_order,
-                      spacing=2e-5)
+    vol = read_volume(
+        tmp_path / "scan.raw", shape=data.shape, dtype=np.dtype(dtype).name, byte_order=byte_order, spacing=2e-5
+    )
     assert np.array_equal(vol.data, data)
     assert vol.meta["memory_mapped"] and vol.meta["spacing_source"] == "argument"
     assert vol.spacing.tolist() == [2e-5] * 3
@@ -105,8 +111,15 @@ def test_raw_with_json_header_beside_it(tmp_path):
     with open(tmp_path / "scan.raw", "wb") as f:
         f.write(b"\0" * 16)  # a 16-byte preamble
         f.write(data.astype(">u2").tobytes())
-    header = {"shape": list(data.shape), "dtype": "uint16", "byte_order": "big", "offset": 16,
-              "spacing": [3.0, 2.0, 1.0], "units": "um", "origin": [10.0, 0.0, 5.0]}
+    header = {
+        "shape": list(data.shape),
+        "dtype": "uint16",
+        "byte_order": "big",
+        "offset": 16,
+        "spacing": [3.0, 2.0, 1.0],
+        "units": "um",
+        "origin": [10.0, 0.0, 5.0],
+    }
     (tmp_path / "scan.json").write_text(json.dumps(header))
     for path in (tmp_path / "scan.raw", tmp_path / "scan.json"):
         vol = read_volume(path, mmap=False)
@@ -229,8 +242,13 @@ def test_wrong_dimensions_and_types_raise(tmp_path):
 
 def test_given_spacing_wins_over_the_file_with_a_warning(tmp_path):
     data = _scan(np.uint16)
-    tifffile.imwrite(tmp_path / "ij.tif", data, imagej=True, resolution=(1.0, 1.0),
-                     metadata={"spacing": 1.0, "unit": "um", "axes": "ZYX"})
+    tifffile.imwrite(
+        tmp_path / "ij.tif",
+        data,
+        imagej=True,
+        resolution=(1.0, 1.0),
+        metadata={"spacing": 1.0, "unit": "um", "axes": "ZYX"},
+    )
     with pytest.warns(UserWarning, match="file says"):
         vol = read_volume(tmp_path / "ij.tif", spacing=5e-6)
     assert vol.spacing.tolist() == [5e-6] * 3 and vol.meta["spacing_source"] == "argument"

@@ -16,8 +16,8 @@ def _two_grains(left=3):
 
 
 def test_merged_prediction_of_two_grains():
-    truth = _two_grains()                       # 12 and 8 voxels
-    pred = np.full(truth.shape, 7, np.int64)    # one grain of 20
+    truth = _two_grains()  # 12 and 8 voxels
+    pred = np.full(truth.shape, 7, np.int64)  # one grain of 20
     s = compare_labels(pred, truth, spacing=(1.0, 2.0, 3.0))
     # IoU with grain 1 = 12 / 20 = 0.6, with grain 2 = 8 / 20 = 0.4.
     assert (s["n_pred"], s["n_truth"]) == (1, 2)
@@ -56,7 +56,7 @@ def test_split_prediction_of_one_grain():
 def test_iou_of_exactly_one_half_is_not_a_match():
     truth = np.zeros((1, 4, 5), np.uint32)
     truth[0, :2] = 1
-    truth[0, 2:] = 2                             # 10 and 10 voxels
+    truth[0, 2:] = 2  # 10 and 10 voxels
     pred = np.ones_like(truth)
     s = compare_labels(pred, truth)
     assert s["f1"][0.5] == 0.0 and s["precision"][0.5] == 0.0 and s["recall"][0.5] == 0.0
@@ -91,11 +91,11 @@ def test_mass_weighted_percentiles_by_hand():
 
 def test_size_distribution_errors_by_hand():
     truth = np.zeros((4, 4, 16), np.uint8)
-    truth[:2, :2, 0:2] = 1          # 8 voxels
-    truth[:3, :3, 4:7] = 2          # 27
-    truth[:4, :4, 9:13] = 3         # 64
+    truth[:2, :2, 0:2] = 1  # 8 voxels
+    truth[:3, :3, 4:7] = 2  # 27
+    truth[:4, :4, 9:13] = 3  # 64
     pred = truth.copy()
-    pred[3, :, 9:13] = 0            # grain 3 loses a layer: 48 voxels
+    pred[3, :, 9:13] = 0  # grain 3 loses a layer: 48 voxels
     s = compare_labels(pred, truth)
 
     def d50(volumes):

@@ -54,8 +54,8 @@ def test_signed_distances_are_exact_on_axes_and_zero_on_the_surface():
 def test_blocky_cut_removes_material_beyond_the_plane():
     body = Superellipsoid((5.0, 5.0, 5.0), 0.2, 0.2)
     cut = Blocky(body, normals=[[1.0, 0, 0]], offsets=[3.0], rounding=0.0)
-    assert cut(np.array([[4.0, 0, 0]]))[0] == pytest.approx(1.0)   # beyond the cut: plane distance
-    assert cut(np.array([[-4.0, 0, 0]]))[0] < 0                   # uncut side still inside
+    assert cut(np.array([[4.0, 0, 0]]))[0] == pytest.approx(1.0)  # beyond the cut: plane distance
+    assert cut(np.array([[-4.0, 0, 0]]))[0] < 0  # uncut side still inside
     assert cut(np.array([[0.0, 0, 0]]))[0] < 0
 
 
@@ -83,8 +83,9 @@ def test_distance_ramp_partial_volume_has_the_predicted_curvature_bias():
 def test_phantom_mean_grey_value_is_the_analytic_solid_fraction():
     grains, shapes = _separate_grains()
     grains = [_grain(g.phi.scaled(SPACING), g.translation * SPACING, g.rotation) for g in grains]
-    ph = make_phantom((50, 50, 50), spacing=SPACING, grains=grains, blur=0.8, noise=0.0, dtype=np.float32,
-                      supersample=3)
+    ph = make_phantom(
+        (50, 50, 50), spacing=SPACING, grains=grains, blur=0.8, noise=0.0, dtype=np.float32, supersample=3
+    )
     meta = ph.volume.meta["phantom"]
     solid = (ph.volume.data.astype(np.float64).mean() - meta["pore_value"]) / (meta["grain_value"] - meta["pore_value"])
     # Blur preserves the mean (grains are away from the faces).
@@ -214,8 +215,16 @@ def test_cupping_darkens_grains_towards_the_axis():
 
 @pytest.mark.parametrize(
     "kwargs",
-    [{"dtype": np.int64}, {"noise": -0.1}, {"blur": np.nan}, {"cupping": 1.0}, {"poisson_share": 2.0},
-     {"pore_value": 5.0, "grain_value": 5.0}, {"kinds": {"cube": 1.0}}, {"size_range": (20, 10)}],
+    [
+        {"dtype": np.int64},
+        {"noise": -0.1},
+        {"blur": np.nan},
+        {"cupping": 1.0},
+        {"poisson_share": 2.0},
+        {"pore_value": 5.0, "grain_value": 5.0},
+        {"kinds": {"cube": 1.0}},
+        {"size_range": (20, 10)},
+    ],
 )
 def test_bad_phantom_parameters_raise(kwargs):
     with pytest.raises(ShapeError):

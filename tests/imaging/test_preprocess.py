@@ -40,7 +40,7 @@ def test_normalize_maps_the_percentiles_and_returns_the_map():
 def _noisy(seed=0, shape=(24, 32, 32), sigma=0.1):
     """A step edge along x (0 | 1) plus Gaussian noise."""
     clean = np.zeros(shape, np.float32)
-    clean[..., shape[2] // 2:] = 1.0
+    clean[..., shape[2] // 2 :] = 1.0
     noise = np.random.default_rng(seed).normal(0, sigma, shape).astype(np.float32)
     return clean, clean + noise
 

@@ -221,8 +221,9 @@ class _OutOfRange:
         return np.full((3,) + volume.shape, 2.0, np.float32)
 
 
-@pytest.mark.parametrize("classifier, match", [(_BadShape(), "shape"), (_OutOfRange(), r"\[0, 1\]"),
-                                               (object(), "predict_proba")])
+@pytest.mark.parametrize(
+    "classifier, match", [(_BadShape(), "shape"), (_OutOfRange(), r"\[0, 1\]"), (object(), "predict_proba")]
+)
 def test_unusable_classifiers_raise(classifier, match):
     with pytest.raises(SegmentationError, match=match) as err:
         segment(Volume(_two_phase()), classifier=classifier)

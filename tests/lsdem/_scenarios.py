@@ -22,8 +22,18 @@ def packed(**kw):
     return _PACKED[key]
 
 
-def collide(kn, alpha, treatment="eq1", law="linear", v0=0.1, steps_per_tc=100, wall=True, t_c=None,
-            shape=None, gravity=(0.0, 0.0, 0.0)):
+def collide(
+    kn,
+    alpha,
+    treatment="eq1",
+    law="linear",
+    v0=0.1,
+    steps_per_tc=100,
+    wall=True,
+    t_c=None,
+    shape=None,
+    gravity=(0.0, 0.0, 0.0),
+):
     """Sphere on a wall (or head-on pair, relative speed v0) with the contact starting mid-step.
 
     Returns
@@ -46,8 +56,13 @@ def collide(kn, alpha, treatment="eq1", law="linear", v0=0.1, steps_per_tc=100, 
         parts = Particles.at(0, [[0, 0, R + gap]], velocity=[[0, 0, -v0]], material="m")
         walls = (Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),)
     else:
-        parts = Particles.at(0, [[0, 0, 0], [0, 0, 2 * R + gap]], orientation=[FLIP, [1, 0, 0, 0]],
-                             velocity=[[0, 0, v0 / 2], [0, 0, -v0 / 2]], material="m")
+        parts = Particles.at(
+            0,
+            [[0, 0, 0], [0, 0, 2 * R + gap]],
+            orientation=[FLIP, [1, 0, 0, 0]],
+            velocity=[[0, 0, v0 / 2], [0, 0, -v0 / 2]],
+            material="m",
+        )
         walls = ()
     scene = Scene(parts, (mat,), walls=walls, gravity=gravity, time_step=TimeStep(dt=dt))
     sim = Simulation(scene, pk)

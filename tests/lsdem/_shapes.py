@@ -44,8 +44,9 @@ def ring_sphere(radius=0.01, spacing=None, du=2e-4, n_rings=100, per_ring=8, n_c
     phi = GOLDEN * np.arange(n_coarse)
     pts += list(np.column_stack([R * s * np.cos(phi), R * s * np.sin(phi), R * u]))
     areas += [2 * np.pi * R * R * width] * n_coarse
-    return TestShape(ls, np.array(pts), np.array(areas), 4 / 3 * np.pi * R**3,
-                     np.full(3, 8 / 15 * np.pi * R**5), R * 1.0000001)
+    return TestShape(
+        ls, np.array(pts), np.array(areas), 4 / 3 * np.pi * R**3, np.full(3, 8 / 15 * np.pi * R**5), R * 1.0000001
+    )
 
 
 def fibonacci_sphere(radius=0.01, n=1000, spacing=None):
@@ -56,8 +57,14 @@ def fibonacci_sphere(radius=0.01, n=1000, spacing=None):
     u = -1 + 2 * k / (n - 1)
     s = np.sqrt(np.clip(1 - u * u, 0, None))
     pts = np.column_stack([R * s * np.cos(GOLDEN * k), R * s * np.sin(GOLDEN * k), R * u])
-    return TestShape(LevelSet.sphere(R, h, compensate=False), pts, np.full(n, 4 * np.pi * R * R / n), 4 / 3 * np.pi * R**3,
-                     np.full(3, 8 / 15 * np.pi * R**5), R * 1.0000001)
+    return TestShape(
+        LevelSet.sphere(R, h, compensate=False),
+        pts,
+        np.full(n, 4 * np.pi * R * R / n),
+        4 / 3 * np.pi * R**3,
+        np.full(3, 8 / 15 * np.pi * R**5),
+        R * 1.0000001,
+    )
 
 
 def box_shape(half=(0.01, 0.01, 0.004), spacing=0.001, nodes_per_face_side=12):
@@ -119,8 +126,14 @@ def great_circle_sphere(radius=0.01, n_circle=4000, n_coarse=600, spacing=None):
     s = np.sqrt(1 - u * u)
     coarse = np.column_stack([R * s * np.cos(GOLDEN * k), R * s * np.sin(GOLDEN * k), R * u])
     pts = np.concatenate([circle, coarse])
-    return TestShape(LevelSet.sphere(R, h, compensate=False), pts, np.full(len(pts), 4 * np.pi * R * R / len(pts)),
-                     4 / 3 * np.pi * R**3, np.full(3, 8 / 15 * np.pi * R**5), R * 1.0000001)
+    return TestShape(
+        LevelSet.sphere(R, h, compensate=False),
+        pts,
+        np.full(len(pts), 4 * np.pi * R * R / len(pts)),
+        4 / 3 * np.pi * R**3,
+        np.full(3, 8 / 15 * np.pi * R**5),
+        R * 1.0000001,
+    )
 
 
 def u_shape(n_nodes=1500, spacing=0.0005, seed=0):
@@ -128,10 +141,12 @@ def u_shape(n_nodes=1500, spacing=0.0005, seed=0):
     x in +-[6, 10] mm, z in [-8, 8] mm, y in [-4, 4] mm, built by the library's own Shape
     (principal frame; ``shape.pose`` maps it to the design frame above).
     """
+
     def boxes(p):
         def box(c, half):
             q = np.abs(p - np.asarray(c)) - np.asarray(half)
             return np.maximum(np.maximum(q[..., 0], q[..., 1]), q[..., 2])
+
         bar = box((0.0, 0.0, 0.006), (0.01, 0.004, 0.002))
         left = box((-0.008, 0.0, 0.0), (0.002, 0.004, 0.008))
         right = box((0.008, 0.0, 0.0), (0.002, 0.004, 0.008))
@@ -144,5 +159,7 @@ def u_shape(n_nodes=1500, spacing=0.0005, seed=0):
 @cache
 def two_ellipsoids():
     """Packed library of two ellipsoids (300 and 200 nodes), shared by the contact-loop tests."""
-    return packed_of(ellipsoid_shape((0.02, 0.012, 0.008), n_nodes=300, seed=1),
-                     ellipsoid_shape((0.012, 0.01, 0.009), n_nodes=200, seed=2))
+    return packed_of(
+        ellipsoid_shape((0.02, 0.012, 0.008), n_nodes=300, seed=1),
+        ellipsoid_shape((0.012, 0.01, 0.009), n_nodes=200, seed=2),
+    )

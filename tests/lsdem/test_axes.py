@@ -27,12 +27,15 @@ def test_image_index_to_physical_by_hand():
     np.testing.assert_allclose(many, [[0, 0, 0], [0, 2, 5]])
 
 
-@pytest.mark.parametrize("spacing, message", [
-    (0.0, r"spacing must be finite and positive; got 0.0"),
-    (-1.0, r"spacing must be finite and positive"),
-    ((1.0, np.nan, 1.0), r"spacing must be finite and positive"),
-    ((1.0, 2.0), r"spacing must be a scalar or 3 values; got \(1.0, 2.0\)"),
-])
+@pytest.mark.parametrize(
+    "spacing, message",
+    [
+        (0.0, r"spacing must be finite and positive; got 0.0"),
+        (-1.0, r"spacing must be finite and positive"),
+        ((1.0, np.nan, 1.0), r"spacing must be finite and positive"),
+        ((1.0, 2.0), r"spacing must be a scalar or 3 values; got \(1.0, 2.0\)"),
+    ],
+)
 def test_check_spacing_rejects(spacing, message):
     with pytest.raises(ShapeError, match=message):
         check_spacing(spacing)

@@ -23,8 +23,9 @@ def trained():
     sparse = np.zeros_like(dense)
     for z in (14, 28, 42):  # three painted slices, as a user would in a viewer
         sparse[z] = dense[z]
-    clf = train_classifier(train.volume, sparse, CONFIG, epochs=12, per_class=4000, seed=0,
-                           provenance={"phantom_seed": 1})
+    clf = train_classifier(
+        train.volume, sparse, CONFIG, epochs=12, per_class=4000, seed=0, provenance={"phantom_seed": 1}
+    )
     return clf
 
 
@@ -56,8 +57,12 @@ def test_sparse_training_classifies_a_held_out_phantom(trained, held_out):
 def test_training_is_reproducible_from_the_seed(trained):
     train = _phantom(1)
     ann = boundary_annotations(train.labels)
-    a = train_classifier(train.volume.data[:24], ann[:24], FeatureConfig(scales=(1.0,)), epochs=2, per_class=500, seed=3)
-    b = train_classifier(train.volume.data[:24], ann[:24], FeatureConfig(scales=(1.0,)), epochs=2, per_class=500, seed=3)
+    a = train_classifier(
+        train.volume.data[:24], ann[:24], FeatureConfig(scales=(1.0,)), epochs=2, per_class=500, seed=3
+    )
+    b = train_classifier(
+        train.volume.data[:24], ann[:24], FeatureConfig(scales=(1.0,)), epochs=2, per_class=500, seed=3
+    )
     for pa, pb in zip(a.model.parameters(), b.model.parameters()):
         torch.testing.assert_close(pa, pb, rtol=0, atol=0)
 

@@ -11,9 +11,16 @@ FULL = 65535.0
 
 
 # measured blur 0.76 / 1.47 / 0.39 / 1.47 / 1.15: sharp edges (0.5 voxel) come out about 20 % low
-@pytest.mark.parametrize("blur, noise, rings, blur_tol", [(0.8, 0.05, 0.0, 0.08), (1.5, 0.10, 0.0, 0.08),
-                                                          (0.5, 0.02, 0.0, 0.25), (1.5, 0.20, 0.10, 0.08),
-                                                          (1.2, 0.25, 0.10, 0.08)])
+@pytest.mark.parametrize(
+    "blur, noise, rings, blur_tol",
+    [
+        (0.8, 0.05, 0.0, 0.08),
+        (1.5, 0.10, 0.0, 0.08),
+        (0.5, 0.02, 0.0, 0.25),
+        (1.5, 0.20, 0.10, 0.08),
+        (1.2, 0.25, 0.10, 0.08),
+    ],
+)
 def test_characteristics_of_a_phantom(blur, noise, rings, blur_tol):
     ph = make_phantom((72, 72, 72), n_grains=50, size_range=(12, 24), blur=blur, noise=noise, rings=rings, seed=3)
     c = estimate_scan_characteristics(ph.volume)

@@ -41,8 +41,13 @@ class _Fixed:
 
 def _scores(labels, truth):
     s = compare_labels(labels, truth)
-    return {"f1": s["f1"][0.75], "are": s["adapted_rand_error"], "under": s["undersegmented_truth"],
-            "over": s["oversegmented"], "n_truth": s["n_truth"]}
+    return {
+        "f1": s["f1"][0.75],
+        "are": s["adapted_rand_error"],
+        "under": s["undersegmented_truth"],
+        "over": s["oversegmented"],
+        "n_truth": s["n_truth"],
+    }
 
 
 @pytest.fixture(scope="module")
@@ -53,8 +58,7 @@ def hard():
     trained_on = {clf.meta["provenance"]["seed"] + i for i in range(len(TRAINING_PHANTOMS))}
     assert HELD_OUT_SEED not in trained_on
     classical = segment(ph.volume)
-    return {"phantom": ph, "classical": _scores(classical.labels, ph.labels),
-            "proba": clf.predict_proba(ph.volume)}
+    return {"phantom": ph, "classical": _scores(classical.labels, ph.labels), "proba": clf.predict_proba(ph.volume)}
 
 
 def _blended(labels, weight):
@@ -133,8 +137,9 @@ def test_three_annotated_slices_beat_the_classical_path_on_the_rest():
 
 def test_matched_model_recovers_the_scan_and_beats_the_classical_path(hard):
     target = _hard_phantom(21)
-    clf = train_matched_classifier(target.volume, n_phantoms=2, shape=(64, 64, 64), config=SMALL, epochs=15,
-                                   per_class=6000, seed=0)
+    clf = train_matched_classifier(
+        target.volume, n_phantoms=2, shape=(64, 64, 64), config=SMALL, epochs=15, per_class=6000, seed=0
+    )
     prov = clf.meta["provenance"]
     c = prov["characteristics"]
     contrast = c["grain_value"] - c["pore_value"]
@@ -163,8 +168,14 @@ def test_matched_model_recovers_the_scan_and_beats_the_classical_path(hard):
 
 def test_matched_training_is_reproducible_and_checks_its_input(tmp_path):
     target = make_phantom((40, 40, 40), n_grains=30, size_range=(8, 14), noise=0.1, seed=5)
-    tiny = {"n_phantoms": 1, "shape": (32, 32, 32), "size_range": (8, 14), "config": FeatureConfig(scales=(1.0,)),
-            "epochs": 2, "per_class": 300}
+    tiny = {
+        "n_phantoms": 1,
+        "shape": (32, 32, 32),
+        "size_range": (8, 14),
+        "config": FeatureConfig(scales=(1.0,)),
+        "epochs": 2,
+        "per_class": 300,
+    }
     a = train_matched_classifier(target.volume, seed=4, **tiny)
     b = train_matched_classifier(target.volume, seed=4, progress=True, **tiny)
     for pa, pb in zip(a.model.parameters(), b.model.parameters()):

@@ -68,22 +68,46 @@ def test_kernel_equals_torch_model(packed, data, trained):
     i, j = np.triu_indices(n, 1)
     wrapped = gate_probabilities(sur, pos, rot, sid, i, j)
     from ml.contact_data import PairSet
-    pairs = PairSet(shape_a=sid[i], shape_b=sid[j], pos_a=pos[i], pos_b=pos[j], rot_a=rot[i], rot_b=rot[j],
-                    gap=np.zeros(len(i)), overlap=np.zeros(len(i)), normal=np.zeros((len(i), 3)),
-                    point=np.zeros((len(i), 3)), source=np.zeros(len(i), np.int64),
-                    group=np.zeros(len(i), np.int64), spheres_overlap=np.zeros(len(i), bool), provenance={})
-    np.testing.assert_allclose(wrapped, gate_probability(trained.model, pairs, packed),
-                               rtol=1e-10, atol=1e-12)
+
+    pairs = PairSet(
+        shape_a=sid[i],
+        shape_b=sid[j],
+        pos_a=pos[i],
+        pos_b=pos[j],
+        rot_a=rot[i],
+        rot_b=rot[j],
+        gap=np.zeros(len(i)),
+        overlap=np.zeros(len(i)),
+        normal=np.zeros((len(i), 3)),
+        point=np.zeros((len(i), 3)),
+        source=np.zeros(len(i), np.int64),
+        group=np.zeros(len(i), np.int64),
+        spheres_overlap=np.zeros(len(i), bool),
+        provenance={},
+    )
+    np.testing.assert_allclose(wrapped, gate_probability(trained.model, pairs, packed), rtol=1e-10, atol=1e-12)
 
 
 def test_model_is_symmetric(packed, data, trained):
     test = data[1]
     swapped = test.subset(slice(None))
-    swapped = type(test)(**{**swapped.__dict__, "shape_a": test.shape_b, "shape_b": test.shape_a,
-                            "pos_a": test.pos_b, "pos_b": test.pos_a, "rot_a": test.rot_b, "rot_b": test.rot_a})
-    np.testing.assert_allclose(gate_probability(trained.model, swapped, packed),
-                               gate_probability(trained.model, test, packed),
-                               rtol=1e-12, atol=1e-14)
+    swapped = type(test)(
+        **{
+            **swapped.__dict__,
+            "shape_a": test.shape_b,
+            "shape_b": test.shape_a,
+            "pos_a": test.pos_b,
+            "pos_b": test.pos_a,
+            "rot_a": test.rot_b,
+            "rot_b": test.rot_a,
+        }
+    )
+    np.testing.assert_allclose(
+        gate_probability(trained.model, swapped, packed),
+        gate_probability(trained.model, test, packed),
+        rtol=1e-12,
+        atol=1e-14,
+    )
 
 
 def test_gate_separates_near_from_far_pairs(packed, data, trained):
@@ -114,6 +138,7 @@ def test_calibration_and_metrics_by_hand():
         contact = gap < 0
         shape_a = shape_b = np.zeros(6, np.int64)
         spheres_overlap = np.array([True, True, True, True, False, True])
+
         def __len__(self):
             return 6
 
@@ -125,6 +150,7 @@ def test_calibration_and_metrics_by_hand():
     assert m["n_near"] == 4 and m["misses_near"] == 2
     # exact binomial (Clopper-Pearson) upper 95 % bound for 1 of 3
     from scipy.stats import beta
+
     assert m["miss_rate_upper95"] == pytest.approx(beta.ppf(0.95, 2, 2))
 
 
@@ -135,16 +161,24 @@ def test_export_and_load(packed, data, trained, tmp_path):
     assert sur.metadata["hidden"] == [24, 16]
     assert sur.shape_table.shape == (packed.n_shapes, shape_descriptors(packed).shape[1] + 4)
     test = data[1]
-    np.testing.assert_allclose(kernel_probability(sur, test),
-                               gate_probability(trained.model, test, packed), rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(
+        kernel_probability(sur, test), gate_probability(trained.model, test, packed), rtol=1e-10, atol=1e-12
+    )
 
 
 def test_pose_features_are_relative(packed, data):
     test = data[1].subset(np.arange(50))
     ab, ba = pair_inputs(test, packed)
     g = Rotation.random(random_state=9).as_matrix()
-    moved = type(test)(**{**test.__dict__, "pos_a": test.pos_a @ g.T + 1.0, "pos_b": test.pos_b @ g.T + 1.0,
-                          "rot_a": g[None] @ test.rot_a, "rot_b": g[None] @ test.rot_b})
+    moved = type(test)(
+        **{
+            **test.__dict__,
+            "pos_a": test.pos_a @ g.T + 1.0,
+            "pos_b": test.pos_b @ g.T + 1.0,
+            "rot_a": g[None] @ test.rot_a,
+            "rot_b": g[None] @ test.rot_b,
+        }
+    )
     ab2, ba2 = pair_inputs(moved, packed)
     np.testing.assert_allclose(ab2, ab, atol=1e-9)
     np.testing.assert_allclose(ba2, ba, atol=1e-9)
@@ -169,10 +203,12 @@ def test_train_surrogate_command_end_to_end(tmp_path):
     """Data, training, calibration and export on a tiny budget; the file loads for its library."""
     import lsdem
     from ml.train_surrogate import build, main
+
     lib_path = Path(__file__).resolve().parents[2] / "data_samples" / "sample_library.h5"
     out = tmp_path / "gate.npz"
-    meta = build(lib_path, out, samples=400, grains=16, epochs=3, data_dir=tmp_path / "data", progress=False,
-                 log=lambda *a: None)
+    meta = build(
+        lib_path, out, samples=400, grains=16, epochs=3, data_dir=tmp_path / "data", progress=False, log=lambda *a: None
+    )
     packed = lsdem.ParticleLibrary.load(lib_path).packed
     sur = load_surrogate(out, packed)
     cal = meta["calibration"]
@@ -180,10 +216,28 @@ def test_train_surrogate_command_end_to_end(tmp_path):
     assert sur.metadata["provenance"]["sampled"]["seed"] == 0
     assert sur.metadata["provenance"]["calibration_deposit"]["config"]["seed"] == 2
     assert sur.metadata["training"]["samples"] == 400
-    assert {p.name for p in (tmp_path / "data").iterdir()} == {"sampled.npz", "deposit_train.npz",
-                                                               "deposit_calibration.npz"}
+    assert {p.name for p in (tmp_path / "data").iterdir()} == {
+        "sampled.npz",
+        "deposit_train.npz",
+        "deposit_calibration.npz",
+    }
     # the command line reuses the kept data sets and writes the same file
     again = tmp_path / "again.npz"
-    main([str(lib_path), "-o", str(again), "--samples", "400", "--grains", "16", "--epochs", "3",
-          "--data-dir", str(tmp_path / "data"), "--reuse-data", "--quiet"])
+    main(
+        [
+            str(lib_path),
+            "-o",
+            str(again),
+            "--samples",
+            "400",
+            "--grains",
+            "16",
+            "--epochs",
+            "3",
+            "--data-dir",
+            str(tmp_path / "data"),
+            "--reuse-data",
+            "--quiet",
+        ]
+    )
     np.testing.assert_array_equal(load_surrogate(again, packed).weights[0], sur.weights[0])

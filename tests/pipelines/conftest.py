@@ -16,7 +16,15 @@ def tiny_run(tmp_path_factory):
     ``(run folder, result)``."""
     from pipelines.console import Reporter
     from pipelines.pipeline import run_pipeline
+
     out = tmp_path_factory.mktemp("tiny_run")
-    result = run_pipeline(TINY_SCAN, out, scene="deposit", segmentation="classical", truth=TINY_TRUTH,
-                          reporter=Reporter(quiet=True), workers=2)
+    result = run_pipeline(
+        TINY_SCAN,
+        out,
+        scene="deposit",
+        segmentation="classical",
+        truth=TINY_TRUTH,
+        reporter=Reporter(quiet=True),
+        workers=2,
+    )
     return out, result

@@ -23,15 +23,24 @@ runner = CliRunner()
 
 @pytest.fixture(scope="module")
 def short():
-    return A.advise(LIBRARY, grains=2, target=0.3, cells=(10, 20), nodes=(100, 300), steps=(10, 50),
-                    reference=(30, 1000, 100), orientations=3)
+    return A.advise(
+        LIBRARY,
+        grains=2,
+        target=0.3,
+        cells=(10, 20),
+        nodes=(100, 300),
+        steps=(10, 50),
+        reference=(30, 1000, 100),
+        orientations=3,
+    )
 
 
 def test_structure_of_the_short_study(short):
     rows = short["rows"]
     assert len(rows) == 2 * 2 * 2 and len(short["grains"]) == 2
     assert {(r.cells, r.n_nodes, r.steps_per_tc) for r in rows} == {
-        (c, n, s) for c in (10.0, 20.0) for n in (100, 300) for s in (10.0, 50.0)}
+        (c, n, s) for c in (10.0, 20.0) for n in (100, 300) for s in (10.0, 50.0)
+    }
     for r in rows:
         assert set(r.errors) == set(S.QUANTITIES)
         assert all(np.isfinite(v) and v >= 0 for v in r.errors.values())
@@ -82,8 +91,22 @@ def test_pareto_front_by_hand():
 
 def test_cli_advise_prints_the_table_suggests_and_plots(tmp_path):
     png, table = tmp_path / "advice.png", tmp_path / "advice.json"
-    res = runner.invoke(app, ["advise", str(LIBRARY), "--grains", "1", "--target-error", "0.5", "--plot", str(png),
-                              "--json", str(table), "--quiet"])
+    res = runner.invoke(
+        app,
+        [
+            "advise",
+            str(LIBRARY),
+            "--grains",
+            "1",
+            "--target-error",
+            "0.5",
+            "--plot",
+            str(png),
+            "--json",
+            str(table),
+            "--quiet",
+        ],
+    )
     assert res.exit_code == 0, res.output
     assert "D/h" in res.output and "us/tc" in res.output
     doc = json.loads(table.read_text())

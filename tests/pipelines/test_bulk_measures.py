@@ -23,8 +23,12 @@ def sphere():
 
 def _frame(packed, position, contacts=None):
     n = len(position)
-    state = SimpleNamespace(position=np.asarray(position, float), quaternion=np.tile([1.0, 0, 0, 0], (n, 1)),
-                            shape_id=np.zeros(n, np.int64), n=n)
+    state = SimpleNamespace(
+        position=np.asarray(position, float),
+        quaternion=np.tile([1.0, 0, 0, 0], (n, 1)),
+        shape_id=np.zeros(n, np.int64),
+        n=n,
+    )
     contacts = contacts or {"pair_i": np.zeros(0, np.int64), "pair_j": np.zeros(0, np.int64)}
     return SimpleNamespace(state=state, packed=packed, contacts=lambda: contacts)
 
@@ -72,8 +76,11 @@ def test_coordination_counts_grain_pairs_once_and_skips_walls(sphere):
 
 def test_wall_force_sums_the_planes_of_one_wall():
     # 3 grains; planes 0-1 belong to wall 0, plane 2 to wall 1 (pair_j = 3 + plane)
-    contacts = {"pair_i": np.array([0, 1, 2, 0, 1]), "pair_j": np.array([3, 4, 5, 1, 5]),
-                "force": np.array([[0, 0, 1.0], [0, 2.0, 0], [0, 0, -4.0], [9.0, 9, 9], [0, 0, -1.5]])}
+    contacts = {
+        "pair_i": np.array([0, 1, 2, 0, 1]),
+        "pair_j": np.array([3, 4, 5, 1, 5]),
+        "force": np.array([[0, 0, 1.0], [0, 2.0, 0], [0, 0, -4.0], [9.0, 9, 9], [0, 0, -1.5]]),
+    }
     owner = np.array([0, 0, 1])
     np.testing.assert_allclose(wall_force(contacts, owner, 0, 3), [0, -2.0, -1.0])
     np.testing.assert_allclose(wall_force(contacts, owner, 1, 3), [0, 0, 5.5])

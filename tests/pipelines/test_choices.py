@@ -36,6 +36,7 @@ def volume():
 
 def _use(monkeypatch, clf):
     import pipelines.segmentation as S
+
     monkeypatch.setattr(S, "load_classifier", lambda model: (clf, "test model"))
 
 

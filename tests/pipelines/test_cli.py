@@ -12,8 +12,19 @@ from pipelines.cli import app
 
 runner = CliRunner()
 
-COMMANDS = [[], ["segment"], ["extract"], ["simulate"], ["pipeline"], ["report"], ["library"],
-            ["library", "stats"], ["library", "compare"], ["library", "export"], ["bench"]]
+COMMANDS = [
+    [],
+    ["segment"],
+    ["extract"],
+    ["simulate"],
+    ["pipeline"],
+    ["report"],
+    ["library"],
+    ["library", "stats"],
+    ["library", "compare"],
+    ["library", "export"],
+    ["bench"],
+]
 
 
 @pytest.mark.parametrize("command", COMMANDS, ids=lambda c: " ".join(c) or "lsdem")
@@ -27,8 +38,9 @@ def test_every_command_has_help(command):
 
 
 def test_python_dash_m_runs_the_command():
-    out = subprocess.run([sys.executable, "-m", "pipelines", "--help"], cwd=ROOT, capture_output=True, text=True,
-                         timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-m", "pipelines", "--help"], cwd=ROOT, capture_output=True, text=True, timeout=120
+    )
     assert out.returncode == 0
     assert "pipeline" in out.stdout and "segment" in out.stdout
 
@@ -42,8 +54,7 @@ def _one_line_error(result):
 
 
 def test_missing_scan_fails_with_its_name(tmp_path):
-    line = _one_line_error(runner.invoke(app, ["segment", str(tmp_path / "nothing.tif"), "-o",
-                                               str(tmp_path / "l.h5")]))
+    line = _one_line_error(runner.invoke(app, ["segment", str(tmp_path / "nothing.tif"), "-o", str(tmp_path / "l.h5")]))
     assert "nothing.tif" in line and "no such file" in line
 
 
@@ -80,8 +91,9 @@ def test_scene_with_a_missing_library_fails_naming_it(tmp_path):
 
 
 def test_unknown_builtin_scene_fails(tmp_path):
-    line = _one_line_error(runner.invoke(app, ["pipeline", str(TINY_SCAN), "-o", str(tmp_path / "r"),
-                                               "--scene", "shear"]))
+    line = _one_line_error(
+        runner.invoke(app, ["pipeline", str(TINY_SCAN), "-o", str(tmp_path / "r"), "--scene", "shear"])
+    )
     assert "shear" in line
 
 
@@ -101,6 +113,7 @@ def test_library_commands_and_report(tiny_run, tmp_path):
     run, _ = tiny_run
     lib = str(run / "library.h5")
     import lsdem
+
     n = len(lsdem.ParticleLibrary.load(lib))
     result = runner.invoke(app, ["library", "stats", lib])
     assert result.exit_code == 0, result.output
@@ -125,15 +138,18 @@ def test_segment_and_extract_commands(tmp_path):
     assert lab.shape == (64, 64, 64) and lab.dtype == np.uint32
     n_grains = len(np.unique(lab)) - 1
     assert result.output.strip() == f"{n_grains} grains (classical) written to {labels}"
-    crop_result = runner.invoke(app, ["extract", str(TINY_SCAN), str(labels), "-o", str(tmp_path / "lib.h5"),
-                                      "--crop", "0:32,0:64,0:64", "-q"])
+    crop_result = runner.invoke(
+        app, ["extract", str(TINY_SCAN), str(labels), "-o", str(tmp_path / "lib.h5"), "--crop", "0:32,0:64,0:64", "-q"]
+    )
     line = _one_line_error(crop_result)
     assert "do not match" in line
     lib_path = tmp_path / "lib.h5"
-    result = runner.invoke(app, ["extract", str(TINY_SCAN), str(labels), "-o", str(lib_path), "--nodes", "60",
-                                 "--workers", "1"])
+    result = runner.invoke(
+        app, ["extract", str(TINY_SCAN), str(labels), "-o", str(lib_path), "--nodes", "60", "--workers", "1"]
+    )
     assert result.exit_code == 0, result.output
     import lsdem
+
     lib = lsdem.ParticleLibrary.load(lib_path)
     assert len(lib) == n_grains and all(len(s.nodes) == 60 for s in lib.shapes)
     assert f"{n_grains} shapes written to {lib_path}" in result.output
@@ -146,14 +162,33 @@ def test_segment_command_is_the_pipeline_stage(tmp_path):
     from pipelines.stages import segment_scan
 
     labels = tmp_path / "labels.h5"
-    result = runner.invoke(app, ["segment", str(TINY_SCAN), "-o", str(labels), "--classical", "--crop",
-                                 "0:48,0:64,0:64", "--voxel-size", "2e-5"])
+    result = runner.invoke(
+        app,
+        [
+            "segment",
+            str(TINY_SCAN),
+            "-o",
+            str(labels),
+            "--classical",
+            "--crop",
+            "0:48,0:64,0:64",
+            "--voxel-size",
+            "2e-5",
+        ],
+    )
     assert result.exit_code == 0, result.output
     assert "voxel size: 20 um  (voxel size 20 um as given)" in result.output
     assert "segmentation: classical  (classical path requested (--classical))" in result.output
     import imaging
-    seg = segment_scan(TINY_SCAN, tmp_path / "api.h5", voxel_size=2e-5, crop=((0, 48), (0, 64), (0, 64)),
-                       segmentation="classical", reporter=Reporter(quiet=True))
+
+    seg = segment_scan(
+        TINY_SCAN,
+        tmp_path / "api.h5",
+        voxel_size=2e-5,
+        crop=((0, 48), (0, 64), (0, 64)),
+        segmentation="classical",
+        reporter=Reporter(quiet=True),
+    )
     np.testing.assert_array_equal(imaging.read_labels(labels), seg.labels)
 
 
@@ -177,8 +212,16 @@ def test_shared_options_read_alike_in_every_command():
 
     for name in ("--voxel-size", "--crop", "--quiet", "--verbose", "--grid-spacing", "--nodes", "--workers"):
         assert len({option(c, name) for c in ("extract", "pipeline")}) == 1, name
-    for name in ("--voxel-size", "--crop", "--quiet", "--model", "--threshold", "--classifier-budget", "--classical",
-                 "--classifier"):
+    for name in (
+        "--voxel-size",
+        "--crop",
+        "--quiet",
+        "--model",
+        "--threshold",
+        "--classifier-budget",
+        "--classical",
+        "--classifier",
+    ):
         assert len({option(c, name) for c in ("segment", "pipeline")}) == 1, name
 
 

@@ -62,7 +62,15 @@ def test_report_contains_its_plots(tiny_run):
     run, _ = tiny_run
     text = (run / "report.html").read_text()
     assert text.count("data:image/png;base64,") >= 8
-    for section in ("Segmentation", "Particle library", "Simulation", "Resolution", "Against ground truth",
-                    "What each choice is known to cost", "final.vtk", "trajectory_settle.h5"):
+    for section in (
+        "Segmentation",
+        "Particle library",
+        "Simulation",
+        "Resolution",
+        "Against ground truth",
+        "What each choice is known to cost",
+        "final.vtk",
+        "trajectory_settle.h5",
+    ):
         assert section in text
-    assert "<img" in text and "src=\"http" not in text
+    assert "<img" in text and 'src="http' not in text

@@ -20,8 +20,9 @@ def test_interrupted_pipeline_resumes_after_its_last_finished_stage(tmp_path, mo
 
     monkeypatch.setattr(P, "simulate_stage", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        P.run_pipeline(TINY_SCAN, tmp_path, segmentation="classical", n_nodes=60, reporter=Reporter(quiet=True),
-                       workers=2)
+        P.run_pipeline(
+            TINY_SCAN, tmp_path, segmentation="classical", n_nodes=60, reporter=Reporter(quiet=True), workers=2
+        )
     manifest = json.loads((tmp_path / "manifest.json").read_text())
     assert sorted(manifest["stages"]) == ["extract", "segment"]
     assert not (tmp_path / "sim" / "simulation.json").exists()

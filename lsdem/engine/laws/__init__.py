@@ -27,7 +27,17 @@ from .rolling import rolling_constant
 from .tangential import TANGENTIAL_LAWS, tangential_select
 
 __all__ = [
-    "DAMPING_TREATMENTS", "TANGENTIAL_LAWS", "NormalLaw", "StiffnessInput", "normal_law", "normal_laws", "register",
-    "damping_select", "tangential_select", "rolling_constant",
-    "collision_time", "damping_ratio_from_restitution", "restitution_from_damping_ratio",
+    "DAMPING_TREATMENTS",
+    "TANGENTIAL_LAWS",
+    "NormalLaw",
+    "StiffnessInput",
+    "normal_law",
+    "normal_laws",
+    "register",
+    "damping_select",
+    "tangential_select",
+    "rolling_constant",
+    "collision_time",
+    "damping_ratio_from_restitution",
+    "restitution_from_damping_ratio",
 ]

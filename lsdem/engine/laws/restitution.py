@@ -34,11 +34,9 @@ def damping_ratio_from_restitution(e: float, treatment: str) -> float:
     if treatment == "eq1":
         return _alpha_eq2(e)
     if treatment == "eq3":
-        return float(brentq(lambda a: restitution_from_damping_ratio(a, "eq3") - e, 0.0, 1e3,
-                            xtol=1e-14, rtol=1e-14))
+        return float(brentq(lambda a: restitution_from_damping_ratio(a, "eq3") - e, 0.0, 1e3, xtol=1e-14, rtol=1e-14))
     if treatment == "eq5":
-        return float(brentq(lambda a: restitution_from_damping_ratio(a, "eq5") - e, 0.0, 50.0,
-                            xtol=1e-13, rtol=1e-13))
+        return float(brentq(lambda a: restitution_from_damping_ratio(a, "eq5") - e, 0.0, 50.0, xtol=1e-13, rtol=1e-13))
     raise SceneError(f"damping treatment must be one of {sorted(DAMPING_TREATMENTS)}; got {treatment!r}")
 
 
@@ -93,10 +91,10 @@ def restitution_from_damping_ratio(alpha: float, treatment: str) -> float:
 
     def force_zero(t, y):
         return y[0] + 2.0 * alpha * y[1] if t > 0 else 1.0
+
     force_zero.terminal = True
     force_zero.direction = -1
-    sol = solve_ivp(rhs, (0.0, 100.0), [0.0, 1.0], method="DOP853", rtol=1e-12, atol=1e-14,
-                    events=force_zero)
+    sol = solve_ivp(rhs, (0.0, 100.0), [0.0, 1.0], method="DOP853", rtol=1e-12, atol=1e-14, events=force_zero)
     if not sol.t_events[0].size:
         return 0.0
     return float(max(-sol.y_events[0][0][1], 0.0))

@@ -22,6 +22,7 @@ G = 9.81
 
 # ---------------------------------------------------------------------------- fabric
 
+
 def test_fabric_of_the_six_axis_normals_is_isotropic():
     n = np.concatenate([np.eye(3), -np.eye(3)])
     F = A.fabric_tensor(n)
@@ -60,18 +61,20 @@ def test_weighted_fabric_and_the_axisymmetric_anisotropy():
 
 # ---------------------------------------------------------------------------- stress
 
+
 def test_love_weber_stress_of_a_column_of_two_spheres_between_plates():
     # two spheres of radius r stacked along z, squeezed by plates with force f: sigma_zz = f L / V
     r, f = 0.01, 3.0
-    force = np.array([[0, 0, f], [0, 0, -f], [0, 0, -f]])          # on the first grain of each contact
-    branch = np.array([[0, 0, -r], [0, 0, 2 * r], [0, 0, r]])       # floor, pair (centres), top plate
+    force = np.array([[0, 0, f], [0, 0, -f], [0, 0, -f]])  # on the first grain of each contact
+    branch = np.array([[0, 0, -r], [0, 0, 2 * r], [0, 0, r]])  # floor, pair (centres), top plate
     volume = (2 * r) ** 2 * 4 * r
     sigma = A.love_weber_stress(force, branch, volume)
     expected = np.zeros((3, 3))
     expected[2, 2] = f * 4 * r / volume
     np.testing.assert_allclose(sigma, expected, atol=1e-12)
-    np.testing.assert_allclose(A.love_weber_stress(force, branch, volume, compression_positive=False), -expected,
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        A.love_weber_stress(force, branch, volume, compression_positive=False), -expected, atol=1e-12
+    )
     inv = A.stress_invariants(sigma)
     assert inv["p"] == pytest.approx(expected[2, 2] / 3)
     assert inv["q"] == pytest.approx(expected[2, 2])
@@ -95,10 +98,15 @@ def _stack(tmp_path=None, steps=400, fields=Output().fields):
     parts = Particles.at(0, [[0, 0, z0], [0, 0, z1]], material="m")
     mat = Material("m", density=RHO, kn=KN, damping_ratio=0.7)
     t_c = math.pi * math.sqrt(MASS / 2 / KN)
-    out = Output() if tmp_path is None else Output(path=str(tmp_path / "t.h5"), interval=100 * t_c / 50,
-                                                   fields=fields)
-    scene = Scene(parts, (mat,), walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
-                  gravity=(0, 0, -G), time_step=TimeStep(dt=t_c / 50), output=out)
+    out = Output() if tmp_path is None else Output(path=str(tmp_path / "t.h5"), interval=100 * t_c / 50, fields=fields)
+    scene = Scene(
+        parts,
+        (mat,),
+        walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
+        gravity=(0, 0, -G),
+        time_step=TimeStep(dt=t_c / 50),
+        output=out,
+    )
     sim = Simulation(scene, pk)
     sim.run(steps * sim.dt)
     return sim
@@ -162,14 +170,16 @@ def test_stress_from_recorded_contacts_equals_the_weight_moment(tmp_path):
     assert len(rec["start"]) == len(traj["time"]) + 1
     assert np.diff(rec["start"])[-1] == 2  # the pair and the floor
     series = A.trajectory_series(traj, sim.packed, wall_normal=sim.walls.normal, wall_offset=sim.walls.offset)
-    volume = float(np.prod(np.diff(A.bed_region(sim.packed, sim.state.position, sim.state.quaternion,
-                                                 sim.state.shape_id), axis=0)))
+    volume = float(
+        np.prod(np.diff(A.bed_region(sim.packed, sim.state.position, sim.state.quaternion, sim.state.shape_id), axis=0))
+    )
     # started at the static overlaps: sigma_zz V = 4 m g R at every frame
     np.testing.assert_allclose(series["stress"][:, 2, 2] * volume, 4 * MASS * G * R, rtol=3e-3)
     np.testing.assert_allclose(series["p"], series["stress"][:, 2, 2] / 3, rtol=1e-2)
 
 
 # ---------------------------------------------------------------------------- packing fraction
+
 
 def _cubic(n, offset=0.0):
     a = 2 * R
@@ -191,7 +201,8 @@ def test_packing_fraction_of_simple_cubic_spheres_in_an_offset_box():
     assert A.packing_fraction(pk, x, q, sid, [0, 0, 0], [5 * a] * 3) == pytest.approx(math.pi / 6, rel=1e-12)
     # centroid counting: 27 centres in [a, 4a]^3
     assert A.packing_fraction(pk, x, q, sid, [a] * 3, [4 * a] * 3, method="centroid") == pytest.approx(
-        math.pi / 6, rel=1e-12)
+        math.pi / 6, rel=1e-12
+    )
 
 
 def test_packing_fraction_of_a_spherical_cap():
@@ -204,6 +215,7 @@ def test_packing_fraction_of_a_spherical_cap():
 
 
 # ---------------------------------------------------------------------------- coordination
+
 
 def test_coordination_of_a_hand_built_contact_list():
     # grains 0, 1, 2 in a triangle (0-1 twice: two patches), 3 hangs on 2, 4 alone, 0 on wall 0
@@ -237,8 +249,9 @@ def test_detect_contacts_finds_touching_spheres_only():
     pk = packed_of(fibonacci_sphere(R, n=400))
     x = np.array([[0, 0, 0], [0, 0, 1.99 * R], [0, 0, 4.1 * R]])
     q = np.tile([1.0, 0, 0, 0], (3, 1))
-    c = A.detect_contacts(pk, x, q, np.zeros(3, np.int64), wall_normal=np.array([[0, 0, 1.0]]),
-                          wall_offset=np.array([-0.99 * R]))
+    c = A.detect_contacts(
+        pk, x, q, np.zeros(3, np.int64), wall_normal=np.array([[0, 0, 1.0]]), wall_offset=np.array([-0.99 * R])
+    )
     pairs = sorted(zip(c["pair_i"].tolist(), c["pair_j"].tolist()))
     assert pairs == [(0, 1), (0, 3)]
     k = int(np.nonzero(c["pair_j"] == 1)[0][0])

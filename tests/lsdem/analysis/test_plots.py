@@ -54,8 +54,9 @@ def test_grain_views_and_compare_cdfs(library):
     fig = plots.grain_views(library, [0, 5, 7], ncols=2)
     assert len(fig.axes) == 3
     assert all(len(ax.collections) == 1 for ax in fig.axes)  # one plot_trisurf surface each
-    fig = plots.compare_cdfs(library, library.subset(np.arange(40)), names=("sphericity", "flatness"),
-                             labels=("all", "first 40"))
+    fig = plots.compare_cdfs(
+        library, library.subset(np.arange(40)), names=("sphericity", "flatness"), labels=("all", "first 40")
+    )
     assert len(fig.axes) == 2 and all(len(ax.lines) == 2 for ax in fig.axes)
     same = plots.compare_cdfs(library, library, names=("sphericity",))
     assert "d = 0," in same.axes[0].get_title()
@@ -75,8 +76,9 @@ def test_coordination_distribution_and_fabric_rose():
     heights = np.array([p.get_height() for p in ax.patches])
     assert np.count_nonzero(heights) == 4
     _png(fig)
-    fig = plots.evolution({"time": [0, 1, 2], "packing_fraction": [0.1, 0.5, 0.6], "p": [0, 1, 2]},
-                          keys=("packing_fraction", "p"))
+    fig = plots.evolution(
+        {"time": [0, 1, 2], "packing_fraction": [0.1, 0.5, 0.6], "p": [0, 1, 2]}, keys=("packing_fraction", "p")
+    )
     assert len(fig.axes) == 2 and len(fig.axes[1].lines) == 1
 
 
@@ -99,10 +101,20 @@ def test_evolution_draws_phase_after_phase():
 
 def test_energy_ledger_draws_the_terms_and_the_balance_error():
     t = np.linspace(0.0, 1.0, 5)
-    series = {"time": t, "kinetic": t, "rotational": 0.5 * t, "gravitational": 3.0 - 2.0 * t,
-              "elastic_normal": 0.1 * t, "elastic_tangential": 0.2 * t, "dissipated_damping": 0.3 * t,
-              "dissipated_friction": 0.4 * t, "dissipated_rolling": 0 * t, "work_walls": 0 * t,
-              "balance_error": 0 * t, "relative_error": 0.01 * t}
+    series = {
+        "time": t,
+        "kinetic": t,
+        "rotational": 0.5 * t,
+        "gravitational": 3.0 - 2.0 * t,
+        "elastic_normal": 0.1 * t,
+        "elastic_tangential": 0.2 * t,
+        "dissipated_damping": 0.3 * t,
+        "dissipated_friction": 0.4 * t,
+        "dissipated_rolling": 0 * t,
+        "work_walls": 0 * t,
+        "balance_error": 0 * t,
+        "relative_error": 0.01 * t,
+    }
     fig = plots.energy_ledger(series)
     ax, bx = fig.axes
     lines = {line.get_label(): line.get_ydata() for line in ax.lines}

@@ -54,7 +54,7 @@ def test_log_log_interpolation_between_nodes_and_clamping():
     cq = c0 * (c1 / c0) ** 0.25
     e = expected_errors(cq, n0, s, kind="sphere")
     a, b = max(k["volume"][0][0], 1e-6), max(k["volume"][1][0], 1e-6)
-    assert e.errors["volume"] == pytest.approx(a ** 0.75 * b ** 0.25, rel=1e-9)
+    assert e.errors["volume"] == pytest.approx(a**0.75 * b**0.25, rel=1e-9)
     low = expected_errors(0.5 * c0, 0.5 * n0, 0.5 * s, kind="sphere")
     edge = expected_errors(c0, n0, s, kind="sphere")
     assert low.clamped == ("cells", "n_nodes", "steps_per_tc")
@@ -90,8 +90,12 @@ def test_simulation_reports_its_resolution_and_expected_error(capsys):
     cells, nodes = library_resolution(packed)
     assert cells == pytest.approx((6 * shape.volume / math.pi) ** (1 / 3) / h, rel=1e-12)
     assert nodes == n
-    scene = Scene(Particles.at(0, [[0, 0, 0.011]], material="m"), (Material("m", kn=1e4),),
-                  walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),), time_step=TimeStep(safety=0.04))
+    scene = Scene(
+        Particles.at(0, [[0, 0, 0.011]], material="m"),
+        (Material("m", kn=1e4),),
+        walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
+        time_step=TimeStep(safety=0.04),
+    )
     sim = Simulation(scene, packed, quiet=False)
     err = capsys.readouterr().err
     expected = expected_errors(cells, n, sim.t_c / sim.dt)

@@ -65,11 +65,20 @@ def test_node_gap_falls_by_at_most_the_paths():
 def _scene(coherence: bool):
     placed = place_random(lib().bounding_radius, 14, (0, 0, 0), (0.14, 0.14, 0.14), seed=3, material="m")
     vel = 8.0 * (placed.position.mean(0) - placed.position)
-    parts = Particles.at(placed.shape_id, placed.position, orientation=placed.orientation, velocity=vel,
-                         angular_velocity=np.random.default_rng(1).normal(size=(14, 3)) * 5.0, material="m")
-    return Scene(parts, (Material("m", kn=2e4, restitution=0.5, friction=0.3),),
-                 options=EngineOptions(overlap_tolerance=10.0, coherence=coherence),
-                 time_step=TimeStep(safety=0.05))
+    parts = Particles.at(
+        placed.shape_id,
+        placed.position,
+        orientation=placed.orientation,
+        velocity=vel,
+        angular_velocity=np.random.default_rng(1).normal(size=(14, 3)) * 5.0,
+        material="m",
+    )
+    return Scene(
+        parts,
+        (Material("m", kn=2e4, restitution=0.5, friction=0.3),),
+        options=EngineOptions(overlap_tolerance=10.0, coherence=coherence),
+        time_step=TimeStep(safety=0.05),
+    )
 
 
 @pytest.mark.parametrize("margin", [0.0, 0.01, 0.2])

@@ -34,9 +34,9 @@ def ode(mstar, alpha, treatment, v0=0.1):
 
     def opened(t, y):
         return y[0]
+
     opened.terminal, opened.direction = True, -1
-    sol = solve_ivp(rhs, (0, 1.0), [0.0, v0], method="DOP853", rtol=1e-10, atol=1e-14, events=opened,
-                    max_step=1e-5)
+    sol = solve_ivp(rhs, (0, 1.0), [0.0, v0], method="DOP853", rtol=1e-10, atol=1e-14, events=opened, max_step=1e-5)
     return -sol.y_events[0][0][1] / v0, sol.t_events[0][0]
 
 
@@ -58,6 +58,7 @@ def test_eq3_exact_restitution_and_eq4():
     """eq. 3 unloads elastically from the largest overlap: the exact restitution is
     exp(-a/sqrt(1-a^2) atan(sqrt(1-a^2)/a)); eq. 4 of the reference agrees only to first order."""
     from lsdem.engine.laws import restitution_from_damping_ratio
+
     for alpha in (0.02, 0.1, 0.4):
         exact, _ = ode(MASS, alpha, "eq3")
         assert restitution_from_damping_ratio(alpha, "eq3") == pytest.approx(exact, rel=1e-8)

@@ -24,8 +24,11 @@ def _cluster(n, seed):
 def test_contact_loop_matches_naive_all_pairs(law, kn):
     pk = lib()
     pos, quat, sid = _cluster(14, seed=5)
-    scene = Scene(Particles.at(sid, pos, orientation=quat, material="m"),
-                  (Material("m", kn=kn, normal_law=law),), options=EngineOptions(overlap_tolerance=10.0, contact_refinement=0))
+    scene = Scene(
+        Particles.at(sid, pos, orientation=quat, material="m"),
+        (Material("m", kn=kn, normal_law=law),),
+        options=EngineOptions(overlap_tolerance=10.0, contact_refinement=0),
+    )
     sim = Simulation(scene, pk)
     ref_f, ref_t = naive_forces(pk, sim.state.position, sim.state.quaternion, sid, kn, law)
     assert sim.contact_count() >= 5
@@ -45,8 +48,11 @@ def test_pair_gap_is_a_bound_and_exact_below_the_margin(margin_of_radius):
     and widening the rejections by the margin leaves the forces bit for bit unchanged."""
     pk = lib()
     pos, quat, sid = _cluster(14, seed=5)
-    scene = Scene(Particles.at(sid, pos, orientation=quat, material="m"),
-                  (Material("m", kn=1e4),), options=EngineOptions(overlap_tolerance=10.0, coherence=False, contact_refinement=0))
+    scene = Scene(
+        Particles.at(sid, pos, orientation=quat, material="m"),
+        (Material("m", kn=1e4),),
+        options=EngineOptions(overlap_tolerance=10.0, coherence=False, contact_refinement=0),
+    )
     sim = Simulation(scene, pk)
     force = sim.force.copy()
     margin = margin_of_radius * float(pk.bounding_radius.min())
@@ -72,7 +78,7 @@ def test_node_clusters_partition_the_nodes():
     g = build_geometry(pk, leaf_size=16)
     assert sorted(g.cluster_nodes.tolist()) == list(range(len(pk.nodes)))
     for c in range(len(g.cluster_radius)):
-        members = g.cluster_nodes[g.cluster_node_start[c]:g.cluster_node_start[c + 1]]
+        members = g.cluster_nodes[g.cluster_node_start[c] : g.cluster_node_start[c + 1]]
         assert len(members) <= 16
         d = np.linalg.norm(pk.nodes[members] - g.cluster_centre[c], axis=1)
         assert d.max() <= g.cluster_radius[c] + 1e-15
@@ -97,6 +103,7 @@ _U = {}
 
 def u_library():
     from _shapes import fibonacci_sphere, u_shape
+
     if "pk" not in _U:
         u = u_shape()
         _U["pose"] = u.pose
@@ -107,6 +114,7 @@ def u_library():
 def _u_world(pose, centre):
     """Position and quaternion placing the U's design frame at ``centre`` (world axes)."""
     from lsdem.engine.state import quaternion_from_matrix
+
     return np.asarray(centre) + pose.translation, quaternion_from_matrix(pose.rotation)
 
 
@@ -117,22 +125,28 @@ def test_u_grain_on_a_wall_has_two_patches(law, kn):
     from _naive import naive_wall_forces
 
     from lsdem.engine.walls import Wall
+
     pk, pose = u_library()
     x, q = _u_world(pose, (0.0, 0.0, 0.008 - 0.0002))
     tilt = np.array([np.cos(0.01), 0.0, np.sin(0.01), 0.0])  # 1.1 degrees about y
     from _naive import rotation
 
     from lsdem.engine.state import quaternion_from_matrix
+
     q = quaternion_from_matrix(rotation(tilt) @ rotation(q))
     x = rotation(tilt) @ x
-    scene = Scene(Particles.at(0, [x], orientation=[q], material="m"), (Material("m", kn=kn, normal_law=law),),
-                  walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
-                  options=EngineOptions(overlap_tolerance=10.0, contact_refinement=0))
+    scene = Scene(
+        Particles.at(0, [x], orientation=[q], material="m"),
+        (Material("m", kn=kn, normal_law=law),),
+        walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
+        options=EngineOptions(overlap_tolerance=10.0, contact_refinement=0),
+    )
     sim = Simulation(scene, pk)
     c = sim.contacts()
     assert c["patches"].tolist() == [2]
-    ref_f, ref_t, patches = naive_wall_forces(pk, sim.state.position, sim.state.quaternion, [0],
-                                              (0, 0, 1), 0.0, kn, law)
+    ref_f, ref_t, patches = naive_wall_forces(
+        pk, sim.state.position, sim.state.quaternion, [0], (0, 0, 1), 0.0, kn, law
+    )
     assert patches.tolist() == [2]
     scale = np.abs(ref_f).max()
     np.testing.assert_allclose(sim.force, ref_f, atol=1e-9 * scale, rtol=1e-9)
@@ -148,8 +162,11 @@ def test_u_grain_straddling_a_sphere_has_two_patches(law, kn):
     pk, pose = u_library()
     xu, qu = _u_world(pose, (0.0, 0.0, 0.0))
     xs = np.array([0.0002, 0.0, -0.003])  # gap 12 mm, diameter 13 mm: overlaps 0.3 (left), 0.7 mm (right)
-    scene = Scene(Particles.at([0, 1], [xu, xs], orientation=[qu, [1, 0, 0, 0]], material="m"),
-                  (Material("m", kn=kn, normal_law=law),), options=EngineOptions(overlap_tolerance=10.0, contact_refinement=0))
+    scene = Scene(
+        Particles.at([0, 1], [xu, xs], orientation=[qu, [1, 0, 0, 0]], material="m"),
+        (Material("m", kn=kn, normal_law=law),),
+        options=EngineOptions(overlap_tolerance=10.0, contact_refinement=0),
+    )
     sim = Simulation(scene, pk)
     c = sim.contacts()
     assert c["patches"].tolist() == [2]

@@ -21,12 +21,25 @@ BOX = packed_of(box_shape(HALF, spacing=0.001, nodes_per_face_side=12))
 def _incline(theta_deg, shape, z0, law, kn, duration, tangential="elastic", orientation=(1, 0, 0, 0), dt=None):
     th = math.radians(theta_deg)
     g = (G * math.sin(th), 0.0, -G * math.cos(th))  # the incline is the plane z = 0, tilted gravity
-    mat = Material("m", density=RHO, kn=kn, kt_ratio=0.5, damping_ratio=0.5, friction=MU, normal_law=law,
-                   tangential=tangential, tangential_damping_ratio=0.5,
-                   tangential_viscosity=50.0 if tangential == "viscous" else 0.0)
-    scene = Scene(Particles.at(0, [[0, 0, z0]], orientation=[orientation], material="m"), (mat,),
-                  walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),), gravity=g,
-                  time_step=TimeStep(dt=dt) if dt else TimeStep(safety=0.02))
+    mat = Material(
+        "m",
+        density=RHO,
+        kn=kn,
+        kt_ratio=0.5,
+        damping_ratio=0.5,
+        friction=MU,
+        normal_law=law,
+        tangential=tangential,
+        tangential_damping_ratio=0.5,
+        tangential_viscosity=50.0 if tangential == "viscous" else 0.0,
+    )
+    scene = Scene(
+        Particles.at(0, [[0, 0, z0]], orientation=[orientation], material="m"),
+        (mat,),
+        walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
+        gravity=g,
+        time_step=TimeStep(dt=dt) if dt else TimeStep(safety=0.02),
+    )
     sim = Simulation(scene, shape)
     times, xs = [], []
     n = 20

@@ -17,8 +17,10 @@ def _world_L(q, L):
 
 def _reference(L0, t_end):
     """Euler's equations dL/dt = L x omega (body frame), solved to rtol 1e-12."""
+
     def rhs(t, L):
         return np.cross(L, L / INERTIA)
+
     sol = solve_ivp(rhs, (0.0, t_end), L0, method="DOP853", rtol=1e-12, atol=1e-14)
     return sol.y[:, -1]
 
@@ -63,8 +65,7 @@ def test_orientation_matches_reference_rotation():
         W = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
         return np.concatenate([np.cross(L, w), (R @ W).ravel()])
 
-    sol = solve_ivp(rhs, (0, t_end), np.concatenate([L0, np.eye(3).ravel()]), method="DOP853",
-                    rtol=1e-12, atol=1e-14)
+    sol = solve_ivp(rhs, (0, t_end), np.concatenate([L0, np.eye(3).ravel()]), method="DOP853", rtol=1e-12, atol=1e-14)
     R_ref = sol.y[3:, -1].reshape(3, 3)
     q, _ = free_rotor([[1.0, 0, 0, 0]], [L0], INERTIA[None], 1e-3, 2000)
     rot = np.empty((1, 3, 3))
@@ -90,8 +91,10 @@ def test_intermediate_axis_flip():
 
     def event(t, L):
         return L[1]
-    sol = solve_ivp(lambda t, L: np.cross(L, L / INERTIA), (0, t_end), L0, method="DOP853",
-                    rtol=1e-12, atol=1e-14, events=event)
+
+    sol = solve_ivp(
+        lambda t, L: np.cross(L, L / INERTIA), (0, t_end), L0, method="DOP853", rtol=1e-12, atol=1e-14, events=event
+    )
     ref = sol.t_events[0]
     assert len(ref) >= 3
     assert len(crossings) == len(ref)

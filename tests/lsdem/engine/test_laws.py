@@ -20,18 +20,19 @@ KH = 2e7  # N/m^1.5: peak overlap about 1.5e-3 R at 0.1 m/s
 
 def ode_hertz(mstar, alpha, v0=0.1):
     """m d'' = -k d^1.5 - 2 alpha sqrt(1.5 k d^0.5 m) d', to rtol 1e-11: restitution, duration."""
+
     def rhs(t, y):
         d, v = y
         if d <= 0:
             return [v, 0.0]
-        f = KH * d ** 1.5 + 2 * alpha * math.sqrt(1.5 * KH * math.sqrt(d) * mstar) * v
+        f = KH * d**1.5 + 2 * alpha * math.sqrt(1.5 * KH * math.sqrt(d) * mstar) * v
         return [v, -f / mstar]
 
     def opened(t, y):
         return y[0]
+
     opened.terminal, opened.direction = True, -1
-    sol = solve_ivp(rhs, (0, 1.0), [0.0, v0], method="DOP853", rtol=1e-11, atol=1e-16, events=opened,
-                    max_step=1e-6)
+    sol = solve_ivp(rhs, (0, 1.0), [0.0, v0], method="DOP853", rtol=1e-11, atol=1e-16, events=opened, max_step=1e-6)
     return -sol.y_events[0][0][1] / v0, sol.t_events[0][0]
 
 
@@ -64,9 +65,13 @@ def test_hertz_restitution_and_duration_match_ode(wall, alpha):
 def test_hertz_static_overlap():
     """A sphere at rest on a wall under gravity: m g = k d^1.5, so d = (m g / k)^(2/3)."""
     mat = Material("m", density=RHO, kn=KH, damping_ratio=0.7, normal_law="hertz")
-    scene = Scene(Particles.at(0, [[0, 0, R]], material="m"), (mat,),
-                  walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
-                  gravity=(0, 0, -G), time_step=TimeStep(safety=0.02))
+    scene = Scene(
+        Particles.at(0, [[0, 0, R]], material="m"),
+        (mat,),
+        walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
+        gravity=(0, 0, -G),
+        time_step=TimeStep(safety=0.02),
+    )
     sim = Simulation(scene, packed())
     sim.run(15 * sim.t_c)
     d_ref = (MASS * G / KH) ** (2 / 3)
@@ -82,12 +87,23 @@ ROLLER = packed_of(great_circle_sphere(R, n_circle=4000))
 def _roller(rolling_friction, v0):
     kn = 1e4
     d = MASS * G / kn
-    mat = Material("m", density=RHO, kn=kn, damping_ratio=0.5, friction=0.5, rolling_friction=rolling_friction,
-                   kt_ratio=0.5, tangential_damping_ratio=0.5)
-    scene = Scene(Particles.at(0, [[0, 0, R - d]], velocity=[[v0, 0, 0]], angular_velocity=[[0, v0 / R, 0]],
-                               material="m"), (mat,),
-                  walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),), gravity=(0, 0, -G),
-                  time_step=TimeStep(safety=0.02))
+    mat = Material(
+        "m",
+        density=RHO,
+        kn=kn,
+        damping_ratio=0.5,
+        friction=0.5,
+        rolling_friction=rolling_friction,
+        kt_ratio=0.5,
+        tangential_damping_ratio=0.5,
+    )
+    scene = Scene(
+        Particles.at(0, [[0, 0, R - d]], velocity=[[v0, 0, 0]], angular_velocity=[[0, v0 / R, 0]], material="m"),
+        (mat,),
+        walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
+        gravity=(0, 0, -G),
+        time_step=TimeStep(safety=0.02),
+    )
     return Simulation(scene, ROLLER), d
 
 
@@ -137,11 +153,23 @@ def test_moving_wall_drags_a_block_by_friction():
     at mu g until it moves with the floor, then it sticks. The wall's work equals the kinetic
     energy gained plus the friction dissipated."""
     mu, u = 0.5, 0.05
-    mat = Material("m", density=RHO, kn=1e9, damping_ratio=0.5, friction=mu, normal_law="volumetric",
-                   kt_ratio=0.5, tangential_damping_ratio=0.5)
-    scene = Scene(Particles.at(0, [[0, 0, HALF[2]]], material="m"), (mat,),
-                  walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1), velocity=(u, 0, 0)),),
-                  gravity=(0, 0, -G), time_step=TimeStep(dt=5e-6))
+    mat = Material(
+        "m",
+        density=RHO,
+        kn=1e9,
+        damping_ratio=0.5,
+        friction=mu,
+        normal_law="volumetric",
+        kt_ratio=0.5,
+        tangential_damping_ratio=0.5,
+    )
+    scene = Scene(
+        Particles.at(0, [[0, 0, HALF[2]]], material="m"),
+        (mat,),
+        walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1), velocity=(u, 0, 0)),),
+        gravity=(0, 0, -G),
+        time_step=TimeStep(dt=5e-6),
+    )
     sim = Simulation(scene, BOX)
     sim.run(0.001)  # the normal contact settles
     t, v = [], []

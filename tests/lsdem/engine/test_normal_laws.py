@@ -31,15 +31,24 @@ def quadratic_stiffness(s):
     return 2.0 * s.kn * max(delta, 1e-12 * s.radius)
 
 
-QUADRATIC = NormalLaw(name="quadratic", force=quadratic_force, per_node=False,
-                      reference_stiffness=quadratic_stiffness, stiffness_units="N/m^2")
+QUADRATIC = NormalLaw(
+    name="quadratic",
+    force=quadratic_force,
+    per_node=False,
+    reference_stiffness=quadratic_stiffness,
+    stiffness_units="N/m^2",
+)
 
 
 def _on_a_wall(velocity, gravity, damping_ratio):
     mat = Material("m", density=RHO, kn=KQ, damping_ratio=damping_ratio, normal_law="quadratic")
-    scene = Scene(Particles.at(0, [[0, 0, 1.0005 * R]], velocity=[[0, 0, -velocity]], material="m"), (mat,),
-                  walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),), gravity=gravity,
-                  time_step=TimeStep(safety=0.02))
+    scene = Scene(
+        Particles.at(0, [[0, 0, 1.0005 * R]], velocity=[[0, 0, -velocity]], material="m"),
+        (mat,),
+        walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
+        gravity=gravity,
+        time_step=TimeStep(safety=0.02),
+    )
     return Simulation(scene, packed(), parallel=False)
 
 
@@ -70,8 +79,15 @@ def test_unknown_and_duplicate_laws_are_errors():
     with pytest.raises(SceneError, match=r"materials\[0\] \(m\)\.normal_law must be one of .*got 'quadratic'"):
         Scene(Particles.at(0, [[0, 0, R]], material="m"), (Material("m", normal_law="quadratic"),))
     with pytest.raises(SceneError, match="already registered"):
-        register(NormalLaw(name="linear", force=quadratic_force, per_node=False,
-                           reference_stiffness=quadratic_stiffness, stiffness_units="N/m^2"))
+        register(
+            NormalLaw(
+                name="linear",
+                force=quadratic_force,
+                per_node=False,
+                reference_stiffness=quadratic_stiffness,
+                stiffness_units="N/m^2",
+            )
+        )
     with pytest.raises(SceneError, match="one of"):
         normal_law("quadratic")
 

@@ -104,6 +104,7 @@ def test_sphere_ellipsoid_along_an_axis():
 
 def _naive_pair(pk, sa, xa, Ra, sb, xb, Rb):
     """Plain numpy: every node of each body in the other's frame, min of phi, engine normals."""
+
     def side(s_src, x_src, R_src, s_dst, x_dst, R_dst):
         p = pk.nodes_of(s_src) @ R_src.T + x_src
         phi, _ = pk.evaluate(s_dst, (p - x_dst) @ R_dst)
@@ -113,8 +114,12 @@ def _naive_pair(pk, sa, xa, Ra, sb, xb, Rb):
     def central(s, x, R, point):
         local = (point - x) @ R
         e = 0.5 * pk.grid_spacing[s]
-        g = np.array([pk.evaluate(s, (local + e * d)[None])[0][0] - pk.evaluate(s, (local - e * d)[None])[0][0]
-                      for d in np.eye(3)])
+        g = np.array(
+            [
+                pk.evaluate(s, (local + e * d)[None])[0][0] - pk.evaluate(s, (local - e * d)[None])[0][0]
+                for d in np.eye(3)
+            ]
+        )
         return R @ (g / np.linalg.norm(g))
 
     va, pa = side(sa, xa, Ra, sb, xb, Rb)
@@ -180,8 +185,12 @@ def test_agrees_with_the_engine_contact(sample_packed):
         if not out.contact[0]:
             continue
         parts = Particles.at(s, np.array([np.zeros(3), xb]), orientation=q, material="m")
-        scene = Scene(parts, (Material("m", density=2650.0, kn=10.0),), time_step=TimeStep(dt=1e-6),
-                      options=EngineOptions(overlap_tolerance=0.5))
+        scene = Scene(
+            parts,
+            (Material("m", density=2650.0, kn=10.0),),
+            time_step=TimeStep(dt=1e-6),
+            options=EngineOptions(overlap_tolerance=0.5),
+        )
         sim = Simulation(scene, pk)
         con = sim.contacts()
         if len(con["depth"]) != 1 or con["patches"][0] != 1:

@@ -16,15 +16,34 @@ from lsdem.engine.scene import Material, MaterialPair, Particles, Scene
 
 def _scene(*materials, pairs=()):
     names = [m.name for m in materials]
-    return Scene(Particles.at(0, [[0, 0, k * 3 * R] for k in range(len(names))], material=names),
-                 tuple(materials), material_pairs=tuple(pairs))
+    return Scene(
+        Particles.at(0, [[0, 0, k * 3 * R] for k in range(len(names))], material=names),
+        tuple(materials),
+        material_pairs=tuple(pairs),
+    )
 
 
 def test_columns_mix_by_their_rules():
-    a = Material("a", kn=1e4, kt_ratio=0.4, restitution=0.5, friction=0.6, rolling_friction=0.1,
-                 tangential_viscosity=2.0, tangential_damping_ratio=0.2)
-    b = Material("b", kn=3e4, kt_ratio=0.8, restitution=0.8, friction=0.3, rolling_friction=0.05,
-                 tangential_viscosity=4.0, tangential_damping_ratio=0.4)
+    a = Material(
+        "a",
+        kn=1e4,
+        kt_ratio=0.4,
+        restitution=0.5,
+        friction=0.6,
+        rolling_friction=0.1,
+        tangential_viscosity=2.0,
+        tangential_damping_ratio=0.2,
+    )
+    b = Material(
+        "b",
+        kn=3e4,
+        kt_ratio=0.8,
+        restitution=0.8,
+        friction=0.3,
+        rolling_friction=0.05,
+        tangential_viscosity=4.0,
+        tangential_damping_ratio=0.4,
+    )
     t = PairTable.from_scene(_scene(a, b))
     assert t.values.shape == (2, 2, N_PARAMS) and len(COLUMNS) == N_PARAMS
     assert t.column("kn")[0, 1] == pytest.approx(2 * 1e4 * 3e4 / 4e4)  # in series
@@ -35,8 +54,13 @@ def test_columns_mix_by_their_rules():
     assert t.column("alpha")[1, 1] == pytest.approx(damping_ratio_from_restitution(0.8, "eq1"))
     np.testing.assert_array_equal(t.values, t.values.transpose(1, 0, 2))  # symmetric
     assert t.column("law")[0, 1] == law_code("linear") and t.column("per_node")[0, 1] == 0.0
-    assert t.used == {"normal": {"linear"}, "damping": {"eq1"}, "tangential": {"elastic"}, "friction": True,
-                      "rolling": True}
+    assert t.used == {
+        "normal": {"linear"},
+        "damping": {"eq1"},
+        "tangential": {"elastic"},
+        "friction": True,
+        "rolling": True,
+    }
     assert INDEX["kn"] == 0 and t.law(0, 1).name == "linear"
 
 
@@ -52,8 +76,7 @@ def test_per_node_law_and_mixed_laws():
     v, w = Material("v", kn=1e10, normal_law="volumetric"), Material("w", kn=1e4)
     with pytest.raises(SceneError, match=r"material pair \(v, w\): the materials use different normal laws"):
         _scene(v, w)
-    t = PairTable.from_scene(_scene(v, w, pairs=[MaterialPair(("v", "w"), normal_law="volumetric",
-                                                              damping="eq1")]))
+    t = PairTable.from_scene(_scene(v, w, pairs=[MaterialPair(("v", "w"), normal_law="volumetric", damping="eq1")]))
     assert t.laws[0][1] == "volumetric" and t.column("per_node")[0, 1] == 1.0
     assert t.used["normal"] == {"volumetric", "linear"}
     with pytest.raises(SceneError, match=r"material pair \(v, w\)\.normal_law must be one of .*'cubic'"):

@@ -22,8 +22,16 @@ PACKED = packed_of(fibonacci_sphere(R, N_NODES))
 FLOOR = (Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),)
 
 
-def _scene(kn=1e4, dt=None, velocity=(0.0, 0.0, 0.0), gravity=(0.0, 0.0, 0.0), z=R * 1.01, walls=FLOOR,
-           particles=None, materials=None):
+def _scene(
+    kn=1e4,
+    dt=None,
+    velocity=(0.0, 0.0, 0.0),
+    gravity=(0.0, 0.0, 0.0),
+    z=R * 1.01,
+    walls=FLOOR,
+    particles=None,
+    materials=None,
+):
     mats = materials or (Material("m", density=RHO, kn=kn),)
     parts = particles or Particles.at(0, [[0, 0, z]], velocity=[velocity], material="m")
     return Scene(parts, mats, walls=walls, gravity=gravity, time_step=TimeStep(dt=dt) if dt else TimeStep())

@@ -38,8 +38,27 @@ def test_the_deepest_point_of_a_sphere_pair_is_the_overlap_whatever_the_node_ori
         world = pk.nodes_of(0) @ rot[0].T
         phi, _ = pk.evaluate(0, (world - pos[1]) @ rot[1])
         k = int(np.argmin(phi))
-        *_, d = deepest_point(pk.phi, pk.grid_offset, pk.grid_dims, pk.grid_origin, pk.grid_spacing, rot, pos,
-                              0, 0, 0, 1, False, 0.0, 0.0, 0.0, 0.0, *world[k], 0.2 * R, 4)
+        *_, d = deepest_point(
+            pk.phi,
+            pk.grid_offset,
+            pk.grid_dims,
+            pk.grid_origin,
+            pk.grid_spacing,
+            rot,
+            pos,
+            0,
+            0,
+            0,
+            1,
+            False,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            *world[k],
+            0.2 * R,
+            4,
+        )
         node.append(-phi[k] / delta)
         refined.append(d / delta)
     node, refined = np.array(node), np.array(refined)
@@ -52,12 +71,16 @@ def test_the_deepest_point_of_a_sphere_pair_is_the_overlap_whatever_the_node_ori
 def _incline(quaternion, refinement, theta=math.radians(10.0), duration=0.2):
     kn = 1e4
     g = (G * math.sin(theta), 0.0, -G * math.cos(theta))
-    mat = Material("m", density=RHO, kn=kn, damping_ratio=0.5, friction=0.5, kt_ratio=0.5,
-                   tangential_damping_ratio=0.5)
+    mat = Material("m", density=RHO, kn=kn, damping_ratio=0.5, friction=0.5, kt_ratio=0.5, tangential_damping_ratio=0.5)
     z0 = R - MASS * G * math.cos(theta) / kn
-    scene = Scene(Particles.at(0, [[0, 0, z0]], orientation=[quaternion], material="m"), (mat,),
-                  walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),), gravity=g,
-                  time_step=TimeStep(safety=0.02), options=EngineOptions(contact_refinement=refinement))
+    scene = Scene(
+        Particles.at(0, [[0, 0, z0]], orientation=[quaternion], material="m"),
+        (mat,),
+        walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
+        gravity=g,
+        time_step=TimeStep(safety=0.02),
+        options=EngineOptions(contact_refinement=refinement),
+    )
     sim = Simulation(scene, sphere(), parallel=False)
     sim.run(0.02)  # the normal transient dies out
     t, x = [], []
@@ -89,9 +112,18 @@ def test_an_elastic_head_on_collision_of_level_set_spheres_rebounds_near_its_app
     q = random_quaternions(2, np.random.default_rng(seed))
     mat = Material("m", density=RHO, kn=1e5)
     gap = 0.01 * R
-    scene = Scene(Particles.at([0, 0], [[0, 0, 0], [0, 0, 2 * R + gap]], orientation=q,
-                               velocity=[[0, 0, v / 2], [0, 0, -v / 2]], material="m"), (mat,),
-                  time_step=TimeStep(safety=0.02), options=EngineOptions(contact_refinement=4))
+    scene = Scene(
+        Particles.at(
+            [0, 0],
+            [[0, 0, 0], [0, 0, 2 * R + gap]],
+            orientation=q,
+            velocity=[[0, 0, v / 2], [0, 0, -v / 2]],
+            material="m",
+        ),
+        (mat,),
+        time_step=TimeStep(safety=0.02),
+        options=EngineOptions(contact_refinement=4),
+    )
     sim = Simulation(scene, pk, parallel=False)
     sim.run(gap / v + 3 * sim.t_c)
     rel = sim.state.velocity[1] - sim.state.velocity[0]

@@ -69,16 +69,19 @@ def test_toml_scene_round_trip(tmp_path):
     assert result.energy.relative_error < 1e-2
 
 
-@pytest.mark.parametrize("text,match", [
-    ("[[materials]]\nname='a'\nkn=-1.0\n", r"materials\[0\].*kn"),
-    ("[[materials]]\nname='a'\nstiffness=1.0\n", "unknown keys.*stiffness"),
-    ("bogus = 1\n", "unknown keys.*bogus"),
-    ("[[materials]]\nname='a'\ndamping='eq9'\n", "damping must be one of"),
-    ("[[particles]]\nshape=0\nposition=[0, 0]\n", r"particles\[0\].position"),
-    ("[[walls]]\ntype='cone'\nmaterial='default'\n", r"walls\[0\].type"),
-    ("[[random_particles]]\ncount=3\nlower=[0,0,0]\nupper=[1,1,1]\n", "needs the particle library"),
-    ("[time_step]\nsafety=2.0\n", "safety"),
-])
+@pytest.mark.parametrize(
+    "text,match",
+    [
+        ("[[materials]]\nname='a'\nkn=-1.0\n", r"materials\[0\].*kn"),
+        ("[[materials]]\nname='a'\nstiffness=1.0\n", "unknown keys.*stiffness"),
+        ("bogus = 1\n", "unknown keys.*bogus"),
+        ("[[materials]]\nname='a'\ndamping='eq9'\n", "damping must be one of"),
+        ("[[particles]]\nshape=0\nposition=[0, 0]\n", r"particles\[0\].position"),
+        ("[[walls]]\ntype='cone'\nmaterial='default'\n", r"walls\[0\].type"),
+        ("[[random_particles]]\ncount=3\nlower=[0,0,0]\nupper=[1,1,1]\n", "needs the particle library"),
+        ("[time_step]\nsafety=2.0\n", "safety"),
+    ],
+)
 def test_toml_errors_name_the_field(tmp_path, text, match):
     path = tmp_path / "bad.toml"
     path.write_text(text)
@@ -104,6 +107,7 @@ def test_restitution_conversion_round_trip(treatment):
 
 def test_placement_is_non_overlapping_and_seeded():
     from lsdem.engine.scene import place_random
+
     a = place_random([R, 2 * R], 40, (0, 0, 0), (0.2, 0.2, 0.2), seed=7)
     b = place_random([R, 2 * R], 40, (0, 0, 0), (0.2, 0.2, 0.2), seed=7)
     np.testing.assert_array_equal(a.position, b.position)
@@ -116,6 +120,7 @@ def test_placement_is_non_overlapping_and_seeded():
 
 def test_placement_failure_counts_the_grains_of_this_call():
     from lsdem.engine.scene import Particles, place_random
+
     # a particle of bounding radius 3R at the centre of a 5R box leaves no spot for a grain of
     # radius R: every admissible centre lies within sqrt(3) 1.5 R < 4 R of it
     big = Particles.at(1, [[2.5 * R, 2.5 * R, 2.5 * R]])

@@ -20,22 +20,45 @@ _GAS = {}
 
 def gas_library():
     if "lib" not in _GAS:
-        _GAS["lib"] = packed_of(ellipsoid_shape((0.02, 0.012, 0.008), n_nodes=200, seed=1),
-                                ellipsoid_shape((0.016, 0.014, 0.01), n_nodes=200, seed=2))
+        _GAS["lib"] = packed_of(
+            ellipsoid_shape((0.02, 0.012, 0.008), n_nodes=200, seed=1),
+            ellipsoid_shape((0.016, 0.014, 0.01), n_nodes=200, seed=2),
+        )
     return _GAS["lib"]
 
 
-def gas_scene(n=50, friction=0.0, restitution=None, gravity=(0.0, 0.0, 0.0), seed=3, speed=0.5, box=0.2,
-              law="volumetric", kn=8e9, output=Output()):
+def gas_scene(
+    n=50,
+    friction=0.0,
+    restitution=None,
+    gravity=(0.0, 0.0, 0.0),
+    seed=3,
+    speed=0.5,
+    box=0.2,
+    law="volumetric",
+    kn=8e9,
+    output=Output(),
+):
     pk = gas_library()
     parts = place_random(pk.bounding_radius, n, (0, 0, 0), (box,) * 3, seed=seed, material="g")
     rng = np.random.default_rng(seed)
-    parts = Particles(parts.shape_id, parts.position, parts.orientation, rng.normal(0, speed, (n, 3)),
-                      rng.normal(0, 20 * speed, (n, 3)), "g")
-    mat = Material("g", density=RHO, kn=kn, normal_law=law, friction=friction, restitution=restitution,
-                   kt_ratio=0.5)
-    return Scene(parts, (mat,), walls=(Wall("box", "g", lower=(0, 0, 0), upper=(box,) * 3),), gravity=gravity,
-                 time_step=TimeStep(safety=0.02), output=output), pk
+    parts = Particles(
+        parts.shape_id,
+        parts.position,
+        parts.orientation,
+        rng.normal(0, speed, (n, 3)),
+        rng.normal(0, 20 * speed, (n, 3)),
+        "g",
+    )
+    mat = Material("g", density=RHO, kn=kn, normal_law=law, friction=friction, restitution=restitution, kt_ratio=0.5)
+    return Scene(
+        parts,
+        (mat,),
+        walls=(Wall("box", "g", lower=(0, 0, 0), upper=(box,) * 3),),
+        gravity=gravity,
+        time_step=TimeStep(safety=0.02),
+        output=output,
+    ), pk
 
 
 def test_elastic_gas_energy_drift():
@@ -53,11 +76,12 @@ def test_elastic_gas_energy_drift():
 
 def superellipsoid_library():
     from lsdem import LevelSet, Shape
+
     if "super" not in _GAS:
-        shapes = [Shape.from_level_set(LevelSet.superellipsoid((0.02, 0.013, 0.01), (0.6, 0.8), 0.0015), 200,
-                                       seed=1),
-                  Shape.from_level_set(LevelSet.superellipsoid((0.016, 0.014, 0.011), (1.3, 0.7), 0.0015), 200,
-                                       seed=2)]
+        shapes = [
+            Shape.from_level_set(LevelSet.superellipsoid((0.02, 0.013, 0.01), (0.6, 0.8), 0.0015), 200, seed=1),
+            Shape.from_level_set(LevelSet.superellipsoid((0.016, 0.014, 0.011), (1.3, 0.7), 0.0015), 200, seed=2),
+        ]
         _GAS["super"] = packed_of(*shapes)
     return _GAS["super"]
 
@@ -70,10 +94,20 @@ def test_elastic_gas_of_superellipsoids_energy_drift():
     n, box, speed, seed = 40, 0.2, 0.5, 4
     parts = place_random(pk.bounding_radius, n, (0, 0, 0), (box,) * 3, seed=seed, material="g")
     rng = np.random.default_rng(seed)
-    parts = Particles(parts.shape_id, parts.position, parts.orientation, rng.normal(0, speed, (n, 3)),
-                      rng.normal(0, 20 * speed, (n, 3)), "g")
-    scene = Scene(parts, (Material("g", density=RHO, kn=8e9, normal_law="volumetric"),),
-                  walls=(Wall("box", "g", lower=(0, 0, 0), upper=(box,) * 3),), time_step=TimeStep(safety=0.02))
+    parts = Particles(
+        parts.shape_id,
+        parts.position,
+        parts.orientation,
+        rng.normal(0, speed, (n, 3)),
+        rng.normal(0, 20 * speed, (n, 3)),
+        "g",
+    )
+    scene = Scene(
+        parts,
+        (Material("g", density=RHO, kn=8e9, normal_law="volumetric"),),
+        walls=(Wall("box", "g", lower=(0, 0, 0), upper=(box,) * 3),),
+        time_step=TimeStep(safety=0.02),
+    )
     sim = Simulation(scene, pk)
     e0 = sim.energy().total
     rot0 = sim.energy().rotational
@@ -133,9 +167,12 @@ def test_checkpoint_restart_is_bit_for_bit(tmp_path):
 
 def _bounce(kn, v0=0.1, safety=0.02, alpha=0.0, shape=None):
     mat = Material("m", density=RHO, kn=kn, damping_ratio=alpha)
-    scene = Scene(Particles.at(0, [[0, 0, 1.001 * R]], velocity=[[0, 0, -v0]], material="m"), (mat,),
-                  walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
-                  time_step=TimeStep(safety=safety))
+    scene = Scene(
+        Particles.at(0, [[0, 0, 1.001 * R]], velocity=[[0, 0, -v0]], material="m"),
+        (mat,),
+        walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
+        time_step=TimeStep(safety=safety),
+    )
     sim = Simulation(scene, packed() if shape is None else shape)
     sim.run(0.001 * R / v0 + 3 * sim.t_c)
     return sim
@@ -155,9 +192,17 @@ def test_mass_ratio_1000_head_on():
     pk = packed_of(big, small)
     mat = Material("m", density=RHO, kn=1e5, damping_ratio=0.1)
     v = 0.1
-    scene = Scene(Particles.at([0, 1], [[0, 0, 0], [0, 0, 11 * R + 1e-4]], orientation=[FLIP, [1, 0, 0, 0]],
-                               velocity=[[0, 0, 0], [0, 0, -v]], material="m"), (mat,),
-                  time_step=TimeStep(safety=0.01))
+    scene = Scene(
+        Particles.at(
+            [0, 1],
+            [[0, 0, 0], [0, 0, 11 * R + 1e-4]],
+            orientation=[FLIP, [1, 0, 0, 0]],
+            velocity=[[0, 0, 0], [0, 0, -v]],
+            material="m",
+        ),
+        (mat,),
+        time_step=TimeStep(safety=0.01),
+    )
     with pytest.warns(RuntimeWarning, match=r"particles\[1\]: mass ratio 1000 .* exceeds 100"):
         sim = Simulation(scene, pk)
     sim.run(1e-4 / v + 3 * sim.t_c)
@@ -173,8 +218,11 @@ def test_mass_ratio_1000_head_on():
 def test_high_speed_impact_stops_with_a_clear_error():
     """100 m/s into a soft wall: the grain would pass half-way through; the run says so."""
     mat = Material("m", density=RHO, kn=1e3)
-    scene = Scene(Particles.at(0, [[0, 0, 1.5 * R]], velocity=[[0, 0, -100.0]], material="m"), (mat,),
-                  walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),))
+    scene = Scene(
+        Particles.at(0, [[0, 0, 1.5 * R]], velocity=[[0, 0, -100.0]], material="m"),
+        (mat,),
+        walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
+    )
     with pytest.warns(RuntimeWarning, match="nodes may pass through grains|contacts start deep") as caught:
         sim = Simulation(scene, packed())
     said = " ".join(str(w.message) for w in caught)
@@ -186,9 +234,19 @@ def test_high_speed_impact_stops_with_a_clear_error():
 def test_elongated_grain_on_a_wall_is_stable():
     pk = packed_of(ellipsoid_shape((0.05, 0.005, 0.005), n_nodes=400))
     mat = Material("m", density=RHO, kn=1e10, normal_law="volumetric", damping_ratio=0.3)
-    scene = Scene(Particles.at(0, [[0, 0, 0.06]], orientation=[[0.96, 0.0, 0.28, 0.0]], velocity=[[0, 0, -0.3]],
-                               angular_velocity=[[0, 5.0, 0]], material="m"), (mat,),
-                  walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),), gravity=(0, 0, -9.81))
+    scene = Scene(
+        Particles.at(
+            0,
+            [[0, 0, 0.06]],
+            orientation=[[0.96, 0.0, 0.28, 0.0]],
+            velocity=[[0, 0, -0.3]],
+            angular_velocity=[[0, 5.0, 0]],
+            material="m",
+        ),
+        (mat,),
+        walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
+        gravity=(0, 0, -9.81),
+    )
     sim = Simulation(scene, pk)
     sim.run(0.08)
     rep = sim.energy()
@@ -199,9 +257,14 @@ def test_elongated_grain_on_a_wall_is_stable():
 
 def test_grain_squeezed_between_closing_walls_errors_clearly():
     mat = Material("m", density=RHO, kn=1e3)
-    scene = Scene(Particles.at(0, [[0, 0, R]], material="m"), (mat,),
-                  walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),
-                         Wall("plane", "m", point=(0, 0, 2.01 * R), normal=(0, 0, -1), velocity=(0, 0, -0.5))))
+    scene = Scene(
+        Particles.at(0, [[0, 0, R]], material="m"),
+        (mat,),
+        walls=(
+            Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),
+            Wall("plane", "m", point=(0, 0, 2.01 * R), normal=(0, 0, -1), velocity=(0, 0, -0.5)),
+        ),
+    )
     sim = Simulation(scene, packed())
     with pytest.raises(SimulationError, match="penetrates"):
         sim.run(0.05)
@@ -236,8 +299,14 @@ def test_scene_errors_name_the_field():
     with pytest.raises(SceneError, match="overlaps"):
         Simulation(Scene(Particles.at(0, [[0, 0, 0], [0, 0, 1.5 * R]], material="m"), (mat,)), pk)
     with pytest.raises(SceneError, match=r"particles\[0\].*outside walls\[0\]"):
-        Simulation(Scene(Particles.at(0, [[0, 0, -R]], material="m"), (mat,),
-                         walls=(Wall("box", "m", lower=(0, 0, 0), upper=(1, 1, 1)),)), pk)
+        Simulation(
+            Scene(
+                Particles.at(0, [[0, 0, -R]], material="m"),
+                (mat,),
+                walls=(Wall("box", "m", lower=(0, 0, 0), upper=(1, 1, 1)),),
+            ),
+            pk,
+        )
     with pytest.raises(SceneError, match="not finite"):
         Particles.at(0, [[0, np.nan, 0]], material="m")
     with pytest.raises(SceneError, match="unit|non-zero"):

@@ -21,9 +21,12 @@ BOX = packed_of(box_shape(HALF, spacing=0.001, nodes_per_face_side=12))
 def _on_wall(shape, law, kn, v0, dt=None, z=None):
     mat = Material("m", density=RHO, kn=kn, normal_law=law)
     z = R + 1e-4 if z is None else z
-    scene = Scene(Particles.at(0, [[0, 0, z]], velocity=[[0, 0, -v0]], material="m"), (mat,),
-                  walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
-                  time_step=TimeStep(dt=dt) if dt else TimeStep())
+    scene = Scene(
+        Particles.at(0, [[0, 0, z]], velocity=[[0, 0, -v0]], material="m"),
+        (mat,),
+        walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
+        time_step=TimeStep(dt=dt) if dt else TimeStep(),
+    )
     return Simulation(scene, shape)
 
 

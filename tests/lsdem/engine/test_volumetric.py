@@ -22,6 +22,7 @@ def cap_volume(d):
 def ode_volumetric(alpha, v0=0.1, volume=cap_volume):
     """Overlap ODE m d'' = -k V(d) - 2 alpha sqrt(m k A(d)) d', A = 2 pi R d the cap area
     (dV/dd to first order), to rtol 1e-10. Returns restitution and duration."""
+
     def rhs(t, y):
         d, v = y
         if d <= 0:
@@ -31,9 +32,9 @@ def ode_volumetric(alpha, v0=0.1, volume=cap_volume):
 
     def opened(t, y):
         return y[0]
+
     opened.terminal, opened.direction = True, -1
-    sol = solve_ivp(rhs, (0, 1.0), [0.0, v0], method="DOP853", rtol=1e-10, atol=1e-16, events=opened,
-                    max_step=1e-6)
+    sol = solve_ivp(rhs, (0, 1.0), [0.0, v0], method="DOP853", rtol=1e-10, atol=1e-16, events=opened, max_step=1e-6)
     return -sol.y_events[0][0][1] / v0, sol.t_events[0][0]
 
 
@@ -43,8 +44,7 @@ FINE = dict(du=2e-5, n_rings=80)
 @pytest.mark.parametrize("alpha", [0.0, 0.2])
 def test_sphere_on_wall_matches_exact_cap_ode(alpha):
     e_ref, t_ref = ode_volumetric(alpha)
-    e, duration, sim = collide(KV, alpha, "eq1", law="volumetric", wall=True, t_c=t_ref,
-                               shape=packed(**FINE))
+    e, duration, sim = collide(KV, alpha, "eq1", law="volumetric", wall=True, t_c=t_ref, shape=packed(**FINE))
     assert sim.uses["normal"] == ["volumetric"]
     assert abs(e / e_ref - 1) < 1e-3, (e, e_ref)
     assert abs(duration / t_ref - 1) < 1e-3, (duration, t_ref)
@@ -52,9 +52,13 @@ def test_sphere_on_wall_matches_exact_cap_ode(alpha):
 
 def _resting(law, kn, shape, alpha=0.7, n_tc=12):
     mat = Material("m", density=RHO, kn=kn, damping_ratio=alpha, normal_law=law)
-    scene = Scene(Particles.at(0, [[0, 0, R]], material="m"), (mat,),
-                  walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
-                  gravity=(0, 0, -9.81), time_step=TimeStep(safety=0.02))
+    scene = Scene(
+        Particles.at(0, [[0, 0, R]], material="m"),
+        (mat,),
+        walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
+        gravity=(0, 0, -9.81),
+        time_step=TimeStep(safety=0.02),
+    )
     sim = Simulation(scene, shape)
     sim.run(n_tc * sim.t_c)
     return sim
@@ -82,10 +86,15 @@ def test_plate_force_converges_and_does_not_grow_with_nodes():
     for n in (250, 1000, 4000):
         pk = packed_of(fibonacci_sphere(R, n))
         mat = Material("m", density=RHO, kn=KV, normal_law="volumetric")
-        scene = Scene(Particles.at(0, [[0, 0, R - d]], orientation=[0.9, 0.3, 0.2, 0.1], material="m"), (mat,),
-                      walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),
-                             Wall("plane", "m", point=(0, 0, 2 * R - 2 * d), normal=(0, 0, -1))),
-                      options=EngineOptions(overlap_tolerance=0.1))
+        scene = Scene(
+            Particles.at(0, [[0, 0, R - d]], orientation=[0.9, 0.3, 0.2, 0.1], material="m"),
+            (mat,),
+            walls=(
+                Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),
+                Wall("plane", "m", point=(0, 0, 2 * R - 2 * d), normal=(0, 0, -1)),
+            ),
+            options=EngineOptions(overlap_tolerance=0.1),
+        )
         sim = Simulation(scene, pk)
         c = sim.contacts()
         bottom = c["force"][c["pair_j"] == 1][0]

@@ -25,23 +25,33 @@ def constant(pk, probability_logit, delta=0.0, fingerprint=None):
     """A surrogate whose logit is ``probability_logit`` for every pair."""
     n_in = N_POSE + 2
     start, points = shape_support(pk)
-    return Surrogate(weights=(np.zeros((1, n_in)),), biases=(np.array([float(probability_logit)]),),
-                     shape_table=np.zeros((pk.n_shapes, 1)), bounding_radius=pk.bounding_radius.copy(),
-                     support_start=start, support_points=points,
-                     feature_mean=np.zeros(n_in), feature_std=np.ones(n_in), threshold=0.5, delta=delta,
-                     library_fingerprint=fingerprint or library_fingerprint(pk), lsdem_version=lsdem.__version__)
+    return Surrogate(
+        weights=(np.zeros((1, n_in)),),
+        biases=(np.array([float(probability_logit)]),),
+        shape_table=np.zeros((pk.n_shapes, 1)),
+        bounding_radius=pk.bounding_radius.copy(),
+        support_start=start,
+        support_points=points,
+        feature_mean=np.zeros(n_in),
+        feature_std=np.ones(n_in),
+        threshold=0.5,
+        delta=delta,
+        library_fingerprint=fingerprint or library_fingerprint(pk),
+        lsdem_version=lsdem.__version__,
+    )
 
 
 def scene(audit=0.05, budget=1e-3, surrogate_path=None):
     """14 ellipsoids converging on the centre: contacts form and break during the run."""
     placed = place_random(lib().bounding_radius, 14, (0, 0, 0), (0.14, 0.14, 0.14), seed=3, material="m")
     vel = 8.0 * (placed.position.mean(0) - placed.position)
-    parts = Particles.at(placed.shape_id, placed.position, orientation=placed.orientation, velocity=vel,
-                         material="m")
-    opts = EngineOptions(overlap_tolerance=10.0, surrogate_audit=audit, surrogate_miss_budget=budget,
-                         surrogate=surrogate_path)
-    return Scene(parts, (Material("m", kn=2e4, restitution=0.5, friction=0.3),), options=opts,
-                 time_step=TimeStep(safety=0.05))
+    parts = Particles.at(placed.shape_id, placed.position, orientation=placed.orientation, velocity=vel, material="m")
+    opts = EngineOptions(
+        overlap_tolerance=10.0, surrogate_audit=audit, surrogate_miss_budget=budget, surrogate=surrogate_path
+    )
+    return Scene(
+        parts, (Material("m", kn=2e4, restitution=0.5, friction=0.3),), options=opts, time_step=TimeStep(safety=0.05)
+    )
 
 
 def run_exact():
@@ -49,8 +59,11 @@ def run_exact():
     contact = []
     for _ in range(STEPS):
         sim.step(1)
-        contact.append(dict.fromkeys(zip(sim.pair_i[sim.pairs.out_e[:, 7] > 0].tolist(),
-                                         sim.pair_j[sim.pairs.out_e[:, 7] > 0].tolist())))
+        contact.append(
+            dict.fromkeys(
+                zip(sim.pair_i[sim.pairs.out_e[:, 7] > 0].tolist(), sim.pair_j[sim.pairs.out_e[:, 7] > 0].tolist())
+            )
+        )
     return sim, contact
 
 
@@ -128,6 +141,7 @@ def test_scene_file_option_loads_and_reports(tmp_path):
 
 def test_bad_gate_options_are_refused():
     from lsdem.errors import SceneError
+
     with pytest.raises(SceneError, match="surrogate_audit"):
         scene(audit=0.0).validate()
     with warnings.catch_warnings():

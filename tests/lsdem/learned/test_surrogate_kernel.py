@@ -33,20 +33,30 @@ def random_surrogate(pk, hidden=(12, 7), fs=4, seed=0, **kw):
     sizes = [n_in, *hidden, 1]
     weights = tuple(rng.normal(size=(sizes[k + 1], sizes[k])) / np.sqrt(sizes[k]) for k in range(len(sizes) - 1))
     biases = tuple(rng.normal(size=sizes[k + 1]) * 0.3 for k in range(len(sizes) - 1))
-    values = dict(weights=weights, biases=biases, shape_table=rng.normal(size=(pk.n_shapes, fs)),
-                  bounding_radius=pk.bounding_radius.copy(), support_start=sup[0], support_points=sup[1],
-                  feature_mean=rng.normal(size=n_in) * 0.1,
-                  feature_std=rng.uniform(0.5, 2.0, n_in), threshold=0.01, delta=0.05,
-                  library_fingerprint=library_fingerprint(pk), lsdem_version=lsdem.__version__,
-                  metadata={"note": "random weights"})
+    values = dict(
+        weights=weights,
+        biases=biases,
+        shape_table=rng.normal(size=(pk.n_shapes, fs)),
+        bounding_radius=pk.bounding_radius.copy(),
+        support_start=sup[0],
+        support_points=sup[1],
+        feature_mean=rng.normal(size=n_in) * 0.1,
+        feature_std=rng.uniform(0.5, 2.0, n_in),
+        threshold=0.01,
+        delta=0.05,
+        library_fingerprint=library_fingerprint(pk),
+        lsdem_version=lsdem.__version__,
+        metadata={"note": "random weights"},
+    )
     values.update(kw)
     return Surrogate(**values)
 
 
 def naive_probability(sur, xa, Ra, sa, xb, Rb, sb):
     """Plain numpy: features of both orders, MLP, mean logit, sigmoid."""
+
     def reach(s, u):  # support function of the surrogate's support points
-        return (sur.support_points[sur.support_start[s]:sur.support_start[s + 1]] @ u).max()
+        return (sur.support_points[sur.support_start[s] : sur.support_start[s + 1]] @ u).max()
 
     def logit(xa, Ra, sa, xb, Rb, sb):
         s = sur.bounding_radius[sa] + sur.bounding_radius[sb]
@@ -55,8 +65,17 @@ def naive_probability(sur, xa, Ra, sa, xb, Rb, sb):
         u = r / np.linalg.norm(r)
         rho_a, rho_b = reach(sa, u), reach(sb, -q.T @ u)
         gap = (np.linalg.norm(r) * s - rho_a - rho_b) / min(sur.bounding_radius[sa], sur.bounding_radius[sb])
-        x = np.concatenate([r, [np.linalg.norm(r)], q[:, 0], q[:, 1], [rho_a / s, rho_b / s, gap],
-                            sur.shape_table[sa], sur.shape_table[sb]])
+        x = np.concatenate(
+            [
+                r,
+                [np.linalg.norm(r)],
+                q[:, 0],
+                q[:, 1],
+                [rho_a / s, rho_b / s, gap],
+                sur.shape_table[sa],
+                sur.shape_table[sb],
+            ]
+        )
         h = (x - sur.feature_mean) / sur.feature_std
         for k, (w, b) in enumerate(zip(sur.weights, sur.biases)):
             h = w @ h + b
@@ -119,8 +138,9 @@ def test_save_load_round_trip(packed, tmp_path):
     back = load_surrogate(path, packed)
     assert back.threshold == sur.threshold and back.delta == sur.delta and back.metadata == sur.metadata
     pos, rot, sid, i, j = _system(packed)
-    np.testing.assert_array_equal(gate_probabilities(back, pos, rot, sid, i, j),
-                                  gate_probabilities(sur, pos, rot, sid, i, j))
+    np.testing.assert_array_equal(
+        gate_probabilities(back, pos, rot, sid, i, j), gate_probabilities(sur, pos, rot, sid, i, j)
+    )
 
 
 def test_fingerprint_is_stable_and_sensitive(packed):

@@ -65,8 +65,9 @@ def _sphere(kind, h, compensate):
     if kind == "closed form":
         return LevelSet.sphere(1.0, h, compensate=compensate), np.zeros(3)
     if kind == "implicit":
-        return LevelSet.from_implicit(lambda p: np.linalg.norm(p - CENTRE, axis=-1) - 1.0, CENTRE - 1.05,
-                                      CENTRE + 1.05, h, compensate=compensate), CENTRE
+        return LevelSet.from_implicit(
+            lambda p: np.linalg.norm(p - CENTRE, axis=-1) - 1.0, CENTRE - 1.05, CENTRE + 1.05, h, compensate=compensate
+        ), CENTRE
     if kind == "superellipsoid":
         return LevelSet.superellipsoid((1.0, 1.0, 1.0), (1.0, 1.0), h, compensate=compensate), np.zeros(3)
     if kind == "mesh":
@@ -95,8 +96,9 @@ def _ellipsoid(kind, h, compensate):
         return np.sum((((p - CENTRE) @ ROTATION) / SEMI) ** 2, axis=-1)
 
     if kind == "implicit":
-        ls = LevelSet.from_implicit(lambda p: np.sqrt(f(p)) - 1.0, CENTRE - SEMI.max() - h, CENTRE + SEMI.max() + h,
-                                    h, compensate=compensate)
+        ls = LevelSet.from_implicit(
+            lambda p: np.sqrt(f(p)) - 1.0, CENTRE - SEMI.max() - h, CENTRE + SEMI.max() + h, h, compensate=compensate
+        )
         return ls, (CENTRE, ROTATION)
     mask, origin = _mask(lambda p: f(p) < 1.0, CENTRE - SEMI.max(), CENTRE + SEMI.max(), h)
     options = {} if compensate else dict(correct_smoothing=False, preserve_volume=False, compensate=False)
@@ -228,8 +230,11 @@ def test_plane_contact_proxy(body, cells):
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     errors = {}
     for compensate in (False, True):
-        ls = LevelSet.sphere(1.0, h, compensate=compensate) if body == "sphere" else LevelSet.ellipsoid(
-            semi, h, compensate=compensate)
+        ls = (
+            LevelSet.sphere(1.0, h, compensate=compensate)
+            if body == "sphere"
+            else LevelSet.ellipsoid(semi, h, compensate=compensate)
+        )
         rows = []
         for n in normals:
             support = ellipsoid_support(semi, n)

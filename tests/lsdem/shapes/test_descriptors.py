@@ -29,8 +29,12 @@ def _wadell(volume, area):
 def _rotated_ellipsoid(semi, seed):
     rotation, centre = random_rotation(seed), np.array([0.4, -0.3, 0.2])
     semi = np.asarray(semi, dtype=np.float64)
-    return LevelSet.from_implicit(lambda p: np.sqrt(np.sum((((p - centre) @ rotation) / semi) ** 2, axis=-1)) - 1,
-                                  centre - semi.max() - H, centre + semi.max() + H, H)
+    return LevelSet.from_implicit(
+        lambda p: np.sqrt(np.sum((((p - centre) @ rotation) / semi) ** 2, axis=-1)) - 1,
+        centre - semi.max() - H,
+        centre + semi.max() + H,
+        H,
+    )
 
 
 @pytest.fixture(scope="module")

@@ -97,7 +97,7 @@ def test_sphere_nodes_are_exact_and_interpolation_is_within_tolerance(sphere):
     # the compensated grid stores d - h^2/12 laplacian(d), and the laplacian of |x| - R is 2/|x|
     # (2/|x| + O(h^2/|x|^3) for the discrete one): the nodes hold d - h^2 / (6 |x|)
     points, err = _band_nodes(sphere, lambda p: sphere_signed_distance(p, 10 * H))
-    np.testing.assert_allclose(err, -H**2 / (6 * np.linalg.norm(points, axis=1)), atol=2e-4 * H)
+    np.testing.assert_allclose(err, -(H**2) / (6 * np.linalg.norm(points, axis=1)), atol=2e-4 * H)
     points = 10 * H * fibonacci_sphere(2000) * (1 + np.random.default_rng(0).uniform(-0.19, 0.19, (2000, 1)))
     phi, grad = sphere.evaluate(points)
     assert _rms(phi - sphere_signed_distance(points, 10 * H)) < 0.01 * H  # 0.017 h with plain samples
@@ -108,8 +108,9 @@ def test_sphere_nodes_are_exact_and_interpolation_is_within_tolerance(sphere):
 
 def test_sphere_from_implicit_off_grid_centre():
     centre = np.array([0.31, -0.27, 0.44]) * H
-    ls = LevelSet.from_implicit(lambda p: np.linalg.norm(p - centre, axis=-1) - 10 * H,
-                                centre - 10.5 * H, centre + 10.5 * H, H)
+    ls = LevelSet.from_implicit(
+        lambda p: np.linalg.norm(p - centre, axis=-1) - 10 * H, centre - 10.5 * H, centre + 10.5 * H, H
+    )
     _, err = _band_nodes(ls, lambda p: sphere_signed_distance(p, 10 * H, centre))
     assert _rms(err) < 0.05 * H
 
@@ -131,8 +132,12 @@ def test_ellipsoid_against_bruteforce_distance(ellipsoid):
 
 def test_rotated_translated_ellipsoid_from_implicit():
     rotation, centre = random_rotation(7), np.array([3.3, -2.1, 1.7]) * H
-    ls = LevelSet.from_implicit(lambda p: np.sqrt(np.sum((((p - centre) @ rotation) / SEMI) ** 2, axis=-1)) - 1.0,
-                                centre - 13 * H, centre + 13 * H, H)
+    ls = LevelSet.from_implicit(
+        lambda p: np.sqrt(np.sum((((p - centre) @ rotation) / SEMI) ** 2, axis=-1)) - 1.0,
+        centre - 13 * H,
+        centre + 13 * H,
+        H,
+    )
     points, body = _ellipsoid_band_points(SEMI, centre, rotation, n=300, seed=3)
     phi = ls.evaluate(points)[0]
     assert _rms(phi - ellipsoid_distance_bruteforce(body, SEMI)) < 0.02 * H  # 0.014 h (0.038 h uncompensated)
@@ -190,8 +195,9 @@ def _voxelised(semi, spacing_zyx, seed, supersample=4):
     spacing_xyz = np.asarray(spacing_zyx, dtype=np.float64)[::-1]
     n_xyz = np.ceil((2 * semi + 6 * H) / spacing_xyz).astype(int)
     centre = 0.5 * (n_xyz - 1) * spacing_xyz + rng.uniform(-0.5, 0.5, 3) * spacing_xyz
-    mask = partial_volume_mask(lambda p: np.sum(((p - centre) / semi) ** 2, axis=-1) < 1.0,
-                               tuple(n_xyz[::-1]), spacing_zyx, supersample)
+    mask = partial_volume_mask(
+        lambda p: np.sum(((p - centre) / semi) ** 2, axis=-1) < 1.0, tuple(n_xyz[::-1]), spacing_zyx, supersample
+    )
     return mask, centre
 
 
@@ -199,12 +205,15 @@ def _ellipsoid_reference(semi, centre):
     return lambda p: ellipsoid_distance_bruteforce(p - centre, semi)
 
 
-@pytest.mark.parametrize("semi, spacing_zyx, seed", [
-    ((10.0, 10.0, 10.0), (1.0, 1.0, 1.0), 11),
-    ((12.0, 8.0, 5.0), (1.0, 1.0, 1.0), 12),
-    ((10.0, 10.0, 10.0), (1.5, 1.0, 1.0), 13),
-    ((12.0, 8.0, 5.0), (1.5, 1.0, 1.0), 14),
-])
+@pytest.mark.parametrize(
+    "semi, spacing_zyx, seed",
+    [
+        ((10.0, 10.0, 10.0), (1.0, 1.0, 1.0), 11),
+        ((12.0, 8.0, 5.0), (1.0, 1.0, 1.0), 12),
+        ((10.0, 10.0, 10.0), (1.5, 1.0, 1.0), 13),
+        ((12.0, 8.0, 5.0), (1.5, 1.0, 1.0), 14),
+    ],
+)
 def test_from_partial_volume_mask(semi, spacing_zyx, seed):
     semi = np.array(semi)
     mask, centre = _voxelised(semi, spacing_zyx, seed)
@@ -312,8 +321,10 @@ def test_evaluate_matches_plain_numpy_trilinear(ellipsoid):
 def test_far_points_are_a_lower_bound_of_the_distance(sphere, ellipsoid):
     rng = np.random.default_rng(5)
     directions = fibonacci_sphere(3000)
-    for ls, reference in ((sphere, lambda p: sphere_signed_distance(p, 10 * H)),
-                          (ellipsoid, lambda p: ellipsoid_distance_bruteforce(p, SEMI))):
+    for ls, reference in (
+        (sphere, lambda p: sphere_signed_distance(p, 10 * H)),
+        (ellipsoid, lambda p: ellipsoid_distance_bruteforce(p, SEMI)),
+    ):
         radius = np.linalg.norm(ls.upper - ls.origin)
         points = directions * radius * rng.uniform(0.6, 10.0, (3000, 1))
         outside = np.any((points < ls.origin) | (points > ls.upper), axis=1)
@@ -326,8 +337,10 @@ def test_far_points_are_a_lower_bound_of_the_distance(sphere, ellipsoid):
         # the gradient is that of the returned value (central differences), of length <= 1,
         # and points away from the grid box
         step = 1e-4 * H
-        fd = np.stack([(ls.evaluate(points + step * e)[0] - ls.evaluate(points - step * e)[0]) / (2 * step)
-                       for e in np.eye(3)], axis=1)
+        fd = np.stack(
+            [(ls.evaluate(points + step * e)[0] - ls.evaluate(points - step * e)[0]) / (2 * step) for e in np.eye(3)],
+            axis=1,
+        )
         np.testing.assert_allclose(grad, fd, atol=1e-5)
         norm = np.linalg.norm(grad, axis=1)
         assert np.all(norm < 1.0 + 1e-6) and np.median(norm) > 0.99
@@ -417,8 +430,9 @@ def _grid(value=1.0, shape=(6, 6, 6)):
     return phi
 
 
-@pytest.mark.parametrize("bad, message", [(np.nan, r"2 non-finite values \(NaN or inf\)"),
-                                          (np.inf, r"2 non-finite values \(NaN or inf\)")])
+@pytest.mark.parametrize(
+    "bad, message", [(np.nan, r"2 non-finite values \(NaN or inf\)"), (np.inf, r"2 non-finite values \(NaN or inf\)")]
+)
 def test_non_finite_grid(bad, message):
     phi = _grid()
     phi[0, 0, 0] = phi[1, 2, 3] = bad

@@ -27,25 +27,46 @@ H = 1.0
 def library():
     rotation, centre = random_rotation(11), np.array([20.0, 30.0, 40.0])
     semi = np.array([8.0, 6.0, 5.0])
-    rotated = LevelSet.from_implicit(lambda p: np.sqrt(np.sum((((p - centre) @ rotation) / semi) ** 2, axis=-1)) - 1,
-                                     centre - 9, centre + 9, H)
+    rotated = LevelSet.from_implicit(
+        lambda p: np.sqrt(np.sum((((p - centre) @ rotation) / semi) ** 2, axis=-1)) - 1, centre - 9, centre + 9, H
+    )
     shapes = (
         Shape.from_level_set(LevelSet.sphere(5 * H, H), 80, name="sphere"),
         Shape.from_level_set(LevelSet.ellipsoid([7.0, 5.0, 4.0], H).shifted([1.0, 2.0, 3.0]), 90, name="ellipsoid"),
         Shape.from_level_set(rotated, 100, name="grain 17"),
     )
-    return ParticleLibrary(shapes, {"name": "test", "voxel_size": 1e-4, "scan": "scan.tif"},
-                           {"label_id": np.array([3, 5, 17]), "site": np.array(["a", "b", "a"])})
+    return ParticleLibrary(
+        shapes,
+        {"name": "test", "voxel_size": 1e-4, "scan": "scan.tif"},
+        {"label_id": np.array([3, 5, 17]), "site": np.array(["a", "b", "a"])},
+    )
 
 
 def _fake_shape(level_set, name="", **descriptors):
     """A shape with chosen descriptor values (the statistics only read the table)."""
-    base = {"volume": 1.0, "equivalent_diameter": 1.0, "sphericity": 0.9, "elongation": 0.8, "flatness": 0.7,
-            "convexity": 0.95, "roundness": 0.6, "zingg_class": "equant"}
+    base = {
+        "volume": 1.0,
+        "equivalent_diameter": 1.0,
+        "sphericity": 0.9,
+        "elongation": 0.8,
+        "flatness": 0.7,
+        "convexity": 0.95,
+        "roundness": 0.6,
+        "zingg_class": "equant",
+    }
     base.update(descriptors)
     nodes = np.array([[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0], [-1.0, 0, 0]])
-    return Shape(level_set=level_set, nodes=nodes, node_areas=np.ones(4), node_normals=nodes,
-                 volume=base["volume"], inertia=np.ones(3), bounding_radius=1.5, descriptors=base, name=name)
+    return Shape(
+        level_set=level_set,
+        nodes=nodes,
+        node_areas=np.ones(4),
+        node_normals=nodes,
+        volume=base["volume"],
+        inertia=np.ones(3),
+        bounding_radius=1.5,
+        descriptors=base,
+        name=name,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -138,8 +159,11 @@ def test_newer_and_unknown_schema_versions(library, tmp_path):
     with h5py.File(path, "r+") as f:
         f.attrs["schema_version"] = 2
         f.attrs["lsdem_version"] = "9.0.0"
-    with pytest.raises(LibraryFormatError, match=r"lib\.h5: written with library schema v2 by lsdem 9\.0\.0; "
-                                                 r"this lsdem .* reads up to v1: upgrade lsdem"):
+    with pytest.raises(
+        LibraryFormatError,
+        match=r"lib\.h5: written with library schema v2 by lsdem 9\.0\.0; "
+        r"this lsdem .* reads up to v1: upgrade lsdem",
+    ):
         ParticleLibrary.load(path)
     with h5py.File(path, "r+") as f:
         f.attrs["schema_version"] = 0
@@ -157,14 +181,26 @@ def test_migration_reader_is_used_for_an_older_schema(library, tmp_path, monkeyp
     def read_v0(f):
         calls.append(f.attrs["schema_version"])
         g, n, s = f["grids"], f["nodes"], f["shapes"]
-        return {"phi": g["phi"][()], "offset": g["offset"][()], "dims": g["dims"][()], "origin": g["origin"][()],
-                "spacing": g["spacing"][()], "start": n["start"][()], "points": n["points"][()],
-                "areas": n["weights"][()], "normals": n["normals"][()], "volume": s["volume"][()],
-                "inertia": s["inertia"][()], "radius": s["bounding_radius"][()], "rotation": s["pose_rotation"][()],
-                "translation": s["pose_translation"][()], "names": [v.decode() for v in s["name"][()]],
-                "descriptors": library_io._read_table(f["descriptors"]),
-                "columns": library_io._read_table(f["columns"]),
-                "provenance": json.loads(f.attrs["provenance"])}
+        return {
+            "phi": g["phi"][()],
+            "offset": g["offset"][()],
+            "dims": g["dims"][()],
+            "origin": g["origin"][()],
+            "spacing": g["spacing"][()],
+            "start": n["start"][()],
+            "points": n["points"][()],
+            "areas": n["weights"][()],
+            "normals": n["normals"][()],
+            "volume": s["volume"][()],
+            "inertia": s["inertia"][()],
+            "radius": s["bounding_radius"][()],
+            "rotation": s["pose_rotation"][()],
+            "translation": s["pose_translation"][()],
+            "names": [v.decode() for v in s["name"][()]],
+            "descriptors": library_io._read_table(f["descriptors"]),
+            "columns": library_io._read_table(f["columns"]),
+            "provenance": json.loads(f.attrs["provenance"]),
+        }
 
     monkeypatch.setitem(library_io.MIGRATIONS, 0, read_v0)
     _assert_same(library, ParticleLibrary.load(path))
@@ -302,8 +338,7 @@ def test_shape_polydispersity(tiny_grid, library):
     # by hand: sphericity 0.8/0.9/1.0 -> cv = sqrt(0.02 / 3) / 0.9 = 0.09072; elongation
     # 0.5/0.5/0.8 -> cv = sqrt(0.06 / 3) / 0.6 = 0.23570; flatness, convexity, roundness are
     # constant -> 0; RMS over the 5 descriptors = sqrt((0.09072^2 + 0.23570^2) / 5) = 0.11295
-    shapes = tuple(_fake_shape(tiny_grid, sphericity=s, elongation=e)
-                   for s, e in ((0.8, 0.5), (0.9, 0.5), (1.0, 0.8)))
+    shapes = tuple(_fake_shape(tiny_grid, sphericity=s, elongation=e) for s, e in ((0.8, 0.5), (0.9, 0.5), (1.0, 0.8)))
     expected = 0.112948
     lib = ParticleLibrary(shapes)
     assert shape_polydispersity(lib.table()) == pytest.approx(expected, rel=1e-5)
@@ -329,8 +364,9 @@ def test_compare_libraries_by_hand(tiny_grid):
     # random samples against the oracles
     rng = np.random.default_rng(0)
     x, y = rng.normal(0.8, 0.05, 13), rng.normal(0.85, 0.04, 9)
-    out = compare_libraries(_fake_library(tiny_grid, "roundness", x), _fake_library(tiny_grid, "roundness", y),
-                            descriptors=["roundness"])
+    out = compare_libraries(
+        _fake_library(tiny_grid, "roundness", x), _fake_library(tiny_grid, "roundness", y), descriptors=["roundness"]
+    )
     assert out["roundness"]["area_metric"] == pytest.approx(area_between_ecdfs(x, y), rel=1e-12)
     assert out["roundness"]["ks"] == pytest.approx(ks_statistic(x, y), rel=1e-12)
     with pytest.raises(ShapeError, match="descriptor 'colour' is not in both libraries"):
@@ -339,12 +375,14 @@ def test_compare_libraries_by_hand(tiny_grid):
 
 def test_size_by_mass_comparison_by_hand(tiny_grid):
     # sizes 1, 2 with masses 3, 1 (F = 0.75 on [1, 2)) against size 2 alone (F = 0 on [1, 2))
-    a = ParticleLibrary(tuple(_fake_shape(tiny_grid, equivalent_diameter=s, volume=v)
-                              for s, v in ((1.0, 3.0), (2.0, 1.0))))
+    a = ParticleLibrary(
+        tuple(_fake_shape(tiny_grid, equivalent_diameter=s, volume=v) for s, v in ((1.0, 3.0), (2.0, 1.0)))
+    )
     b = ParticleLibrary((_fake_shape(tiny_grid, equivalent_diameter=2.0, volume=5.0),))
     assert compare_libraries(a, b)["size_by_mass"]["area_metric"] == pytest.approx(0.75)
     assert area_metric([1.0, 2.0], [2.0], [3.0, 1.0], [5.0]) == pytest.approx(
-        area_between_ecdfs([1.0, 2.0], [2.0], [3.0, 1.0], [5.0]))
+        area_between_ecdfs([1.0, 2.0], [2.0], [3.0, 1.0], [5.0])
+    )
 
 
 # ----------------------------------------------------------------------------- meshes

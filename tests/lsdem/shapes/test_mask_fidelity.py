@@ -31,8 +31,9 @@ ISO, LONG_Z = (1.0, 1.0, 1.0), (1.5, 1.0, 1.0)
 
 def _grain(semi, exponents, spacing_zyx, seed, binary=False):
     rotation = random_rotation(100 + seed)
-    mask, centre = rotated_superellipsoid_mask(semi, exponents, rotation, spacing_zyx, seed,
-                                               supersample=8 if 2 * max(semi) < 16 else 4)
+    mask, centre = rotated_superellipsoid_mask(
+        semi, exponents, rotation, spacing_zyx, seed, supersample=8 if 2 * max(semi) < 16 else 4
+    )
     return (mask >= 0.5 if binary else mask), centre, rotation
 
 
@@ -44,8 +45,11 @@ def _errors(ls, semi, exponents, centre, rotation, h):
     inertia = np.sort(superellipsoid_inertia(semi, exponents))
     points, _ = superellipsoid_surface(semi, exponents, 4000)
     phi = ls.evaluate(points @ rotation.T + centre)[0] / h
-    return (props.volume / superellipsoid_volume(semi, exponents) - 1, np.abs(moments / inertia - 1).max(),
-            float(np.sqrt(np.mean(phi**2))))
+    return (
+        props.volume / superellipsoid_volume(semi, exponents) - 1,
+        np.abs(moments / inertia - 1).max(),
+        float(np.sqrt(np.mean(phi**2))),
+    )
 
 
 # ----------------------------------------------------------------------------- the references
@@ -64,8 +68,11 @@ def test_superellipsoid_closed_forms():
     volume = 8 * np.count_nonzero(inside) * cell
     second = 8 * np.array([np.sum(q[..., a][inside] ** 2) for a in range(3)]) * cell
     assert superellipsoid_volume(semi, exponents) == pytest.approx(volume, rel=2e-4)
-    np.testing.assert_allclose(superellipsoid_inertia(semi, exponents),
-                               [second[1] + second[2], second[0] + second[2], second[0] + second[1]], rtol=5e-4)
+    np.testing.assert_allclose(
+        superellipsoid_inertia(semi, exponents),
+        [second[1] + second[2], second[0] + second[2], second[0] + second[1]],
+        rtol=5e-4,
+    )
 
 
 # ----------------------------------------------------------------------------- partial-volume masks
@@ -105,8 +112,9 @@ def test_partial_volume_grain_keeps_volume_and_moments(semi, exponents, spacing_
     ls = LevelSet.from_mask(mask, spacing_zyx)
     assert level_set_mass_properties(ls).volume == pytest.approx(carried, rel=1e-6)
     volume, moments, rms = _errors(ls, semi, exponents, centre, rotation, h)
-    old_volume, old_moments, old_rms = _errors(LevelSet.from_mask(mask, spacing_zyx, **LEGACY), semi, exponents,
-                                               centre, rotation, h)
+    old_volume, old_moments, old_rms = _errors(
+        LevelSet.from_mask(mask, spacing_zyx, **LEGACY), semi, exponents, centre, rotation, h
+    )
     assert abs(volume) < 0.003
     assert moments < moment_tolerance
     assert moments < 0.25 * old_moments  # 0.7-25 % before
@@ -131,8 +139,10 @@ def test_each_correction_does_its_part():
     offset_only = LevelSet.from_mask(mask, ISO, correct_smoothing=False)
     assert level_set_mass_properties(offset_only).volume == pytest.approx(mask.sum(), rel=1e-6)
     default = LevelSet.from_mask(mask, ISO)
-    assert (_errors(default, semi, exponents, centre, rotation, 1.0)[1]
-            < 0.5 * _errors(offset_only, semi, exponents, centre, rotation, 1.0)[1])
+    assert (
+        _errors(default, semi, exponents, centre, rotation, 1.0)[1]
+        < 0.5 * _errors(offset_only, semi, exponents, centre, rotation, 1.0)[1]
+    )
 
 
 def test_a_coarser_grid_keeps_the_volume_too():
@@ -155,7 +165,8 @@ def test_binary_grain_keeps_the_voxel_count(spacing_zyx):
     assert level_set_mass_properties(ls).volume == pytest.approx(count, rel=1e-6)
     # the count itself is off by up to 1 % at this size; the moments improve on the old path's 6-10 %
     _, moments, rms = _errors(ls, semi, exponents, centre, rotation, 1.0)
-    _, old_moments, old_rms = _errors(LevelSet.from_mask(mask, spacing_zyx, **LEGACY), semi, exponents, centre,
-                                      rotation, 1.0)
+    _, old_moments, old_rms = _errors(
+        LevelSet.from_mask(mask, spacing_zyx, **LEGACY), semi, exponents, centre, rotation, 1.0
+    )
     assert moments < 0.3 * old_moments
     assert rms < old_rms

@@ -34,7 +34,10 @@ def _implicit_ellipsoid(semi, rotation=np.eye(3), centre=CENTRE):
     semi = np.asarray(semi, dtype=np.float64)
     return LevelSet.from_implicit(
         lambda p: np.sqrt(np.sum((((p - centre) @ rotation) / semi) ** 2, axis=-1)) - 1.0,
-        centre - semi.max() - H, centre + semi.max() + H, H)
+        centre - semi.max() - H,
+        centre + semi.max() + H,
+        H,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -63,12 +66,16 @@ def _check_mass(props, semi, centre, rotation=np.eye(3)):
 
 
 # ----------------------------------------------------------------------------- volume integrals
-@pytest.mark.parametrize("level_set, semi, centre", [
-    (LevelSet.sphere(10 * H, H), (10 * H,) * 3, np.zeros(3)),
-    (_implicit_ellipsoid((10 * H,) * 3), (10 * H,) * 3, CENTRE),
-    (LevelSet.ellipsoid(SEMI, H), SEMI, np.zeros(3)),
-    (_implicit_ellipsoid(SEMI), SEMI, CENTRE),
-], ids=["sphere", "sphere-off-grid", "ellipsoid", "ellipsoid-off-grid"])
+@pytest.mark.parametrize(
+    "level_set, semi, centre",
+    [
+        (LevelSet.sphere(10 * H, H), (10 * H,) * 3, np.zeros(3)),
+        (_implicit_ellipsoid((10 * H,) * 3), (10 * H,) * 3, CENTRE),
+        (LevelSet.ellipsoid(SEMI, H), SEMI, np.zeros(3)),
+        (_implicit_ellipsoid(SEMI), SEMI, CENTRE),
+    ],
+    ids=["sphere", "sphere-off-grid", "ellipsoid", "ellipsoid-off-grid"],
+)
 def test_sphere_and_ellipsoid_mass_properties(level_set, semi, centre):
     _check_mass(level_set_mass_properties(level_set), np.asarray(semi), centre)
 
@@ -86,10 +93,14 @@ def test_richardson_extrapolation_beats_a_single_smoothed_heaviside():
     assert abs(extrapolated / exact - 1) < 1e-3
 
 
-@pytest.mark.parametrize("level_set, area", [
-    (LevelSet.sphere(10 * H, H), 4 * np.pi * 100 * H**2),
-    (LevelSet.ellipsoid(SEMI, H), ellipsoid_area(SEMI)),
-], ids=["sphere", "ellipsoid"])
+@pytest.mark.parametrize(
+    "level_set, area",
+    [
+        (LevelSet.sphere(10 * H, H), 4 * np.pi * 100 * H**2),
+        (LevelSet.ellipsoid(SEMI, H), ellipsoid_area(SEMI)),
+    ],
+    ids=["sphere", "ellipsoid"],
+)
 def test_level_set_surface_area(level_set, area):
     assert level_set_surface_area(level_set) == pytest.approx(area, rel=0.01)
 
@@ -113,8 +124,9 @@ def test_mesh_mass_properties_of_a_box():
     v = a * b * c
     assert props.volume == pytest.approx(v, rel=1e-12)
     np.testing.assert_allclose(props.centroid, [1.0, 2.0, 3.0], atol=1e-12)
-    np.testing.assert_allclose(props.inertia, np.diag([b * b + c * c, a * a + c * c, a * a + b * b]) * v / 12,
-                               atol=1e-10)
+    np.testing.assert_allclose(
+        props.inertia, np.diag([b * b + c * c, a * a + c * c, a * a + b * b]) * v / 12, atol=1e-10
+    )
 
 
 def test_principal_frame_by_hand():
@@ -192,8 +204,7 @@ def test_axis_permuted_grid_is_reindexed_exactly():
     np.testing.assert_array_equal(np.sort(shape.level_set.phi.ravel()), np.sort(ls.phi.ravel()))
     assert shape.level_set.dims == (ls.dims[1], ls.dims[2], ls.dims[0])
     points = np.array([[12.0, 0, 0], [0, 8.0, 0], [0, 0, 5.0], [-12.0, 0, 0], [0, 0, -6.5], [0.3, -2.2, 1.7]])
-    np.testing.assert_allclose(shape.level_set.evaluate(points)[0], ls.evaluate(shape.pose.apply(points))[0],
-                               atol=1e-6)
+    np.testing.assert_allclose(shape.level_set.evaluate(points)[0], ls.evaluate(shape.pose.apply(points))[0], atol=1e-6)
 
 
 def test_sphere_shape_keeps_the_input_axes():
@@ -217,7 +228,8 @@ def test_too_small_and_too_coarse_shapes():
         shape = Shape.from_level_set(LevelSet.sphere(2.0 * H, H), 50, name="tiny")
     assert shape.volume == pytest.approx(4 / 3 * np.pi * 8 * H**3, rel=0.01)
     assert Shape.from_level_set(LevelSet.sphere(2.0 * H, H, compensate=False), 50).volume == pytest.approx(
-        0.875 * 4 / 3 * np.pi * 8 * H**3, rel=0.01)
+        0.875 * 4 / 3 * np.pi * 8 * H**3, rel=0.01
+    )
     # mass_check is the relative difference of the grid's marching-cubes volume
     mesh_volume = abs(shape.surface_mesh(oversample=1).volume)
     assert shape.descriptors["mass_check"] == pytest.approx(mesh_volume / shape.volume - 1, abs=1e-9)

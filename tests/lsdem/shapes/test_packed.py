@@ -27,9 +27,13 @@ def test_evaluate_equals_the_shape_level_set_exactly(shapes, packed):
     for k, shape in enumerate(shapes):
         ls = shape.level_set
         # inside the grid, near the surface, and far outside it
-        points = np.concatenate([ls.origin + rng.uniform(0, 1, (500, 3)) * (ls.upper - ls.origin),
-                                 shape.nodes + rng.normal(0, 0.3, shape.nodes.shape),
-                                 rng.normal(0, 50, (100, 3))])
+        points = np.concatenate(
+            [
+                ls.origin + rng.uniform(0, 1, (500, 3)) * (ls.upper - ls.origin),
+                shape.nodes + rng.normal(0, 0.3, shape.nodes.shape),
+                rng.normal(0, 50, (100, 3)),
+            ]
+        )
         phi, grad = packed.evaluate(k, points)
         phi_ref, grad_ref = ls.evaluate(points)
         np.testing.assert_array_equal(phi, phi_ref)
@@ -45,11 +49,11 @@ def test_flat_layout_and_csr_slices(shapes, packed):
     assert packed.phi.shape == (sum(sizes),) and packed.phi.dtype == np.float32
     for k, s in enumerate(shapes):
         start, n = packed.grid_offset[k], sizes[k]
-        np.testing.assert_array_equal(packed.phi[start:start + n].reshape(packed.grid_dims[k]), s.level_set.phi)
+        np.testing.assert_array_equal(packed.phi[start : start + n].reshape(packed.grid_dims[k]), s.level_set.phi)
         np.testing.assert_array_equal(packed.grid_origin[k], s.level_set.origin)
         assert packed.grid_spacing[k] == s.level_set.spacing
         np.testing.assert_array_equal(packed.nodes_of(k), s.nodes)
-        np.testing.assert_array_equal(packed.node_areas[packed.node_start[k]:packed.node_start[k + 1]], s.node_areas)
+        np.testing.assert_array_equal(packed.node_areas[packed.node_start[k] : packed.node_start[k + 1]], s.node_areas)
         assert packed.volume[k] == s.volume and packed.bounding_radius[k] == s.bounding_radius
         np.testing.assert_array_equal(packed.inertia[k], s.inertia)
     assert packed.grid_spacing[1] == 0.8 * H
@@ -62,10 +66,19 @@ def test_nbytes_by_hand(shapes, packed):
     n_grid = sum(s.level_set.phi.size for s in shapes)
     n_nodes = sum(s.n_nodes for s in shapes)
     n = len(shapes)
-    expected = (4 * n_grid  # phi, float32
-                + 8 * n + 8 * 3 * n + 8 * 3 * n + 8 * n  # grid offset, dims, origin, spacing
-                + 8 * (n + 1) + 8 * 3 * n_nodes + 8 * n_nodes  # node_start, nodes, node_areas
-                + 8 * n + 8 * 3 * n + 8 * n)  # volume, inertia, bounding_radius
+    expected = (
+        4 * n_grid  # phi, float32
+        + 8 * n
+        + 8 * 3 * n
+        + 8 * 3 * n
+        + 8 * n  # grid offset, dims, origin, spacing
+        + 8 * (n + 1)
+        + 8 * 3 * n_nodes
+        + 8 * n_nodes  # node_start, nodes, node_areas
+        + 8 * n
+        + 8 * 3 * n
+        + 8 * n
+    )  # volume, inertia, bounding_radius
     assert packed.nbytes == expected
 
 

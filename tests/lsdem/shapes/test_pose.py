@@ -13,8 +13,9 @@ def test_quarter_turn_about_z_by_hand():
     pose = Pose.from_quaternion([S, 0.0, 0.0, S], [1.0, 2.0, 3.0])
     np.testing.assert_allclose(pose.rotation, [[0, -1, 0], [1, 0, 0], [0, 0, 1]], atol=1e-15)
     # x -> y, y -> -x, then translate
-    np.testing.assert_allclose(pose.apply([[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]]),
-                               [[1, 3, 3], [0, 2, 3], [1, 2, 4]], atol=1e-15)
+    np.testing.assert_allclose(
+        pose.apply([[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]]), [[1, 3, 3], [0, 2, 3], [1, 2, 4]], atol=1e-15
+    )
     np.testing.assert_allclose(pose.quaternion, [S, 0, 0, S], atol=1e-15)
 
 
@@ -62,13 +63,16 @@ def test_pose_is_immutable():
         pose.translation[0] = 1.0
 
 
-@pytest.mark.parametrize("rotation, translation, message", [
-    (np.diag([1.0, 1.0, -1.0]), np.zeros(3), "not a proper rotation matrix"),  # a reflection
-    (np.diag([1.0, 1.0, 1.1]), np.zeros(3), "not a proper rotation matrix"),
-    (np.eye(3), [0.0, np.nan, 0.0], r"finite \(3, 3\) rotation and \(3,\) translation"),
-    (np.eye(2), np.zeros(3), r"finite \(3, 3\) rotation and \(3,\) translation"),
-    (np.eye(3), np.zeros(2), r"finite \(3, 3\) rotation and \(3,\) translation"),
-])
+@pytest.mark.parametrize(
+    "rotation, translation, message",
+    [
+        (np.diag([1.0, 1.0, -1.0]), np.zeros(3), "not a proper rotation matrix"),  # a reflection
+        (np.diag([1.0, 1.0, 1.1]), np.zeros(3), "not a proper rotation matrix"),
+        (np.eye(3), [0.0, np.nan, 0.0], r"finite \(3, 3\) rotation and \(3,\) translation"),
+        (np.eye(2), np.zeros(3), r"finite \(3, 3\) rotation and \(3,\) translation"),
+        (np.eye(3), np.zeros(2), r"finite \(3, 3\) rotation and \(3,\) translation"),
+    ],
+)
 def test_bad_poses(rotation, translation, message):
     with pytest.raises(ShapeError, match=message):
         Pose(rotation, translation)

@@ -176,6 +176,7 @@ def _link(code, force, rest):
         if c == code:
             return force(delta, k)
         return rest(delta, k, c)
+
     return dispatch
 
 

@@ -21,5 +21,11 @@ def reference_stiffness(s) -> float:
     return 1.5 * s.kn * math.sqrt(max(delta, 1e-12 * s.radius))
 
 
-LAW = NormalLaw(name="hertz", force=force, per_node=False, reference_stiffness=reference_stiffness,
-                stiffness_units="N/m^1.5", description="F = kn delta^1.5 on the deepest node of each patch")
+LAW = NormalLaw(
+    name="hertz",
+    force=force,
+    per_node=False,
+    reference_stiffness=reference_stiffness,
+    stiffness_units="N/m^1.5",
+    description="F = kn delta^1.5 on the deepest node of each patch",
+)

@@ -20,5 +20,11 @@ def reference_stiffness(s) -> float:
     return s.kn
 
 
-LAW = NormalLaw(name="linear", force=force, per_node=False, reference_stiffness=reference_stiffness,
-                stiffness_units="N/m", description="F = kn delta on the deepest node of each patch")
+LAW = NormalLaw(
+    name="linear",
+    force=force,
+    per_node=False,
+    reference_stiffness=reference_stiffness,
+    stiffness_units="N/m",
+    description="F = kn delta on the deepest node of each patch",
+)

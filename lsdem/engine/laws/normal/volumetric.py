@@ -28,6 +28,11 @@ def reference_stiffness(s) -> float:
     return k
 
 
-LAW = NormalLaw(name="volumetric", force=force, per_node=True, reference_stiffness=reference_stiffness,
-                stiffness_units="N/m^3",
-                description="kn times the overlap volume, from the area-weighted depth of every node")
+LAW = NormalLaw(
+    name="volumetric",
+    force=force,
+    per_node=True,
+    reference_stiffness=reference_stiffness,
+    stiffness_units="N/m^3",
+    description="kn times the overlap volume, from the area-weighted depth of every node",
+)
