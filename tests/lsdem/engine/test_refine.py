@@ -65,7 +65,7 @@ def test_the_deepest_point_of_a_sphere_pair_is_the_overlap_whatever_the_node_ori
     assert (refined >= node - 1e-12).all()  # never shallower than its start
     # the sampled depth scatters by a tenth of the overlap; the refined one by the grid's ripple
     assert node.std() > 0.1 and refined.std() < 0.03
-    assert abs(refined.mean() - 1) < 0.1  # the rest is the grid's h^2/8R shrinkage of both spheres
+    assert abs(refined.mean() - 1) < 0.01  # the grids are compensated for the interpolation bias
 
 
 def _incline(quaternion, refinement, theta=math.radians(10.0), duration=0.2):
