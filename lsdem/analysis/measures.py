@@ -219,6 +219,13 @@ def _per_pair(records: dict, n_pairs: int) -> tuple[np.ndarray, np.ndarray, np.n
     return point, normal, depth, patches, force
 
 
+def _branch(position, pair_i, pair_j, point, wall) -> np.ndarray:
+    """Branch vectors (module notes): ``x_j - x_i`` between grains, ``point - x_i`` on a wall."""
+    branch = point - position[pair_i]
+    branch[~wall] = position[pair_j[~wall]] - position[pair_i[~wall]]
+    return branch
+
+
 def contact_geometry(
     packed, position, quaternion, shape_id, pair_i, pair_j, wall_normal=None, wall_offset=None
 ) -> dict:
@@ -261,7 +268,6 @@ def contact_geometry(
     )
     point, normal, depth, patches, _ = _per_pair(records, len(pair_i))
     touching = patches > 0
-    branch = np.zeros((len(pair_i), 3))
     jj = np.minimum(pair_j, n - 1)
     for c in np.nonzero(~touching)[0]:
         i, j = int(pair_i[c]), int(pair_j[c])
@@ -272,8 +278,7 @@ def contact_geometry(
         else:
             line = position[i] - position[j]
             point[c], normal[c] = 0.5 * (position[i] + position[j]), line / (np.linalg.norm(line) + 1e-300)
-    branch[~wall] = position[jj[~wall]] - position[pair_i[~wall]]
-    branch[wall] = point[wall] - position[pair_i[wall]]
+    branch = _branch(position, pair_i, jj, point, wall)
     return {"point": point, "normal": normal, "branch": branch, "depth": depth, "wall": wall, "touching": touching}
 
 
@@ -352,9 +357,7 @@ def contact_data(sim) -> dict:
     point, normal, depth, _, _ = _per_pair(sub, len(touching))
     position = sim.state.position
     wall = c["pair_j"] >= n
-    branch = np.zeros((len(touching), 3))
-    branch[~wall] = position[c["pair_j"][~wall]] - position[c["pair_i"][~wall]]
-    branch[wall] = point[wall] - position[c["pair_i"][wall]]
+    branch = _branch(position, c["pair_i"], c["pair_j"], point, wall)
     out = {
         "pair_i": c["pair_i"],
         "pair_j": c["pair_j"],

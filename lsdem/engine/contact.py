@@ -899,8 +899,11 @@ def _pair_forces(
                     px, py, pz = pcx / fsum, pcy / fsum, pcz / fsum
                     stiff = scale * kn * asum
                 else:
-                    # the deepest point of each side, from its deepest node along its surface
-                    r_eff = brad[s_i] if wall else brad[s_i] * brad[shape[j]] / (brad[s_i] + brad[shape[j]])
+                    # the deepest point of each side, from its deepest node along its surface; the
+                    # first step is the Newton step of two touching spheres of the bounding radii
+                    r_step = 0.0
+                    if refine > 0:
+                        r_step = brad[s_i] if wall else brad[s_i] * brad[shape[j]] / (brad[s_i] + brad[shape[j]])
                     ax = ay = az = bx = by = bz = 0.0
                     if kA >= 0:
                         ax, ay, az = sf[kA, _SX], sf[kA, _SX + 1], sf[kA, _SX + 2]
@@ -928,7 +931,7 @@ def _pair_forces(
                                 ax,
                                 ay,
                                 az,
-                                min(r_eff, ell[s_i]),
+                                min(r_step, ell[s_i]),
                                 refine,
                             )
                     if kB >= 0:
@@ -954,7 +957,7 @@ def _pair_forces(
                                 bx,
                                 by,
                                 bz,
-                                min(r_eff, ell[shape[j]]),
+                                min(r_step, ell[shape[j]]),
                                 refine,
                             )
                     depth = max(dA, dB)

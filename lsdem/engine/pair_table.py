@@ -48,6 +48,8 @@ P_KN, P_KT_RATIO, P_ALPHA, P_MU, P_MU_ROLL, P_ETA_T, P_ALPHA_T, P_DAMPING, P_LAW
     INDEX[n] for n in ("kn", "kt_ratio", "alpha", "mu", "mu_roll", "eta_t", "alpha_t", "damping", "law", "per_node")
 )
 _MIX = {"mean": lambda a, b: 0.5 * (a + b), "min": min}
+#: Columns that must be >= 0.
+_NON_NEGATIVE = [INDEX[c] for c in ("kt_ratio", "alpha", "mu", "mu_roll", "eta_t", "alpha_t")]
 
 
 @dataclass(frozen=True, eq=False)
@@ -140,8 +142,7 @@ class PairTable:
                 values[a, b] = [row[c.name] for c in COLUMNS]
                 laws[a][b] = name
                 v = values[a, b]
-                elastic = [INDEX[c] for c in ("kt_ratio", "alpha", "mu", "mu_roll", "eta_t", "alpha_t")]
-                if not (np.all(np.isfinite(v)) and v[P_KN] > 0 and np.all(v[elastic] >= 0)):
+                if not (np.all(np.isfinite(v)) and v[P_KN] > 0 and np.all(v[_NON_NEGATIVE] >= 0)):
                     raise SceneError(f"{where}: invalid parameters { {c.name: float(x) for c, x in zip(COLUMNS, v)} }")
                 used["normal"].add(name)
                 used["damping"].add(treat if alpha > 0 else "none")
