@@ -38,7 +38,7 @@ def build(output: Path | str = ROOT / "docs" / "api", packages=PACKAGES) -> Path
     """
     import matplotlib
 
-    matplotlib.use("Agg")  # pipelines.plots selects Agg too; no display is needed
+    matplotlib.use("Agg")  # pdoc imports every module while rendering; no display is needed
     import pdoc
     import pdoc.render
 

@@ -6,15 +6,25 @@ maps its body frame to the scan's physical frame. Where the grain meets the pore
 values give the sub-voxel position of the boundary (the fraction of grain in a voxel is linear in
 its grey value between the pore and grain levels); where two grains touch, the grey value carries
 no such information and the label boundary is used.
+
+Grains are built in worker processes (``forkserver``), which import the caller's main script again
+as ``__mp_main__``: a script that calls :func:`extract_library` at its top level, outside an
+``if __name__ == "__main__":`` guard, would run again in every worker. Such a call is recognised
+and runs in the calling process, with a warning; a pool whose workers end abruptly all the same
+(killed, out of memory) hands its remaining grains to the calling process too. Warnings raised in
+a worker are raised again in the calling process, so that its filters and handlers see them.
 """
 
 from __future__ import annotations
 
+import ast
 import multiprocessing
 import os
+import sys
 import warnings
 from collections import deque
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 
 import numpy as np
@@ -75,6 +85,49 @@ def _build(job: _GrainJob, spacing_zyx, grid_spacing, n_nodes, node_spacing, see
         return job.label, None, str(exc)
 
 
+def _build_in_worker(job: _GrainJob, *args):
+    """:func:`_build` in a worker process, with the warnings it raised (to raise them again in
+    the calling process: a worker's own warnings would go to its standard error unfiltered)."""
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        result = _build(job, *args)
+    return result, [(str(w.message), w.category, w.filename, w.lineno) for w in seen]
+
+
+def _unguarded_script_line() -> int | None:
+    """The line of the main script running now, if worker processes would run it again.
+
+    Workers started by ``spawn`` or ``forkserver`` import the main script again as
+    ``__mp_main__``, which runs every top-level statement outside an ``if __name__ ==
+    "__main__":`` block. Returns the line number of the top-level statement of ``__main__`` that
+    is executing now (the call that led here) when that statement lies outside such a block;
+    None when it is guarded, when there is no main script (a notebook, ``python -c``, an
+    interactive session) or when its source cannot be read.
+    """
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    if main is None or not path:
+        return None
+    frame = sys._getframe(1)
+    while frame is not None and not (frame.f_globals is vars(main) and frame.f_code.co_name == "<module>"):
+        frame = frame.f_back
+    if frame is None:
+        return None
+    line = frame.f_lineno
+    try:
+        with open(path, encoding="utf-8") as fh:
+            tree = ast.parse(fh.read(), filename=path)
+    except (OSError, SyntaxError, ValueError):
+        return None
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and node.lineno <= line <= (node.end_lineno or node.lineno):
+            names = {n.id for n in ast.walk(node.test) if isinstance(n, ast.Name)}
+            strings = {n.value for n in ast.walk(node.test) if isinstance(n, ast.Constant)}
+            if "__name__" in names and "__main__" in strings:
+                return None
+    return line
+
+
 def extract_library(
     volume,
     labels: np.ndarray,
@@ -108,7 +161,9 @@ def extract_library(
     exclude_cut : bool
         Leave out grains cut by the volume border (they are kept and flagged by default).
     workers : int, optional
-        Processes to use; default the number of cores, 1 for fewer than 8 grains.
+        Processes to use; default the number of cores. 1 for fewer than 8 grains, and (with a
+        warning) for a call at the top level of a script outside an ``if __name__ ==
+        "__main__":`` block, which the workers would run again (see the module notes).
     seed : int
         Seed of the node sampling.
     progress : bool
@@ -171,6 +226,17 @@ def extract_library(
     workers = (os.cpu_count() or 1) if workers is None else max(int(workers), 1)
     if len(grains) < 8:
         workers = 1
+    if workers > 1:
+        line = _unguarded_script_line()
+        if line is not None:
+            warnings.warn(
+                f"extract_library: called at line {line} of {sys.modules['__main__'].__file__} outside an "
+                f'`if __name__ == "__main__":` block, which every worker process would run again; extracting '
+                f"in this process only (put the script's code under that block to use {workers} processes)",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+            workers = 1
     results = _run(jobs(), len(grains), workers, progress, spacing, grid_spacing, n_nodes, node_spacing, seed)
 
     shapes, columns = [], {"label_id": [], "voxel_count": [], "cut_by_border": []}
@@ -201,25 +267,51 @@ def extract_library(
 def _run(jobs, n_jobs, workers, progress, *args):
     """``_build`` of every job, in job order; at most a few jobs per worker in flight, so the
     crops never pile up in memory (``Executor.map`` would make and queue them all at once)."""
+    from rich.console import Console
     from rich.progress import Progress
 
+    def collect(future):
+        result, seen = future.result()
+        for message, category, filename, lineno in seen:
+            warnings.warn_explicit(message, category, filename, lineno)
+        return result
+
     def items():
-        if workers == 1:
-            for job in jobs:
-                yield _build(job, *args)
-            return
-        in_flight = deque()
-        # forkserver: the workers do not inherit (and hold on to) the caller's scan and labels
-        with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("forkserver")) as pool:
-            for job in jobs:
-                in_flight.append(pool.submit(_build, job, *args))
-                if len(in_flight) >= 4 * workers:
-                    yield in_flight.popleft().result()
-            while in_flight:
-                yield in_flight.popleft().result()
+        jobs_left = iter(jobs)
+        in_flight = deque()  # (job, future), in job order
+        if workers > 1:
+            if getattr(multiprocessing.current_process(), "_inheriting", False):
+                # a worker importing the caller's main script again reached an unguarded call:
+                # it can start no process; end it quietly (its pool hands the grains back)
+                raise SystemExit("extract_library: called while a worker process imported the main script")
+            try:
+                # forkserver: the workers do not inherit (and hold on to) the caller's scan and labels
+                context = multiprocessing.get_context("forkserver")
+                with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+                    for job in jobs_left:
+                        in_flight.append((job, None))  # first: a broken pool refuses the submission
+                        in_flight[-1] = (job, pool.submit(_build_in_worker, job, *args))
+                        if len(in_flight) >= 4 * workers:
+                            yield collect(in_flight[0][1])
+                            in_flight.popleft()
+                    while in_flight:
+                        yield collect(in_flight[0][1])
+                        in_flight.popleft()
+            except BrokenProcessPool:
+                warnings.warn(
+                    "extract_library: a worker process ended abruptly (killed, out of memory, or a main script "
+                    'without an `if __name__ == "__main__":` block); extracting the remaining grains in this process',
+                    RuntimeWarning,
+                    stacklevel=4,
+                )
+        for job, _ in in_flight:
+            yield _build(job, *args)
+        for job in jobs_left:
+            yield _build(job, *args)
 
     out = []
-    with Progress(disable=not progress, transient=True) as bar:
+    # on standard error, so that standard output holds only what the caller prints
+    with Progress(console=Console(stderr=True), disable=not progress, transient=True) as bar:
         task = bar.add_task("extracting grains", total=n_jobs)
         for result in items():
             out.append(result)

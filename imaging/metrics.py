@@ -44,7 +44,6 @@ from __future__ import annotations
 
 import numpy as np
 from scipy import ndimage, sparse
-from scipy.stats import wasserstein_distance
 from skimage.measure import marching_cubes, mesh_surface_area
 from skimage.metrics import adapted_rand_error, variation_of_information
 from skimage.segmentation import relabel_sequential
@@ -266,6 +265,8 @@ def compare_labels(pred, truth, *, spacing=1.0, significant: float = 0.1, thresh
     for key, a, b in zip(("d10", "d50", "d60"), q_p, q_t):
         out[key] = {"pred": float(a), "truth": float(b), "rel_error": float(a / b - 1.0)}
     if n_p and n_t:
+        from scipy.stats import wasserstein_distance  # on use: scipy.stats is slow to load
+
         out["size_area_metric"] = float(wasserstein_distance(d_p, d_t, u_weights=vol_p, v_weights=vol_t))
     else:
         out["size_area_metric"] = float("nan")

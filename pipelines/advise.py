@@ -118,18 +118,20 @@ def format_table(rows: list, quantities=QUANTITIES) -> str:
 
 
 def plot_error_vs_time(rows: list, path, quantities=QUANTITIES, title: str = "", suggestion: Row | None = None):
-    """Error of each quantity against run time per collision time, Pareto front marked; PNG."""
-    import matplotlib
+    """Error of each quantity against run time per collision time, Pareto front marked; PNG.
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    The figure is a :class:`matplotlib.figure.Figure` built without pyplot, so drawing it selects
+    no backend and leaves a notebook's inline plotting as it was.
+    """
+    from matplotlib.figure import Figure
 
     from lsdem.atomic import atomic_path
 
     n = len(quantities)
     ncol = 4
     nrow = math.ceil(n / ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(3.2 * ncol, 2.7 * nrow), squeeze=False)
+    fig = Figure(figsize=(3.2 * ncol, 2.7 * nrow), layout="tight")
+    axes = fig.subplots(nrow, ncol, squeeze=False)
     cost = np.array([r.us_per_tc for r in rows])
     for k, q in enumerate(quantities):
         ax = axes[k // ncol, k % ncol]
@@ -165,10 +167,8 @@ def plot_error_vs_time(rows: list, path, quantities=QUANTITIES, title: str = "",
     axes[0, 0].legend(fontsize=6)
     if title:
         fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=80, format="png")
-    plt.close(fig)
     return path
 
 

@@ -3,6 +3,11 @@
 Every command catches the project's errors (:class:`lsdem.LsdemError` and its subclasses) and
 exits with status 1 and a one-line reason; an interrupted command exits with status 130 (a
 pipeline rerun with the same arguments resumes from its last finished stage).
+
+Python warnings raised while a command runs are gathered and printed when it ends, each once, as
+one line ``warning: <message>`` with a count where it repeated; ``--verbose`` prints them as they
+come in full (file, line, source) and turns on the debug log of the project's loggers, ``--quiet``
+hides them (:func:`pipelines.console.command_terminal`).
 """
 
 from __future__ import annotations
@@ -10,16 +15,12 @@ from __future__ import annotations
 import functools
 import json
 import sys
-import warnings
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from lsdem.errors import LsdemError
-
-# an old system TBB only makes numba use its OpenMP or workqueue threading layer instead
-warnings.filterwarnings("ignore", message="The TBB threading layer requires TBB version")
 
 app = typer.Typer(
     name="lsdem",
@@ -38,7 +39,15 @@ app.add_typer(library_app, name="library")
 
 # Options shared between commands, each defined once (the default stands in each signature).
 Quiet = Annotated[bool, typer.Option("--quiet", "-q", help="Print only errors and the final result.")]
-Verbose = Annotated[bool, typer.Option("--verbose", "-v", help="Print every choice and stage in detail.")]
+Verbose = Annotated[
+    bool,
+    typer.Option(
+        "--verbose",
+        "-v",
+        help="Also print where the compiled kernels are cached, every warning in full as it comes (file, "
+        "line, source) and the debug log of the lsdem, imaging, ml and pipelines loggers.",
+    ),
+]
 VoxelSize = Annotated[float | None, typer.Option(help="Voxel size in metres (default: from the file, else 10 um).")]
 Crop = Annotated[str | None, typer.Option(help="Region z0:z1,y0:y1,x0:x1 in voxels.")]
 Model = Annotated[str | None, typer.Option("--model", help="Classifier model file (default: the shipped model).")]
@@ -65,12 +74,17 @@ def _fail(message: str, code: int = 1):
 
 
 def guarded(func):
-    """Turn project errors into a one-line reason and a non-zero exit status."""
+    """Turn project errors into a one-line reason and a non-zero exit status, and show the
+    warnings raised meanwhile the command's way (:func:`pipelines.console.command_terminal`,
+    after the command's ``quiet`` and ``verbose`` options where it has them)."""
 
     @functools.wraps(func)
     def wrapper(*args, **kwargs):
+        from .console import command_terminal
+
         try:
-            return func(*args, **kwargs)
+            with command_terminal(verbose=bool(kwargs.get("verbose")), quiet=bool(kwargs.get("quiet"))):
+                return func(*args, **kwargs)
         except LsdemError as exc:
             _fail(" ".join(str(exc).split()))
         except OSError as exc:  # disk full, permissions, a folder that vanished: say which file

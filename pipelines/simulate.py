@@ -63,6 +63,48 @@ def _load_library(spec):
         raise PipelineError(f"{spec.source}: library: {exc}") from None
 
 
+#: Said before the first simulation of a command when Numba's cache holds no contact loop.
+COMPILING_MESSAGE = "compiling kernels (first run only, cached afterwards)"
+
+
+def kernel_cache_state() -> tuple[str | None, bool]:
+    """Where Numba caches the contact loop on disk, and whether it holds no compiled copy yet.
+
+    The contact loop (:func:`lsdem.engine.contact.contact_kernel`, serial and parallel) is the
+    kernel whose first compilation takes about a minute. The cache counts as cold when neither
+    variant has an index entry that Numba would load: none written yet, or one written by another
+    Numba version or for an older source. The check reads Numba's index files through the
+    dispatchers' cache objects (Numba internals); where those cannot be read, the cache counts
+    as cold.
+
+    Returns
+    -------
+    path : str or None
+        The cache folder (None where it cannot be told).
+    cold : bool
+    """
+    from lsdem.engine import contact
+
+    try:
+        caches = [contact.contact_kernel(parallel)._cache for parallel in (False, True)]
+        cold = not any(cache._cache_file._load_index() for cache in caches)
+        return str(caches[0].cache_path), cold
+    except Exception:  # Numba internals renamed, or an unreadable index: cannot tell
+        return None, True
+
+
+def announce_compilation(reporter) -> bool:
+    """Say :data:`COMPILING_MESSAGE` on ``reporter`` if the kernel cache is cold (and where the
+    cache is, when verbose); True if it was said. Nothing is checked for a quiet reporter."""
+    if reporter.quiet:
+        return False
+    path, cold = kernel_cache_state()
+    reporter.detail(f"  kernel cache: {path or 'unknown'} ({'cold' if cold else 'warm'})")
+    if cold:
+        reporter.info(COMPILING_MESSAGE)
+    return cold
+
+
 def start(spec, library, out, reporter) -> SceneRun:
     """A :class:`pipelines.scene_phases.SceneRun` of ``spec`` before its first phase: for a
     built-in kind with its :func:`pipelines.builders.setup` made and the stiffness reported."""
@@ -99,6 +141,7 @@ def simulate(spec, out_dir, reporter=None, library=None) -> dict:
     if library is None:
         library = _load_library(spec)
     packed = library.packed
+    announce_compilation(reporter)
     wall0 = time.perf_counter()
     run = start(spec, library, out, reporter)
     phases = [phase(run) for phase in scene_kind(spec.kind).phases]

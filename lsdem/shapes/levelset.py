@@ -20,10 +20,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.ndimage as ndi
-import trimesh
 from skimage.measure import marching_cubes
 
 from ..axes import check_spacing, image_to_physical
@@ -33,6 +33,9 @@ from .curvature import compensate_interpolation, curvature_shift, smooth_samples
 from .ellipsoid import ellipsoid_signed_distance
 from .mass import level_set_surface_area, level_set_volume
 from .meshdist import signed_distance_to_mesh
+
+if TYPE_CHECKING:
+    import trimesh
 
 #: Default number of grid nodes kept around the surface on every side of the grid.
 DEFAULT_PADDING = 3
@@ -190,6 +193,8 @@ class LevelSet:
             coefficients = ndi.spline_filter(smooth_samples(phi, step), order=3, mode="nearest")
             phi = ndi.map_coordinates(coefficients, coords, order=3, mode="nearest", prefilter=False)
             step = self.spacing / oversample
+        import trimesh  # on use: slow to load (networkx and more)
+
         verts, faces, _, _ = marching_cubes(phi, level=level, spacing=(step,) * 3, allow_degenerate=False)
         mesh = trimesh.Trimesh(verts + self.origin, faces, process=True)
         if mesh.volume < 0:
@@ -345,6 +350,8 @@ class LevelSet:
         ShapeError
             If the file cannot be read, holds no triangles, or the mesh is not watertight.
         """
+        import trimesh  # on use: slow to load (networkx and more)
+
         source = "mesh"
         if isinstance(mesh, (str, Path)):
             source = str(mesh)

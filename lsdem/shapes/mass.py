@@ -19,11 +19,14 @@ Lagrange polynomial in ``eps**2`` evaluated at 0 (3/2, -3/5, 1/10). With the two
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
 
 from .curvature import smooth_samples
+
+if TYPE_CHECKING:
+    import trimesh
 
 #: Half-widths of the smoothed Heavisides combined by Richardson extrapolation, in spacings.
 HEAVISIDE_WIDTHS = (1.0, 2.0, 3.0)
@@ -131,6 +134,8 @@ def level_set_mass_properties(level_set) -> MassProperties:
 
 def mesh_mass_properties(mesh: trimesh.Trimesh) -> MassProperties:
     """Mass properties of a closed, outward-oriented triangle mesh (divergence theorem)."""
+    import trimesh
+
     props = trimesh.triangles.mass_properties(mesh.triangles, density=1.0)
     return MassProperties(float(props.volume), np.asarray(props.center_mass), np.asarray(props.inertia))
 

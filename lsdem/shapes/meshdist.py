@@ -2,13 +2,13 @@
 
 Used by every level-set constructor that has a surface: meshes from files, marching-cubes
 surfaces of voxel masks, and fine tessellations of implicit shapes. The distance is exact to the
-mesh; the sign comes from ray-parity inside tests, so the mesh must be watertight.
+mesh; the sign comes from ray-parity inside tests, so the mesh must be watertight. open3d is
+imported on the first call, not with :mod:`lsdem` (it is slow to load and needs system libraries).
 """
 
 from __future__ import annotations
 
 import numpy as np
-import open3d as o3d
 
 from ..errors import ShapeError
 
@@ -35,6 +35,8 @@ def signed_distance_to_mesh(
     -------
     ndarray, shape (n,), float64
     """
+    import open3d as o3d
+
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces)
     if len(faces) == 0:

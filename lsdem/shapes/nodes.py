@@ -11,14 +11,16 @@ thin wall). The weights are finally scaled to the level set's own surface area, 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
-import open3d as o3d
 import scipy.ndimage as ndi
-import trimesh
 from scipy.spatial import cKDTree
 
 from ..errors import ShapeError
+
+if TYPE_CHECKING:
+    import trimesh
 
 #: Area of a node in a hexagonal arrangement of spacing s is (sqrt(3)/2) s^2.
 HEX_AREA = np.sqrt(3.0) / 2.0
@@ -64,6 +66,8 @@ def surface_nodes(level_set, mesh: trimesh.Trimesh, n_nodes: int, area: float, s
     seed : int
         Seed of the random initial sampling, for reproducible nodes.
     """
+    import open3d as o3d  # on use: slow to load, and it needs system libraries
+
     n_nodes = int(n_nodes)
     if n_nodes < 4:
         raise ShapeError(f"n_nodes must be at least 4; got {n_nodes}")

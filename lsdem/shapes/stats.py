@@ -21,7 +21,6 @@ Definitions:
 from __future__ import annotations
 
 import numpy as np
-from scipy import stats as sps
 
 from ..errors import ShapeError
 from .descriptors import SHAPE_DESCRIPTORS
@@ -106,6 +105,8 @@ def library_stats(library, size: str = "equivalent_diameter") -> dict:
 
 def area_metric(a: np.ndarray, b: np.ndarray, weights_a=None, weights_b=None) -> float:
     """Area between two empirical CDFs, ``integral |F_a - F_b| dx`` (units of the values)."""
+    from scipy import stats as sps  # on use: scipy.stats is slow to load
+
     return float(sps.wasserstein_distance(a, b, weights_a, weights_b))
 
 
@@ -118,6 +119,8 @@ def compare_libraries(library_a, library_b, descriptors=None, size: str = "equiv
         descriptor name -> ``{"area_metric", "ks", "ks_pvalue", "mean_a", "mean_b"}``, plus the key
         ``"size_by_mass"`` with the area metric between the mass-weighted size CDFs.
     """
+    from scipy import stats as sps  # on use: scipy.stats is slow to load
+
     ta, tb = library_a.table(), library_b.table()
     names = descriptors or [k for k in _numeric(ta) if k in tb]
     out = {}

@@ -1,4 +1,8 @@
-"""Extraction of a particle library from labels: poses, volumes, flags, errors."""
+"""Extraction of a particle library from labels: poses, volumes, flags, errors, worker processes."""
+
+import json
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -96,3 +100,75 @@ def test_bad_labels_raise(scan):
         extract_library(volume, labels.astype(np.float32))
     with pytest.raises(ShapeError, match="no grain"):
         extract_library(volume, np.zeros_like(labels))
+
+
+# A script as the README's tour writes it: extract_library at its top level, no __main__ guard.
+# Worker processes (forkserver) import the main script again, so they would run it again.
+UNGUARDED = """
+import imaging
+{patch}
+scan, truth = imaging.make_phantom((40, 40, 40), n_grains=10, size_range=(8.0, 12.0), seed=1)[:2]
+print("top level ran", flush=True)
+lib = imaging.extract_library(scan, truth, n_nodes=40, workers=2)
+print("shapes", len(lib), "of", len(set(truth.ravel())) - 1, flush=True)
+"""
+
+
+def _run_script(tmp_path, text):
+    script = tmp_path / "tour.py"
+    script.write_text(text)
+    return subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+
+
+def test_unguarded_script_extracts_in_its_own_process_with_a_warning(tmp_path):
+    out = _run_script(tmp_path, UNGUARDED.format(patch=""))
+    assert out.returncode == 0, out.stderr
+    # the top level ran once: no worker was started to run it again
+    assert out.stdout.splitlines() == ["top level ran", "shapes 10 of 10"]
+    assert "RuntimeWarning: extract_library: called at line 6 of" in out.stderr
+    assert 'outside an `if __name__ == "__main__":` block' in out.stderr
+    assert "Traceback" not in out.stderr
+
+
+def test_grains_of_a_pool_whose_workers_end_are_extracted_by_the_caller(tmp_path):
+    # as if the guard check missed the script: the pool starts, its first worker runs the top level
+    # again, ends quietly at the call, and the caller extracts the grains itself
+    patch = "import imaging.extract\nimaging.extract._unguarded_script_line = lambda: None"
+    out = _run_script(tmp_path, UNGUARDED.format(patch=patch))
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.splitlines()[-1] == "shapes 10 of 10"
+    assert "extract_library: a worker process ended abruptly" in out.stderr
+    assert "Traceback" not in out.stderr
+
+
+def test_warnings_raised_in_workers_reach_the_caller(tmp_path):
+    # the top level (outside the guard) runs in the workers too: there every grain warns
+    script = """
+import json, os, warnings
+import imaging
+import imaging.extract
+
+_build = imaging.extract._build
+
+
+def _warning_build(job, *args):
+    warnings.warn(f"grain {job.label} built in process {os.getpid()}", UserWarning)
+    return _build(job, *args)
+
+
+imaging.extract._build = _warning_build
+
+if __name__ == "__main__":
+    scan, truth = imaging.make_phantom((40, 40, 40), n_grains=10, size_range=(8.0, 12.0), seed=1)[:2]
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        lib = imaging.extract_library(scan, truth, n_nodes=40, workers=2)
+    print(json.dumps([os.getpid(), len(lib), [str(w.message) for w in seen]]))
+"""
+    out = _run_script(tmp_path, script)
+    assert out.returncode == 0, out.stderr
+    pid, n, messages = json.loads(out.stdout.splitlines()[-1])
+    assert n == 10
+    assert sorted(int(m.split()[1]) for m in messages) == list(range(1, 11))
+    assert all(int(m.split()[-1]) != pid for m in messages)  # raised in the workers, caught here
+    assert "warn" not in out.stderr.lower()  # and not printed raw by the workers

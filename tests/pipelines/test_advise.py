@@ -4,6 +4,9 @@ file without running it."""
 
 import json
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -115,6 +118,29 @@ def test_cli_advise_prints_the_table_suggests_and_plots(tmp_path):
         assert "suggested: D/h" in res.output
         assert max(doc["suggestion"]["errors"].values()) <= 0.5
     assert png.stat().st_size > 1000 and png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_error_plot_leaves_the_matplotlib_backend_alone(tmp_path):
+    # a notebook's backend (here svg, as MPLBACKEND would set it) stays selected: the figure is
+    # drawn without pyplot, so no backend is forced (matplotlib.use("Agg") would switch to agg)
+    code = f"""
+import matplotlib
+from pipelines.advise import plot_error_vs_time
+from pipelines.resolution_study import QUANTITIES, Row
+
+rows = [
+    Row("g", cells, nodes, 50.0, {{q: 0.1 / cells for q in QUANTITIES}}, 2.0 * nodes, 1e4)
+    for cells in (10.0, 20.0)
+    for nodes in (100, 300)
+]
+plot_error_vs_time(rows, {str(tmp_path / "advice.png")!r}, title="t", suggestion=rows[1])
+print(matplotlib.get_backend())
+"""
+    env = dict(os.environ, MPLBACKEND="svg")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split()[-1] == "svg"
+    assert (tmp_path / "advice.png").read_bytes()[:4] == b"\x89PNG"
 
 
 def test_cli_advise_names_a_missing_library(tmp_path):

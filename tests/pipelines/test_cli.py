@@ -252,3 +252,27 @@ def test_disk_full_while_writing_fails_in_one_line_and_leaves_no_partial_file(tm
     line = _one_line_error(runner.invoke(app, ["segment", str(TINY_SCAN), "-o", str(labels), "--classical", "-q"]))
     assert "No space left on device" in line and "labels.npy" in line
     assert list(tmp_path.iterdir()) == []  # neither the target nor the temporary file remains
+
+
+def test_warnings_read_as_one_line_and_in_full_with_verbose(tmp_path):
+    # a scan whose grains are darker than the pore space: extraction warns (sub-voxel boundaries off)
+    from imaging import make_phantom
+
+    scan, truth = make_phantom((40, 40, 40), n_grains=10, size_range=(8.0, 12.0), seed=1)[:2]
+    np.save(tmp_path / "scan.npy", (scan.data.max() - scan.data).astype(np.uint16))
+    np.save(tmp_path / "labels.npy", truth.astype(np.uint32))
+    command = [sys.executable, "-m", "pipelines", "extract", str(tmp_path / "scan.npy"), str(tmp_path / "labels.npy")]
+    command += ["-o", str(tmp_path / "lib.h5"), "--workers", "1", "--nodes", "40"]
+    message = "grains are not brighter than the pore space; sub-voxel boundaries disabled"
+    plain = subprocess.run(command, cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert plain.returncode == 0, plain.stderr
+    assert plain.stdout == f"10 shapes written to {tmp_path / 'lib.h5'}\n"  # the progress bar is on stderr
+    assert [line for line in plain.stderr.splitlines() if message in line] == [f"warning: {message}"]
+    assert "UserWarning" not in plain.stderr and "extract_library(" not in plain.stderr
+    verbose = subprocess.run([*command, "--verbose"], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert verbose.returncode == 0, verbose.stderr
+    lines = verbose.stderr.splitlines()
+    full = [i for i, line in enumerate(lines) if line.endswith(f"UserWarning: {message}")]
+    assert len(full) == 1 and "pipelines/stages.py:" in lines[full[0]]  # where extract_library was called
+    assert "extract_library(" in lines[full[0] + 1]  # and its source line
+    assert f"warning: {message}" not in lines
