@@ -67,6 +67,7 @@ import numpy as np
 
 from ..engine.contact import E_PATCHES
 from ..engine.state import rotation_matrices
+from ..engine.stress import love_weber_stress
 from ..errors import LsdemError
 
 #: Grid points per axis over a cut grain's bounding cube (packing fraction, ``method="sample"``).
@@ -340,7 +341,8 @@ def contact_data(sim) -> dict:
         ``pair_i``, ``pair_j`` (P,) (``pair_j >= N``: wall plane ``pair_j - N``); ``force``
         (P, 3) total force on ``i`` (N); ``patches`` (P,); ``point``, ``normal``, ``depth``
         from the engine's patch records (:meth:`lsdem.Simulation.contact_records`, module
-        notes), ``branch`` and ``wall`` as in :func:`contact_geometry`; ``normal_force`` (P,)
+        notes), ``branch`` and ``wall`` as in :func:`contact_geometry` (in a periodic cell the
+        branch goes to the image the pair acts through); ``normal_force`` (P,)
         ``force . normal`` (N, positive when pushing apart) and ``tangential_force`` (P, 3) the
         rest of the force (N).
     """
@@ -358,6 +360,8 @@ def contact_data(sim) -> dict:
     position = sim.state.position
     wall = c["pair_j"] >= n
     branch = _branch(position, c["pair_i"], c["pair_j"], point, wall)
+    if sim.cell is not None:  # through the image the pair acts across (lsdem.engine.cell)
+        branch[~wall] = sim.branch_vectors()[touching][~wall]
     out = {
         "pair_i": c["pair_i"],
         "pair_j": c["pair_j"],
@@ -508,36 +512,6 @@ def fabric_anisotropy(fabric) -> dict:
 
 
 # ---------------------------------------------------------------------------- stress
-
-
-def love_weber_stress(force, branch, volume: float, *, compression_positive: bool = True) -> np.ndarray:
-    """Love-Weber average stress ``sigma_ij = -(1/V) sum_c f_i^c l_j^c`` (module notes).
-
-    Parameters
-    ----------
-    force : ndarray, shape (P, 3)
-        Force on the first grain of each contact (N).
-    branch : ndarray, shape (P, 3)
-        Branch vector of each contact (m): centre of the first grain to the centre of the second
-        for a grain pair, to the contact point for a wall contact.
-    volume : float
-        Volume of the region (m^3).
-    compression_positive : bool
-        Sign convention: True (default) gives positive normal stresses in compression.
-
-    Returns
-    -------
-    ndarray, shape (3, 3)
-        Stress (Pa), ``[i, j]`` = force component i, branch component j.
-    """
-    f = np.asarray(force, dtype=np.float64).reshape(-1, 3)
-    b = np.asarray(branch, dtype=np.float64).reshape(-1, 3)
-    if f.shape != b.shape:
-        raise LsdemError(f"love_weber_stress: force {f.shape} and branch {b.shape} differ in shape")
-    if not volume > 0:
-        raise LsdemError(f"love_weber_stress: volume must be positive; got {volume}")
-    sigma = np.einsum("pa,pb->ab", f, b) / float(volume)
-    return -sigma if compression_positive else sigma
 
 
 def stress_invariants(sigma) -> dict:

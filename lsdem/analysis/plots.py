@@ -2,7 +2,8 @@
 
 Libraries: size distribution, descriptor histograms, joint plot, Zingg diagram, 3-D grains,
 overlaid CDFs. Packings: coordination distribution, fabric rose. Runs: measures against time
-(:func:`evolution`, phase after phase), the energy ledger, stress against strain.
+(:func:`evolution`, phase after phase), the energy ledger, stress against strain, element tests
+(:func:`element_test`: stress ratio and dilation against the loading strain).
 
 Every function builds a :class:`matplotlib.figure.Figure` directly, without pyplot, so it works
 with any backend (Agg included) and changes no global state; in a notebook the returned figure
@@ -435,4 +436,92 @@ def stress_strain(strain, stress, *, strain_name: str = "vertical strain", stres
     ax.set_xlabel(f"{strain_name} (%)")
     ax.set_ylabel(f"{stress_name} (Pa)")
     ax.grid(alpha=0.3)
+    return fig
+
+
+def element_test(series, *, test: str = "triaxial", summary=None):
+    """Stress ratio and dilation against the loading strain of element tests, run over run.
+
+    Parameters
+    ----------
+    series : dict or list of dict
+        One run or several to overlay (e.g. scanned grains against spheres), each with
+        ``strain`` (F,) (the axial strain or ``gamma``, compression positive), ``ratio`` (F,)
+        (``q / p`` or ``tau / sigma_n``), ``volumetric`` (F,) (compression positive) and an
+        optional ``label`` (legend entry).
+    test : {"triaxial", "simple_shear"}
+        Names the axes.
+    summary : dict or list of dict, optional
+        :func:`lsdem.analysis.element_test_summary` of each run (a list as long as ``series``,
+        ``None`` entries allowed): marks the peak, shades the critical window and writes
+        ``phi_peak`` and ``phi_cs``.
+
+    Returns
+    -------
+    Figure
+        Two axes sharing the strain axis (%): the stress ratio, and the dilation
+        ``-volumetric`` (%, upward for dilation). Their first lines are the runs, in order; then,
+        per summary, the peak marker and the critical ratio over the window (upper axes), a
+        dotted line at the peak strain (lower axes), a shaded span over the critical window
+        (both axes), and two annotations (upper axes): ``phi_peak`` at the peak and ``phi_cs``
+        at the end of the critical window.
+    """
+    from .element import TESTS
+
+    if test not in TESTS:
+        raise LsdemError(f"element_test: test must be one of {list(TESTS)}; got {test!r}")
+    runs = [series] if isinstance(series, dict) else list(series)
+    if not runs:
+        raise LsdemError("element_test: series holds no run")
+    if summary is None:
+        summaries = [None] * len(runs)
+    else:
+        summaries = [summary] if isinstance(summary, dict) else list(summary)
+        if len(summaries) != len(runs):
+            raise LsdemError(f"element_test: summary has {len(summaries)} entries for {len(runs)} runs")
+    curves = []
+    for k, run in enumerate(runs):
+        for key in ("strain", "ratio", "volumetric"):
+            if key not in run:
+                raise LsdemError(f"element_test: run {k} has no {key!r} array")
+        e, r, v = (np.asarray(run[key], float) for key in ("strain", "ratio", "volumetric"))
+        if not e.shape == r.shape == v.shape or e.ndim != 1:
+            raise LsdemError(
+                f"element_test: run {k}: strain {e.shape}, ratio {r.shape} and volumetric {v.shape} differ in shape"
+            )
+        curves.append((e, r, v, run.get("label")))
+    triaxial = test == "triaxial"
+    fig = _figure((6, 5.5))
+    ax, bx = fig.subplots(2, 1, sharex=True)
+    colours = []
+    for e, r, _, label in curves:
+        (line,) = ax.plot(100 * e, r, label=label)
+        colours.append(line.get_color())
+    for (e, _, v, label), colour in zip(curves, colours):
+        bx.plot(100 * e, -100 * v, color=colour, label=label)
+    for colour, summ in zip(colours, summaries):
+        if summ is None:
+            continue
+        lo, hi = 100 * np.asarray(summ["critical_range"], float)
+        peak = 100 * float(summ["peak_strain"])
+        ax.plot([peak], [summ["peak_ratio"]], marker="o", ls="none", color=colour)
+        ax.plot([lo, hi], [summ["critical_ratio"]] * 2, ls="--", color=colour)
+        bx.axvline(peak, ls=":", lw=0.8, color=colour)
+        for axes in (ax, bx):
+            axes.axvspan(lo, hi, color=colour, alpha=0.12, lw=0)
+        for text, xy, ha, dx in (
+            (f"phi_peak = {summ['peak_friction_angle']:.1f} deg", (peak, summ["peak_ratio"]), "left", 4),
+            (f"phi_cs = {summ['critical_friction_angle']:.1f} deg", (hi, summ["critical_ratio"]), "right", 0),
+        ):
+            ax.annotate(
+                text, xy, xytext=(dx, 4), textcoords="offset points", ha=ha, va="bottom", fontsize=8, color=colour
+            )
+    ax.margins(y=0.15)  # room for the annotations
+    ax.set_ylabel("stress ratio q/p" if triaxial else "stress ratio tau/sigma_n")
+    bx.set_ylabel("dilation, -eps_v (%)")
+    bx.set_xlabel("axial strain, eps_a (%)" if triaxial else "shear strain, gamma (%)")
+    for axes in (ax, bx):
+        axes.grid(alpha=0.3)
+    if any(label is not None for *_, label in curves):
+        ax.legend(fontsize=8, loc="upper right")
     return fig

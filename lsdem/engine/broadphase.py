@@ -91,6 +91,20 @@ def _wall_pairs(pos, radius, skin, w_normal, w_offset, emit, pi, pj):
     return found
 
 
+def wall_pairs(pos, radius, skin, w_normal, w_offset) -> tuple[np.ndarray, np.ndarray]:
+    """Candidate particle-wall pairs ``(i, N + w)``, in particle order."""
+    pos = np.ascontiguousarray(pos, dtype=np.float64)
+    radius = np.ascontiguousarray(radius, dtype=np.float64)
+    w_normal = np.ascontiguousarray(w_normal, dtype=np.float64)
+    w_offset = np.ascontiguousarray(w_offset, dtype=np.float64)
+    dummy = np.empty(0, np.int64)
+    count = _wall_pairs(pos, radius, skin, w_normal, w_offset, False, dummy, dummy)
+    pi = np.empty(count, np.int64)
+    pj = np.empty(count, np.int64)
+    _wall_pairs(pos, radius, skin, w_normal, w_offset, True, pi, pj)
+    return pi, pj
+
+
 def build_pairs(pos, radius, skin, w_normal=None, w_offset=None, max_cells_per_particle=8):
     """Candidate pairs of particles (and of particles with walls).
 
@@ -136,19 +150,67 @@ def build_pairs(pos, radius, skin, w_normal=None, w_offset=None, max_cells_per_p
         parts_i.append(pi)
         parts_j.append(pj)
     if w_normal is not None and len(w_normal):
-        w_normal = np.ascontiguousarray(w_normal, dtype=np.float64)
-        w_offset = np.ascontiguousarray(w_offset, dtype=np.float64)
-        dummy = np.empty(0, np.int64)
-        count = _wall_pairs(pos, radius, skin, w_normal, w_offset, False, dummy, dummy)
-        pi = np.empty(count, np.int64)
-        pj = np.empty(count, np.int64)
-        _wall_pairs(pos, radius, skin, w_normal, w_offset, True, pi, pj)
+        pi, pj = wall_pairs(pos, radius, skin, w_normal, w_offset)
         parts_i.append(pi)
         parts_j.append(pj)
     pi = np.concatenate(parts_i)
     pj = np.concatenate(parts_j)
     order = np.lexsort((pj, pi))
     return pi[order], pj[order]
+
+
+def build_periodic_pairs(pos, radius, skin, h, origin, periodic) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Candidate pairs of particles in a periodic cell, each through the one image in reach.
+
+    The particles near the faces get images (:func:`lsdem.engine.cell.ghosts_for_pairing`), the
+    cell list runs over the particles and the images together, and a pair of a particle with an
+    image of ``j`` becomes the pair ``(i, j)`` with that image index; found both ways, it is kept
+    once, as ``i < j`` with the image belonging to ``j``.
+
+    Parameters
+    ----------
+    pos : ndarray, shape (N, 3)
+        Positions inside the cell.
+    radius : ndarray, shape (N,)
+    skin : float
+    h : ndarray, shape (3, 3)
+        Cell vectors as columns.
+    origin : ndarray, shape (3,)
+    periodic : sequence of 3 bools
+
+    Returns
+    -------
+    pair_i, pair_j : ndarray, shape (P,), int64
+        Sorted by (i, j), ``i < j``.
+    image : ndarray, shape (P, 3), int64
+        The pair acts between ``i`` and ``j + h @ image``.
+    """
+    from .cell import check_size, ghosts_for_pairing
+
+    pos = np.ascontiguousarray(pos, dtype=np.float64)
+    radius = np.ascontiguousarray(radius, dtype=np.float64)
+    n = len(pos)
+    if n == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros((0, 3), np.int64)
+    reach = 2.0 * float(radius.max()) + skin
+    check_size(h, periodic, reach)
+    owner, image = ghosts_for_pairing(pos, h, origin, periodic, reach)
+    every = np.concatenate([pos, pos[owner] + image @ np.asarray(h).T])
+    pi, pj = build_pairs(every, np.concatenate([radius, radius[owner]]), skin)
+    keep = pi < n  # i < j: pairs of two images are copies of pairs listed otherwise
+    pi, pj = pi[keep], pj[keep]
+    ghost = pj >= n
+    g = np.where(ghost, pj - n, 0)
+    a = pi
+    b = np.where(ghost, owner[g], pj)
+    img = np.where(ghost[:, None], image[g], 0)
+    flip = a > b
+    a, b = np.where(flip, b, a), np.where(flip, a, b)
+    img = np.where(flip[:, None], -img, img)
+    rows = np.unique(np.column_stack([a, b, img]), axis=0)  # sorted by (i, j, image)
+    if len(rows) > 1 and np.any((rows[1:, 0] == rows[:-1, 0]) & (rows[1:, 1] == rows[:-1, 1])):
+        raise AssertionError("a pair was found through two images despite the cell-size check")
+    return rows[:, 0].copy(), rows[:, 1].copy(), np.ascontiguousarray(rows[:, 2:5])
 
 
 def pair_keys(pair_i, pair_j, n_bodies: int) -> np.ndarray:
@@ -177,6 +239,12 @@ class NeighbourList:
         Bounding radius of every particle.
     skin : float
         List margin (m).
+
+    Attributes
+    ----------
+    pair_i, pair_j : ndarray, shape (P,), int64
+    image : ndarray, shape (P, 3), int64
+        Image index of ``j`` for each pair (zeros without a periodic cell).
     """
 
     def __init__(self, radius, skin: float):
@@ -184,23 +252,38 @@ class NeighbourList:
         self.skin = float(skin)
         self.pair_i = np.empty(0, np.int64)
         self.pair_j = np.empty(0, np.int64)
+        self.image = np.zeros((0, 3), np.int64)
         self.reference = None
         self.wall_reference = None
         self.builds = 0
 
-    def needs_rebuild(self, pos, wall_offset=None) -> bool:
-        """Whether the list may miss a pair at positions ``pos`` (and wall offsets)."""
+    def needs_rebuild(self, pos, wall_offset=None, lattice_change: float = 0.0) -> bool:
+        """Whether the list may miss a pair at positions ``pos`` (and wall offsets; and, in a
+        periodic cell, with the images moved by up to ``lattice_change`` relative to their
+        particles, :func:`lsdem.engine.cell.lattice_change`)."""
         if self.reference is None:
             return True
         d = np.sqrt(((pos - self.reference) ** 2).sum(axis=1)).max() if len(pos) else 0.0
         w = 0.0
         if wall_offset is not None and len(wall_offset):
             w = float(np.abs(wall_offset - self.wall_reference).max())
-        return 2.0 * d > self.skin or d + w > 0.5 * self.skin
+        return 2.0 * d + lattice_change > self.skin or d + w > 0.5 * self.skin
 
-    def build(self, pos, w_normal=None, w_offset=None):
-        """Rebuild at ``pos``; returns the new (pair_i, pair_j)."""
-        self.pair_i, self.pair_j = build_pairs(pos, self.radius, self.skin, w_normal, w_offset)
+    def build(self, pos, w_normal=None, w_offset=None, cell=None):
+        """Rebuild at ``pos`` (inside the cell when ``cell``, a :class:`lsdem.engine.cell.CellState`,
+        is given); returns the new (pair_i, pair_j)."""
+        if cell is None:
+            self.pair_i, self.pair_j = build_pairs(pos, self.radius, self.skin, w_normal, w_offset)
+            self.image = np.zeros((len(self.pair_i), 3), np.int64)
+        else:
+            pi, pj, image = build_periodic_pairs(pos, self.radius, self.skin, cell.h, cell.origin, cell.periodic)
+            if w_normal is not None and len(w_normal):
+                wi, wj = wall_pairs(pos, self.radius, self.skin, w_normal, w_offset)
+                pi, pj = np.concatenate([pi, wi]), np.concatenate([pj, wj])
+                image = np.concatenate([image, np.zeros((len(wi), 3), np.int64)])
+                order = np.lexsort((pj, pi))
+                pi, pj, image = pi[order], pj[order], image[order]
+            self.pair_i, self.pair_j, self.image = pi, pj, image
         self.reference = np.array(pos, dtype=np.float64)
         self.wall_reference = None if w_offset is None else np.array(w_offset, dtype=np.float64)
         self.builds += 1

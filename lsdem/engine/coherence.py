@@ -43,27 +43,31 @@ def advance_paths(position, quaternion, previous_position, previous_quaternion, 
 
 
 @nb.njit(cache=True)
-def proven_apart(pair_i, pair_j, path, last_gap, path_at_check, skip):
-    """``skip[p]``: the particle pair p cannot touch (walls are always checked)."""
+def proven_apart(pair_i, pair_j, path, pair_path, last_gap, path_at_check, skip):
+    """``skip[p]``: the particle pair p cannot touch (walls are always checked). ``pair_path``
+    (P,) or empty: motion of the pair's image relative to its particle, added to the paths."""
     n = path.shape[0]
+    extra = pair_path.shape[0] > 0
     for p in range(pair_i.shape[0]):
         j = pair_j[p]
         if j >= n:
             skip[p] = False
             continue
-        skip[p] = last_gap[p] > path[pair_i[p]] + path[j] - path_at_check[p]
+        grown = path[pair_i[p]] + path[j] + (pair_path[p] if extra else 0.0)
+        skip[p] = last_gap[p] > grown - path_at_check[p]
 
 
 @nb.njit(cache=True)
-def record_checks(pair_i, pair_j, skip, out_gap, path, last_gap, path_at_check):
+def record_checks(pair_i, pair_j, skip, out_gap, path, pair_path, last_gap, path_at_check):
     """After the contact loop: the checked pairs' gaps, and the paths they were checked at."""
     n = path.shape[0]
+    extra = pair_path.shape[0] > 0
     for p in range(pair_i.shape[0]):
         if skip[p]:
             continue
         j = pair_j[p]
         last_gap[p] = out_gap[p]
-        path_at_check[p] = path[pair_i[p]] + (path[j] if j < n else 0.0)
+        path_at_check[p] = path[pair_i[p]] + (path[j] if j < n else 0.0) + (pair_path[p] if extra else 0.0)
 
 
 class Coherence:
@@ -106,12 +110,27 @@ class Coherence:
         """Account for the motion of the step just taken."""
         advance_paths(position, quaternion, self.previous_position, self.previous_quaternion, self.radius, self.path)
 
-    def decide(self, pair_i, pair_j, skip) -> None:
-        """Write ``skip`` (P,): True for pairs proven apart."""
-        proven_apart(pair_i, pair_j, self.path, self.last_gap, self.path_at_check, skip)
+    def decide(self, pair_i, pair_j, skip, pair_path=None) -> None:
+        """Write ``skip`` (P,): True for pairs proven apart.
+
+        ``pair_path`` (P,), in a periodic cell: how far each pair's image may have moved relative
+        to its particle since the start, ``|n| CellState.path`` (the image ``j + h n`` moves with
+        the cell).
+        """
+        pair_path = _NONE if pair_path is None else pair_path
+        proven_apart(pair_i, pair_j, self.path, pair_path, self.last_gap, self.path_at_check, skip)
         n_skip = int(np.count_nonzero(skip))
         self.skipped += n_skip
         self.checked += len(skip) - n_skip
 
-    def record(self, pair_i, pair_j, skip, out_gap) -> None:
-        record_checks(pair_i, pair_j, skip, out_gap, self.path, self.last_gap, self.path_at_check)
+    def record(self, pair_i, pair_j, skip, out_gap, pair_path=None) -> None:
+        pair_path = _NONE if pair_path is None else pair_path
+        record_checks(pair_i, pair_j, skip, out_gap, self.path, pair_path, self.last_gap, self.path_at_check)
+
+    def shift(self, displacement) -> None:
+        """Particles were moved by ``displacement`` (N, 3) without moving (wrapped into a
+        periodic cell): the reference poses follow, so no path is added."""
+        self.previous_position -= displacement
+
+
+_NONE = np.zeros(0)

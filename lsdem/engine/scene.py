@@ -49,6 +49,17 @@ TOML layout (SI units)::
     material = "sand"
     seed = 1
 
+    [cell]                 # optional periodic cell (lsdem.engine.cell)
+    size = [0.01, 0.01, 0.01]    # or matrix = [[...], [...], [...]], columns the cell vectors
+    periodic = [true, true, true]
+    velocity_gradient = [[0, 0, 0], [0, 0, 0], [0, 0, -0.1]]   # prescribed L (1/s)
+    [cell.stress]          # stress-controlled components (Pa, compression positive)
+    xx = 1e5
+    yy = 1e5
+    [cell.servo]           # lsdem.engine.servo
+    response = 4.0
+    max_inertial_number = 1e-3
+
     [output]
     path = "trajectory.h5"
     interval = 0.01
@@ -67,6 +78,7 @@ import numpy as np
 
 from ..errors import SceneError
 from . import laws
+from .cell import Cell
 from .laws import DAMPING_TREATMENTS, damping_ratio_from_restitution
 from .state import normalize_quaternions, random_quaternions
 from .walls import Wall
@@ -266,11 +278,14 @@ def place_random(
     material: str = "default",
     existing: Particles | None = None,
     max_attempts: int = 200,
+    cell: Cell | None = None,
 ) -> Particles:
-    """Random non-overlapping placement of library shapes in a box.
+    """Random non-overlapping placement of library shapes in a box, or in a periodic cell.
 
     Bounding spheres never overlap (each other, those of ``existing`` particles, or the box
     faces), so the grains cannot overlap whatever their orientation, which is uniformly random.
+    In a periodic ``cell`` (``lower`` and ``upper`` are then ignored) the centres are uniform in
+    the cell and the spheres do not overlap any image of each other.
 
     Parameters
     ----------
@@ -295,6 +310,11 @@ def place_random(
     if np.any(shapes < 0) or np.any(shapes >= len(radius)):
         raise SceneError(f"random placement: shape ids {shapes.tolist()} out of range [0, {len(radius)})")
     lower, upper = np.asarray(lower, dtype=np.float64), np.asarray(upper, dtype=np.float64)
+    images = np.zeros((1, 3))
+    if cell is not None:
+        from .cell import image_vectors
+
+        images = np.vstack([np.zeros((1, 3)), image_vectors(cell.periodic) @ cell.matrix.T])
     rng = np.random.default_rng(seed)
     ids = rng.choice(shapes, size=int(count))
     order = np.argsort(-radius[ids], kind="stable")  # large grains first
@@ -305,12 +325,18 @@ def place_random(
     for k in order:
         r = radius[ids[k]]
         lo, hi = lower + r, upper - r
-        if np.any(hi < lo):
+        if cell is None and np.any(hi < lo):
             raise SceneError(f"random placement: a grain of bounding radius {r:.3g} does not fit in the box")
         px, pr = np.asarray(placed_x).reshape(-1, 3), np.asarray(placed_r)
         for _ in range(max_attempts):
-            x = lo + rng.random(3) * (hi - lo)
-            if not len(pr) or np.all(((px - x) ** 2).sum(axis=1) >= (pr + r) ** 2):
+            if cell is None:
+                x = lo + rng.random(3) * (hi - lo)
+            else:
+                x = np.asarray(cell.origin) + cell.matrix @ rng.random(3)
+            if not len(pr):
+                break
+            d2 = (((px[None, :, :] + images[:, None, :]) - x) ** 2).sum(axis=2).min(axis=0)
+            if np.all(d2 >= (pr + r) ** 2):
                 break
         else:
             beside = f" ({n_existing} placed before, in existing)" if n_existing else ""
@@ -441,6 +467,8 @@ class Scene:
     duration : float (s)
     output : Output
     options : EngineOptions
+    cell : Cell, optional
+        A periodic cell (:mod:`lsdem.engine.cell`); None: open space (walls only).
     """
 
     particles: Particles
@@ -452,6 +480,7 @@ class Scene:
     duration: float = 0.0
     output: Output = field(default_factory=Output)
     options: EngineOptions = field(default_factory=EngineOptions)
+    cell: Cell | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "materials", tuple(self.materials))
@@ -513,6 +542,11 @@ class Scene:
         for k, pair in enumerate(self.material_pairs):
             if len(pair.materials) != 2 or any(m not in idx for m in pair.materials):
                 raise SceneError(f"material_pairs[{k}].materials must name two scene materials; got {pair.materials!r}")
+        if self.cell is not None:
+            if not isinstance(self.cell, Cell):
+                raise SceneError(f"scene.cell must be a Cell; got {type(self.cell).__name__}")
+            if op.surrogate is not None:
+                raise SceneError("options.surrogate: the contact surrogate does not support a periodic cell yet")
         self.pair_table  # noqa: B018 (built once here: mixing rules may fail for mixed laws)
 
     # ------------------------------------------------------------------ laws per pair
@@ -563,6 +597,7 @@ class Scene:
             "random_particles",
             "output",
             "options",
+            "cell",
         }
         _no_unknown(data, top, "scene")
         entries = data.get("materials", [{"name": "default"}])
@@ -642,6 +677,8 @@ class Scene:
             kw["output"] = Output(**d)
         if "options" in data:
             kw["options"] = EngineOptions(**_fields(data["options"], EngineOptions, "options"))
+        if "cell" in data:
+            kw["cell"] = Cell.from_dict(data["cell"])
         return cls(
             particles=particles,
             materials=materials,

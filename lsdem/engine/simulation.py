@@ -20,6 +20,7 @@ from ..errors import SceneError, SimulationError
 from ..shapes.packed import PackedLibrary
 from . import contact as C
 from .broadphase import NeighbourList, carried, pair_keys
+from .cell import CellState, PeriodicBodies, lattice_change, reduce_tilt, widths, wrap
 from .coherence import Coherence
 from .energy import EnergyLedger, EnergyReport, gravitational_energy, kinetic_energy, rotational_energy
 from .integrate import drift, kick, kinematics
@@ -27,7 +28,9 @@ from .laws import TANGENTIAL_LAWS, normal_law
 from .pairs import PairArrays
 from .records import geometry_of, unpack_records
 from .scene import Scene
+from .servo import StressServo
 from .state import angular_velocity, build_state
+from .stress import contact_modulus, kinetic_stress, love_weber_stress
 from .timestep import choose_time_step
 from .walls import wall_planes
 
@@ -110,6 +113,10 @@ class Simulation:
     pairs : lsdem.engine.pairs.PairArrays
         Candidate pairs and the per-pair arrays of the contact loop (forces, energy terms, node
         gaps, friction springs).
+    cell : lsdem.engine.cell.CellState or None
+        The periodic cell now (its matrix ``h`` and velocity gradient ``L``), None without one.
+    servo : lsdem.engine.servo.StressServo or None
+        The stress control of the cell, when the scene's cell has stress targets.
     kernel_override : numba dispatcher or None
         A contact loop to use instead of the shipped one, with the same arguments (e.g.
         :func:`lsdem.engine.contact.specialised_pair_forces` in a benchmark); None by default.
@@ -134,6 +141,17 @@ class Simulation:
         self.parallel = parallel
         self.state = build_state(scene, packed)
         self.walls = wall_planes(scene.walls, scene.material_index)
+        self.cell = CellState(scene.cell) if scene.cell is not None else None
+        self.servo = None
+        self.bodies = None  # PeriodicBodies of the current pair list, in a periodic cell
+        if self.cell is not None:
+            # the grains start moving with the cell (module notes of lsdem.engine.cell)
+            self.state.velocity[:] += self.cell.affine_velocity(self.state.position)
+            if scene.cell.stress:
+                volume = packed.volume[self.state.shape_id]
+                diameter = float(np.mean((6.0 * volume / np.pi) ** (1.0 / 3.0)))
+                density = float(self.state.mass.sum() / volume.sum())
+                self.servo = StressServo(scene.cell.stress, scene.cell.servo, diameter, density)
         self._check_inside_walls()
         self.table = scene.pair_table
         self.params = self.table.values
@@ -275,20 +293,44 @@ class Simulation:
         """
         pairs = self.pairs
         old_keys = None if initial else pair_keys(pairs.pair_i, pairs.pair_j, self.n_bodies)
+        old_branch = old_image = None
+        if self.cell is not None:
+            if not initial and self.bodies is not None:
+                old_branch, old_image = self.branch_vectors(), self.bodies.pair_image
+            self._wrap_into_cell()
         self.neighbours.build(
-            self.state.position, self.walls.normal if self.walls.n else None, self.wall_offset if self.walls.n else None
+            self.state.position,
+            self.walls.normal if self.walls.n else None,
+            self.wall_offset if self.walls.n else None,
+            cell=self.cell,
         )
         pair_i, pair_j = self.neighbours.pair_i, self.neighbours.pair_j
+        if self.cell is not None:
+            self.cell.h_reference[:] = self.cell.h
+            self.bodies = PeriodicBodies(pair_j, self.neighbours.image, self.state.n)
+            self.bodies.set_constants(self.state.shape_id, self.state.material_id, self.state.mass)
         memories = [m for m in (self.coherence, self.gate) if m is not None]
         where = hit = None
+        remembered = None
         if not initial and (pairs.n_slots or memories):
             where, hit = carried(old_keys, pair_keys(pair_i, pair_j, self.n_bodies))
+            remembered = hit
+            if old_branch is not None and len(hit) and len(old_branch):
+                # a pair listed again through another image is another contact: no spring carried
+                image = self.neighbours.image
+                new_branch = self.branch_vectors(pair_i, pair_j, image)
+                moved = np.abs(new_branch - old_branch[where]).max(axis=1)
+                hit = hit & (moved < 0.25 * float(widths(self.cell.h).min()))
+                # the coherence bound of a pair counts its image's motion as |n| times the cell's
+                # path: a pair whose image index changed (a grain wrapped, the cell was reduced)
+                # is checked afresh
+                remembered = hit & np.all(image == old_image[where], axis=1)
         pairs.set_pairs(pair_i, pair_j, where, hit)
         for memory in memories:
             if initial:
                 memory.reset(pairs.n)
             else:
-                memory.remap(where, hit)
+                memory.remap(where, remembered)
         if not self._speed_warned:
             vmax = float(np.sqrt((self.state.velocity**2).sum(axis=1)).max())
             limit = 0.5 * float(self.geometry.node_spacing.min())
@@ -301,6 +343,129 @@ class Simulation:
                     RuntimeWarning,
                     stacklevel=3,
                 )
+
+    # ------------------------------------------------------------------ periodic cell
+    def _wrap_into_cell(self) -> None:
+        """Reduce the cell's tilt and move every particle into it (before a neighbour-list build)."""
+        cell, st = self.cell, self.state
+        h, changed = reduce_tilt(cell.h, cell.periodic)
+        if changed:
+            cell.h[:] = h
+            cell.flips += 1
+        before = kinetic_energy(st.mass, st.velocity)
+        shift = wrap(st.position, st.velocity, cell.h, cell.origin, cell.L, cell.periodic)
+        # a grain replaced by its image takes the image's velocity: booked as work of the cell
+        self.ledger.cell += kinetic_energy(st.mass, st.velocity) - before
+        if self.coherence is not None:
+            self.coherence.shift(shift)
+
+    def _refresh_bodies(self) -> None:
+        """The contact loop's bodies (particles and the images its pairs use) now."""
+        self.bodies.refresh(
+            self.cell.h, self.cell.L, self.state.position, self.rot, self.vel_h, self.omega_h, self.vel_p, self.omega_p
+        )
+
+    def branch_vectors(self, pair_i=None, pair_j=None, image=None) -> np.ndarray:
+        """Branch vectors ``x_j - x_i`` (P, 3) of the current candidate pairs (or of those given),
+        through the image ``x_j + h n`` a pair acts across in a periodic cell; walls zero (m)."""
+        st = self.state
+        if pair_i is None:
+            pair_i, pair_j = self.pairs.pair_i, self.pairs.pair_j
+            image = self.bodies.pair_image if self.bodies is not None else None
+        b = np.zeros((len(pair_i), 3))
+        real = pair_j < st.n
+        shift = image[real] @ self.cell.h.T if image is not None else 0.0
+        b[real] = st.position[pair_j[real]] + shift - st.position[pair_i[real]]
+        return b
+
+    def stress(self, kinetic: bool = True) -> np.ndarray:
+        """Average stress of the periodic cell now (Pa, (3, 3), compression positive):
+        Love-Weber over the contacts through their images, plus the kinetic part of the
+        fluctuating velocities (:mod:`lsdem.engine.stress`), over the cell volume.
+
+        Raises
+        ------
+        SimulationError
+            Without a periodic cell (use :func:`lsdem.analysis.measure` on a region).
+        """
+        if self.cell is None:
+            raise SimulationError("stress(): the scene has no periodic cell; use lsdem.analysis.measure(sim, region)")
+        volume = self.cell.volume
+        real = self.pairs.pair_j < self.state.n
+        sigma = love_weber_stress(self.pairs.out_f[real], self.branch_vectors()[real], volume)
+        if kinetic:
+            st = self.state
+            sigma += kinetic_stress(st.mass, st.velocity - self.cell.affine_velocity(st.position), volume)
+        return sigma
+
+    def set_cell_loading(self, velocity_gradient=None, stress=None) -> None:
+        """Change the loading of the periodic cell, from the next step on.
+
+        Parameters
+        ----------
+        velocity_gradient : array_like, shape (3, 3), optional
+            Prescribed ``L`` (1/s) of the components that are not stress-controlled; the grains'
+            velocities change by the change of ``L (x - o)`` (booked as work of the cell).
+        stress : mapping of str -> float, optional
+            New stress targets (Pa, compression positive, ``xx``/``yy``/``zz``); ``{}`` for none.
+            The servo's options are the scene's ``cell.servo``.
+        """
+        if self.cell is None:
+            raise SimulationError("set_cell_loading: the scene has no periodic cell")
+        from dataclasses import replace
+
+        spec = self.scene.cell
+        L = self.cell.L if velocity_gradient is None else np.asarray(velocity_gradient, dtype=np.float64)
+        targets = spec.stress if stress is None else dict(stress)
+        checked = replace(spec, velocity_gradient=L, stress=targets)  # validates
+        if stress is not None:
+            if targets:
+                volume = self.packed.volume[self.state.shape_id]
+                diameter = float(np.mean((6.0 * volume / np.pi) ** (1.0 / 3.0)))
+                density = float(self.state.mass.sum() / volume.sum())
+                servo = StressServo(targets, spec.servo, diameter, density)
+                if self.servo is not None:
+                    servo.carry_from(self.servo)
+                self.servo = servo
+            else:
+                self.servo = None
+        self._set_velocity_gradient(checked.velocity_gradient)
+
+    def _set_velocity_gradient(self, L) -> None:
+        """``L`` for the next step; the grains follow the change (work of the cell booked)."""
+        st, cell = self.state, self.cell
+        dL = L - cell.L
+        if np.any(dL != 0):
+            before = kinetic_energy(st.mass, st.velocity)
+            st.velocity[:] += (st.position - cell.origin) @ dL.T
+            self.ledger.cell += kinetic_energy(st.mass, st.velocity) - before
+            cell.L[:] = L
+
+    def _cell_power(self) -> float:
+        """Power of the cell on the grains through the contacts across its boundary (W):
+        ``sum_p f_p . (L h n_p)`` over the pairs acting through an image."""
+        b = self.bodies
+        if b is None or not np.any(b.across):
+            return 0.0
+        u = (b.pair_image[b.across] @ self.cell.h.T) @ self.cell.L.T
+        return float(np.einsum("pa,pa->", self.pairs.out_f[b.across], u))
+
+    def _control_cell(self) -> None:
+        """End of a step: the servo sets the stress-controlled rates of the next step."""
+        if self.servo is None:
+            return
+        cell, st, pairs = self.cell, self.state, self.pairs
+        volume = cell.volume
+        real = pairs.pair_j < st.n
+        branch = self.branch_vectors()[real]
+        sigma = love_weber_stress(pairs.out_f[real], branch, volume) + kinetic_stress(
+            st.mass, st.velocity - cell.affine_velocity(st.position), volume
+        )
+        modulus = contact_modulus(pairs.out_f[real], branch, pairs.out_e[real, C.E_DEPTH], volume)
+        prescribed = [abs(cell.L[a, a]) for a in range(3) if a not in self.servo.axes]
+        reference = max(prescribed + [0.0])
+        L = self.servo.update(cell.L, sigma, modulus, float(st.mass.sum()) / volume, widths(cell.h), self.dt, reference)
+        self._set_velocity_gradient(L)
 
     # ------------------------------------------------------------------ forces
     def compute_forces(self, spring_dt: float) -> None:
@@ -325,9 +490,13 @@ class Simulation:
             self.omega_p,
         )
         self.vel_h[:] = st.velocity
+        pair_path = None
+        if self.bodies is not None:
+            self._refresh_bodies()
+            pair_path = self.bodies.image_norm * self.cell.path
         self._mark("kinematics")
         if self.coherence is not None:
-            self.coherence.decide(pairs.pair_i, pairs.pair_j, pairs.pair_skip)
+            self.coherence.decide(pairs.pair_i, pairs.pair_j, pairs.pair_skip, pair_path)
         if self.gate is not None:
             self.gate.decide(st.position, self.rot, st.shape_id, pairs.pair_i, pairs.pair_j, pairs.pair_skip)
             self._mark("surrogate gate")
@@ -345,7 +514,7 @@ class Simulation:
         if self.gate is not None and self.gate.shadow:
             remembered = pairs.pair_skip | self.gate.audited
         if self.coherence is not None:
-            self.coherence.record(pairs.pair_i, pairs.pair_j, remembered, pairs.out_gap)
+            self.coherence.record(pairs.pair_i, pairs.pair_j, remembered, pairs.out_gap, pair_path)
         if self.gate is not None:
             self.gate.record(remembered, pairs.out_e, pairs.out_gap, pairs.pair_i, pairs.pair_j, self.step_count)
             self._mark("surrogate gate")
@@ -367,6 +536,15 @@ class Simulation:
     def _loop_arguments(self, springs, outputs, records, n_records, spring_dt):
         st, pk, g, w = self.state, self.packed, self.geometry, self.walls
         pairs = self.pairs
+        if self.bodies is None:
+            bodies = (st.position, self.rot, self.vel_h, self.omega_h, self.vel_p, self.omega_p)
+            constants = (st.shape_id, st.material_id, st.mass)
+            pair_j = pairs.pair_j
+        else:  # the particles, then the images the pairs use (lsdem.engine.cell.PeriodicBodies)
+            b = self.bodies
+            bodies = (b.position, b.rot, b.vel_h, b.omega_h, b.vel_p, b.omega_p)
+            constants = (b.shape_id, b.material_id, b.mass)
+            pair_j = b.kernel_j
         return (
             self.tangential_code,
             self.friction,
@@ -386,21 +564,14 @@ class Simulation:
             g.cluster_nodes,
             g.node_spacing,
             self.band,
-            st.position,
-            self.rot,
-            self.vel_h,
-            self.omega_h,
-            self.vel_p,
-            self.omega_p,
-            st.shape_id,
-            st.material_id,
-            st.mass,
+            *bodies,
+            *constants,
             w.normal,
             self.wall_offset,
             w.velocity,
             w.material,
             pairs.pair_i,
-            pairs.pair_j,
+            pair_j,
             pairs.pair_skip,
             self.params,
             *springs,
@@ -493,7 +664,8 @@ class Simulation:
 
     def _rates(self):
         t = self.totals
-        return np.array([t[C.E_PDAMP], t[C.E_PTAN], t[C.E_PROLL], t[C.E_PWALL]])
+        cell = self._cell_power() if self.cell is not None else 0.0
+        return np.array([t[C.E_PDAMP], t[C.E_PTAN], t[C.E_PROLL], t[C.E_PWALL], cell])
 
     def _stored_total(self) -> float:
         st = self.state
@@ -539,6 +711,10 @@ class Simulation:
         for _ in range(int(n_steps)):
             kick(st.velocity, st.angular_momentum, st.quaternion, self.force, self.torque, self.inv_mass, 0.5 * dt)
             drift(st.position, st.quaternion, st.angular_momentum, st.velocity, self.inv_inertia, dt)
+            lattice = 0.0
+            if self.cell is not None:
+                self.cell.advance(dt)
+                lattice = lattice_change(self.cell.h, self.cell.h_reference, self.cell.periodic)
             self.step_count += 1
             self.time = self.step_count * dt
             if self.walls.n:
@@ -546,7 +722,7 @@ class Simulation:
             if self.coherence is not None:
                 self.coherence.advance(st.position, st.quaternion)
             self._mark("integration")
-            if self.neighbours.needs_rebuild(st.position, self.wall_offset if self.walls.n else None):
+            if self.neighbours.needs_rebuild(st.position, self.wall_offset if self.walls.n else None, lattice):
                 self._mark("neighbour-list test")
                 self.rebuild_neighbours()
                 self._mark("neighbour-list rebuild")
@@ -557,6 +733,9 @@ class Simulation:
             self._mark("integration")
             self.ledger.advance(self._rates(), dt)
             self._mark("energy ledger")
+            if self.servo is not None:
+                self._control_cell()
+                self._mark("cell servo")
             self._check_stability()
             self._mark("stability check")
 
@@ -604,16 +783,20 @@ class Simulation:
            previous step;
         2. drift: ``x += dt v``; the orientation and body angular momentum follow the free-rotor
            splitting ``R3(dt/2) R2(dt/2) R1(dt) R2(dt/2) R3(dt/2)`` (:mod:`lsdem.engine.integrate`);
-        3. time and wall offsets advance to ``t + dt``; each particle's path (``|dx| + R theta``,
+        3. time and wall offsets advance to ``t + dt``, a periodic cell to ``(I + L dt) h``;
+           each particle's path (``|dx| + R theta``,
            :mod:`lsdem.engine.coherence`) grows by the step's motion;
         4. the neighbour list is rebuilt if anything moved more than ``skin / 2`` (springs of
-           pairs that stay listed, and the gaps of their last checks, are carried over);
+           pairs that stay listed, and the gaps of their last checks, are carried over; in a
+           periodic cell the grains are first wrapped into it and a tilted cell reduced);
         5. forces at the new positions: pairs proven apart since their last check are skipped,
            then the contact surrogate, if any, skips the pairs it calls safe (:mod:`lsdem.learned.gate`);
            contact loop over the others (parallel, per pair), fixed-order reduction, gravity. Damping and viscous friction use the predicted end-of-step
            velocity ``v + dt/2 F_old/m``; spring increments use the half-step velocity;
         6. half kick with the new forces;
-        7. energy ledger: dissipation and wall work by the trapezoidal rule;
+        7. energy ledger: dissipation, wall and cell work by the trapezoidal rule; the stress
+           servo of a periodic cell sets the velocity gradient of the next step from the stress
+           now (:mod:`lsdem.engine.servo`), and the grains follow its change;
         8. stability check (non-finite state, penetration beyond half a grain), outputs and
            checkpoints at their intervals.
 
@@ -730,6 +913,11 @@ class Simulation:
         if nb_.wall_reference is not None:
             out["neighbour_wall_reference"] = nb_.wall_reference
         out.update({f"pairs/{k}": v for k, v in self.pairs.to_arrays().items()})
+        if self.cell is not None:
+            out.update({f"cell/{k}": v for k, v in self.cell.to_arrays().items()})
+            out["cell/pair_image"] = self.bodies.pair_image
+            if self.servo is not None:
+                out.update({f"servo/{k}": v for k, v in self.servo.to_arrays().items()})
         out.update(
             step_count=self.step_count,
             time=self.time,
@@ -767,6 +955,15 @@ class Simulation:
         nb_.pair_i, nb_.pair_j = self.pairs.pair_i, self.pairs.pair_j
         nb_.reference, nb_.wall_reference = data["neighbour_reference"], data.get("neighbour_wall_reference")
         nb_.builds = int(data["builds"])
+        if self.cell is not None:
+            if "cell/h" not in data:
+                raise SimulationError("checkpoint has no periodic cell, the scene has one")
+            self.cell.from_arrays({k[len("cell/") :]: v for k, v in data.items() if k.startswith("cell/")})
+            nb_.image = np.asarray(data["cell/pair_image"], np.int64).reshape(-1, 3)
+            self.bodies = PeriodicBodies(self.pairs.pair_j, nb_.image, self.state.n)
+            self.bodies.set_constants(self.state.shape_id, self.state.material_id, self.state.mass)
+            if self.servo is not None and "servo/reached" in data:
+                self.servo.from_arrays({k[len("servo/") :]: v for k, v in data.items() if k.startswith("servo/")})
         self.step_count = int(data["step_count"])
         self.time = float(data["time"])
         self._speed_warned = bool(data["speed_warned"])

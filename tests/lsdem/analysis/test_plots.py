@@ -134,3 +134,63 @@ def test_stress_strain_in_per_cent():
     assert fig.axes[0].get_xlabel() == "vertical strain (%)"
     with pytest.raises(lsdem.LsdemError, match="differ in shape"):
         plots.stress_strain([0.0, 0.01], [1.0])
+
+
+def test_element_test_draws_ratio_and_dilation_with_the_summary():
+    s = np.linspace(0.0, 0.3, 601)
+    ratio = 1.0 + 0.3 * (s / 0.05) * np.exp(1 - s / 0.05)
+    vol = 0.002 - 0.03 * np.tanh(s / 0.05)
+    run = {"strain": s, "ratio": ratio, "volumetric": vol, "label": "scanned"}
+    summary = A.element_test_summary(s, ratio, vol)
+    fig = plots.element_test(run, summary=summary)
+    ax, bx = fig.axes
+    np.testing.assert_allclose(ax.lines[0].get_xdata(), 100 * s)
+    np.testing.assert_allclose(ax.lines[0].get_ydata(), ratio)
+    np.testing.assert_allclose(bx.lines[0].get_ydata(), -100 * vol)  # dilation upward, per cent
+    assert bx.get_ylabel() == "dilation, -eps_v (%)"
+    assert ax.get_ylabel() == "stress ratio q/p" and bx.get_xlabel() == "axial strain, eps_a (%)"
+    # the peak marker, the critical ratio over the shaded window, the dotted line at the peak
+    np.testing.assert_allclose(ax.lines[1].get_xydata(), [[100 * summary["peak_strain"], summary["peak_ratio"]]])
+    np.testing.assert_allclose(ax.lines[2].get_xdata(), [25.0, 30.0])
+    np.testing.assert_allclose(ax.lines[2].get_ydata(), [summary["critical_ratio"]] * 2)
+    assert bx.lines[1].get_xdata()[0] == pytest.approx(100 * summary["peak_strain"])
+    assert len(ax.patches) == 1 and len(bx.patches) == 1
+    for span in (ax.patches[0], bx.patches[0]):  # the critical window, 25 to 30 %
+        assert (span.get_x(), span.get_x() + span.get_width()) == pytest.approx((25.0, 30.0))
+    peak_text, cs_text = ax.texts
+    assert peak_text.get_text() == f"phi_peak = {summary['peak_friction_angle']:.1f} deg"
+    assert peak_text.xy == pytest.approx((100 * summary["peak_strain"], summary["peak_ratio"]))
+    assert cs_text.get_text() == f"phi_cs = {summary['critical_friction_angle']:.1f} deg"
+    assert cs_text.xy == pytest.approx((30.0, summary["critical_ratio"]))
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["scanned"]
+    _png(fig)
+
+
+def test_element_test_overlays_runs_for_simple_shear():
+    s = np.linspace(0.0, 0.2, 201)
+    runs = [
+        {"strain": s, "ratio": 0.5 + s, "volumetric": -0.1 * s, "label": "grains"},
+        {"strain": s, "ratio": 0.4 + s, "volumetric": -0.05 * s, "label": "spheres"},
+    ]
+    shear = A.element_test_summary(s, 0.4 + s, -0.05 * s, test="simple_shear")
+    fig = plots.element_test(runs, test="simple_shear", summary=[None, shear])
+    ax, bx = fig.axes
+    assert len(ax.lines) == 2 + 2 and len(bx.lines) == 2 + 1  # one summary: marker, cs line, peak line
+    np.testing.assert_allclose(ax.lines[1].get_ydata(), 0.4 + s)
+    np.testing.assert_allclose(bx.lines[1].get_ydata(), 5.0 * s)
+    assert ax.lines[3].get_color() == ax.lines[1].get_color()  # the marks take their run's colour
+    assert ax.get_ylabel() == "stress ratio tau/sigma_n" and bx.get_xlabel() == "shear strain, gamma (%)"
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["grains", "spheres"]
+    assert [t.get_text() for t in ax.texts] == [
+        # still rising: the peak is the running mean over the last frames, 0.4 + (0.198 + 0.199 + 0.2) / 3
+        f"phi_peak = {np.degrees(np.arctan(0.599)):.1f} deg",
+        f"phi_cs = {shear['critical_friction_angle']:.1f} deg",
+    ]
+    assert ax.texts[0].get_color() == ax.lines[1].get_color()
+    with pytest.raises(lsdem.LsdemError, match="summary has 1 entries for 2 runs"):
+        plots.element_test(runs, summary=[None])
+    with pytest.raises(lsdem.LsdemError, match="run 1 has no 'volumetric' array"):
+        plots.element_test([runs[0], {"strain": s, "ratio": s}])
+    with pytest.raises(lsdem.LsdemError, match="differ in shape"):
+        plots.element_test({"strain": s, "ratio": s[:-1], "volumetric": s})
+    _png(fig)

@@ -1,0 +1,79 @@
+"""The average stress of a packing: Love-Weber over the contacts, plus the kinetic part.
+
+The one definition of the stress, used by the engine's servo and by :mod:`lsdem.analysis`
+(which re-exports :func:`love_weber_stress`). **Compression positive**, the soil-mechanics
+convention.
+
+``sigma = -(1/V) sum_c f^c (x) l^c + (1/V) sum_p m_p u_p (x) u_p``
+
+with ``f^c`` the force on the first grain of contact ``c``, ``l^c`` the branch vector from its
+centre to the centre of the second (through the image in a periodic cell; to the contact point
+for a wall contact), and ``u_p`` the fluctuating velocity of grain ``p`` (its velocity minus the
+cell's affine velocity; the whole velocity without a cell). ``[i, j]`` is force component ``i``,
+branch component ``j``: symmetric in equilibrium, not symmetrised here.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import LsdemError
+
+
+def love_weber_stress(force, branch, volume: float, *, compression_positive: bool = True) -> np.ndarray:
+    """Love-Weber average stress ``sigma_ij = -(1/V) sum_c f_i^c l_j^c`` (module notes).
+
+    Parameters
+    ----------
+    force : ndarray, shape (P, 3)
+        Force on the first grain of each contact (N).
+    branch : ndarray, shape (P, 3)
+        Branch vector of each contact (m): centre of the first grain to the centre of the second
+        for a grain pair (through the image in a periodic cell), to the contact point for a wall
+        contact.
+    volume : float
+        Volume of the region (m^3).
+    compression_positive : bool
+        Sign convention: True (default) gives positive normal stresses in compression.
+
+    Returns
+    -------
+    ndarray, shape (3, 3)
+        Stress (Pa), ``[i, j]`` = force component i, branch component j.
+    """
+    f = np.asarray(force, dtype=np.float64).reshape(-1, 3)
+    b = np.asarray(branch, dtype=np.float64).reshape(-1, 3)
+    if f.shape != b.shape:
+        raise LsdemError(f"love_weber_stress: force {f.shape} and branch {b.shape} differ in shape")
+    if not volume > 0:
+        raise LsdemError(f"love_weber_stress: volume must be positive; got {volume}")
+    sigma = np.einsum("pa,pb->ab", f, b) / float(volume)
+    return -sigma if compression_positive else sigma
+
+
+def kinetic_stress(mass, velocity, volume: float) -> np.ndarray:
+    """``(1/V) sum_p m_p u_p u_p^T`` (Pa, compression positive): the momentum flux of the grains'
+    fluctuating velocities ``u`` (N, 3)."""
+    m = np.asarray(mass, dtype=np.float64)
+    u = np.asarray(velocity, dtype=np.float64).reshape(-1, 3)
+    return np.einsum("p,pa,pb->ab", m, u, u) / float(volume)
+
+
+def contact_modulus(force, branch, depth, volume: float) -> np.ndarray:
+    """Stiffness of the packing along each axis against an affine strain of that axis (Pa, (3,)):
+    ``E_a = (1/V) sum_c k_c (n_a l_a)^2`` with ``n`` the direction of the contact force and
+    ``k_c = 2 |f_c| / delta_c``, an upper bound of the tangent stiffness of any normal law
+    ``F ~ delta^b`` with ``b <= 2`` (linear 1, Hertz 1.5, volumetric on curved surfaces up to 2).
+
+    Over-estimating it only slows the servo down; it never makes it unstable.
+    """
+    f = np.asarray(force, dtype=np.float64).reshape(-1, 3)
+    b = np.asarray(branch, dtype=np.float64).reshape(-1, 3)
+    d = np.asarray(depth, dtype=np.float64).reshape(-1)
+    mag = np.sqrt((f * f).sum(axis=1))
+    on = (d > 0) & (mag > 0)
+    if not np.any(on):
+        return np.zeros(3)
+    k = 2.0 * mag[on] / d[on]
+    n = f[on] / mag[on, None]
+    return (k[:, None] * (n * b[on]) ** 2).sum(axis=0) / float(volume)
