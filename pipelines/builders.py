@@ -350,7 +350,7 @@ class Setup:
         )
 
 
-def setup(spec, library, layout) -> Setup:
+def setup(spec, library, layout, stiffness=None) -> Setup:
     """Scales, layout, stiffness and settling caps of a built-in scene (the module rules).
 
     Parameters
@@ -359,12 +359,17 @@ def setup(spec, library, layout) -> Setup:
     library : ParticleLibrary
     layout : callable
         ``layout(library, spec, scales) -> Layout`` (:func:`deposit_layout`, :func:`replay_layout`).
+    stiffness : callable, optional
+        ``stiffness(spec, scales) -> (kn, why)`` instead of the gravity rules of
+        :func:`auto_stiffness` (the element tests, :func:`pipelines.element_phases.stiffness`).
     """
     density = float(spec.material.get("density", 2650.0))
     sc = scales(library, density, spec.gravity)
     lay = layout(library, spec, sc)
     settle_time, interval, fall = settle_caps(spec, lay.drop_height, sc.g)
-    if spec.material.get("kn", "auto") == "auto":
+    if stiffness is not None:
+        kn, kn_why = stiffness(spec, sc)
+    elif spec.material.get("kn", "auto") == "auto":
         kn, kn_why = auto_stiffness(sc, lay.layers, math.sqrt(2.0 * sc.g * lay.drop_height))
     else:
         kn, kn_why = float(spec.material["kn"]), "given"

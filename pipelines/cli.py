@@ -322,7 +322,7 @@ def simulate(
 def pipeline(
     scan: Path = typer.Argument(..., help="Scan file or folder of TIFF slices."),
     output: Path = typer.Option(..., "--output", "-o", help="Run folder (resumed if it holds an earlier run)."),
-    scene: str = typer.Option("deposit", help="deposit, replay, oedometer, or a scene file."),
+    scene: str = typer.Option("deposit", help="deposit, replay, oedometer, triaxial, simple_shear, or a scene file."),
     voxel_size: VoxelSize = None,
     classical: Classical = False,
     classifier: Classifier = False,
@@ -351,6 +351,8 @@ def pipeline(
         lsdem pipeline scan.tif -o runs/replay --scene replay --voxel-size 2e-5
 
         lsdem pipeline scan.tif -o runs/oedo --scene oedometer --truth truth_labels.h5
+
+        lsdem pipeline scan.tif -o runs/triax --scene triaxial
     """
     from .pipeline import run_pipeline
     from .scan import parse_crop

@@ -238,6 +238,9 @@ def _simulation_section(run: Path, manifest: dict, library) -> tuple[str, dict |
             "<h3>Oedometer: stress against strain</h3>"
             + _img(analysis_plots.stress_strain(compress["strain"], compress["stress"]), "stress strain")
         )
+    for test in ("triaxial", "simple_shear"):
+        if test in series:
+            parts.append(_element_test_section(test, series[test]))
     state_path = sim_dir / "final_state.npz"
     if library is not None and state_path.is_file():
         with np.load(state_path) as state:
@@ -259,6 +262,47 @@ def _simulation_section(run: Path, manifest: dict, library) -> tuple[str, dict |
     ]
     parts.append("<h3>Files</h3>" + _table(files, ["what", "path"]))
     return "".join(parts), summary
+
+
+def _element_test_section(test: str, s: dict) -> str:
+    """Stress ratio and dilation against the loading strain, the summary in a table, and how each
+    figure was determined (pipelines.element_phases)."""
+    from lsdem.analysis import element_test_summary
+
+    strain = s["axial"] if test == "triaxial" else s["shear"]
+    run = {"strain": strain, "ratio": s["ratio"], "volumetric": s["volumetric"]}
+    try:  # the summary of simulation.json, recomputed with the arrays the plot marks
+        summary = element_test_summary(
+            np.asarray(strain), np.asarray(s["ratio"]), np.asarray(s["volumetric"]), test=test
+        )
+    except lsdem.LsdemError:
+        summary = None
+    title = "Triaxial compression" if test == "triaxial" else "Simple shear"
+    ratio = "q/p" if test == "triaxial" else "tau/sigma_n"
+    html_ = f"<h3>{title}: {ratio} and dilation against strain</h3>" + _img(
+        analysis_plots.element_test(run, test=test, summary=summary), f"{test} response"
+    )
+    if summary:
+        rows = [
+            ("peak stress ratio", f"{summary['peak_ratio']:.3f} at strain {100 * summary['peak_strain']:.2f} %"),
+            ("peak friction angle", f"{summary['peak_friction_angle']:.1f} deg"),
+            ("critical-state stress ratio", f"{summary['critical_ratio']:.3f}"),
+            ("critical-state friction angle", f"{summary['critical_friction_angle']:.1f} deg"),
+            ("dilatancy angle at peak", f"{summary['dilatancy_angle_at_peak']:.1f} deg"),
+            (
+                "critical state reached",
+                f"{'yes' if summary['steady'] else 'no'} (drift of the ratio {100 * summary['ratio_drift']:.1f} %, "
+                f"of the volumetric strain {100 * summary['volumetric_drift']:.2f} % over the last window)",
+            ),
+            ("inertial number (median)", f"{np.nanmedian(s['inertial_number'][1:]):.2g}"),
+            ("servo error (largest, median over frames)", f"{100 * np.nanmedian(s['servo_error'][1:]):.1f} %"),
+        ]
+        html_ += _table(rows, ["measure", "value"])
+        method = summary.get("method", {})
+        html_ += (
+            "<p class='note'>" + "; ".join(f"{html.escape(k)}: {html.escape(v)}" for k, v in method.items()) + "</p>"
+        )
+    return html_
 
 
 def _resolution_section(run: Path, library, summary) -> str:

@@ -18,6 +18,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 from . import builders as B
+from . import element_phases as E
 from . import scene_phases as P
 from .errors import PipelineError
 
@@ -56,6 +57,12 @@ class SceneKind:
         gives the particles and walls (custom).
     phases : tuple of callables
         ``phase(run: SceneRun) -> PhaseResult``, run in order.
+    stiffness : callable or None
+        ``stiffness(spec, scales) -> (kn, why)`` for an "auto" kn; None: the gravity rules of
+        :func:`pipelines.builders.auto_stiffness`.
+    check_scene : callable or None
+        ``check_scene(setup) -> lsdem.Scene``: the scene its first phase builds, for ``lsdem
+        check``; None: the setup's box scene (:meth:`pipelines.builders.Setup.scene`).
     """
 
     name: str
@@ -63,6 +70,8 @@ class SceneKind:
     sections: Mapping[str, Mapping]
     layout: Callable | None
     phases: tuple
+    stiffness: Callable | None = None
+    check_scene: Callable | None = None
 
 
 #: The registry, in the order the messages list the kinds.
@@ -77,6 +86,24 @@ KINDS = {
             {"deposit": DEPOSIT, "settle": SETTLE, "oedometer": OEDOMETER},
             B.deposit_layout,
             (P.settle, P.compress),
+        ),
+        SceneKind(
+            "triaxial",
+            "triaxial.toml",
+            {"specimen": E.SPECIMEN, "consolidation": E.CONSOLIDATION, "triaxial": E.TRIAXIAL},
+            E.cell_layout,
+            (E.consolidate, E.triaxial_shear),
+            E.stiffness,
+            E.consolidation_scene,
+        ),
+        SceneKind(
+            "simple_shear",
+            "simple_shear.toml",
+            {"specimen": E.SPECIMEN, "consolidation": E.CONSOLIDATION, "simple_shear": E.SIMPLE_SHEAR},
+            E.cell_layout,
+            (E.consolidate, E.simple_shear),
+            E.stiffness,
+            E.consolidation_scene,
         ),
         SceneKind("custom", None, {"settle": SETTLE}, None, (P.run_custom,)),
     )

@@ -111,7 +111,7 @@ def start(spec, library, out, reporter) -> SceneRun:
     kind = scene_kind(spec.kind)
     run = SceneRun(spec, library, Path(out), reporter)
     if kind.layout is not None:
-        run.setup = B.setup(spec, library, kind.layout)
+        run.setup = B.setup(spec, library, kind.layout, kind.stiffness)
         run.box, run.chosen = run.setup.box, run.setup.chosen
         reporter.choice("contact stiffness kn", f"{run.setup.material.kn:.3g} N/m", run.setup.kn_why)
     return run
@@ -234,7 +234,10 @@ def scene_for_check(path, library=None):
     kind = scene_kind(spec.kind)
     if kind.layout is None:
         return B.custom_scene(spec, lib.packed), lib.packed
-    return B.setup(spec, lib, kind.layout).scene(), lib.packed
+    setup = B.setup(spec, lib, kind.layout, kind.stiffness)
+    if kind.check_scene is not None:
+        return kind.check_scene(setup), lib.packed
+    return setup.scene(), lib.packed
 
 
 def check_scene(path, library=None) -> dict:

@@ -279,6 +279,7 @@ def place_random(
     existing: Particles | None = None,
     max_attempts: int = 200,
     cell: Cell | None = None,
+    shape_ids=None,
 ) -> Particles:
     """Random non-overlapping placement of library shapes in a box, or in a periodic cell.
 
@@ -299,6 +300,10 @@ def place_random(
     seed : int
     existing : Particles, optional
         Particles already placed, to avoid.
+    cell : Cell, optional
+        Place in this periodic cell instead of the box.
+    shape_ids : array_like, shape (count,), optional
+        The shape of every grain, instead of drawing them from ``shapes``.
 
     Raises
     ------
@@ -316,7 +321,9 @@ def place_random(
 
         images = np.vstack([np.zeros((1, 3)), image_vectors(cell.periodic) @ cell.matrix.T])
     rng = np.random.default_rng(seed)
-    ids = rng.choice(shapes, size=int(count))
+    ids = rng.choice(shapes, size=int(count)) if shape_ids is None else np.asarray(shape_ids, dtype=np.int64)
+    if len(ids) != int(count) or np.any(ids < 0) or np.any(ids >= len(radius)):
+        raise SceneError(f"random placement: shape_ids must be {count} ids in [0, {len(radius)})")
     order = np.argsort(-radius[ids], kind="stable")  # large grains first
     placed_x = [] if existing is None else list(existing.position)
     placed_r = [] if existing is None else list(radius[existing.shape_id])

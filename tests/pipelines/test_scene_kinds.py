@@ -35,9 +35,9 @@ def test_every_template_is_a_scene_of_its_kind_with_known_sections(name):
 
 
 def test_the_registry_lists_the_kinds_of_the_messages():
-    assert list(K.KINDS) == ["deposit", "replay", "oedometer", "custom"]
-    assert K.builtin_scenes() == ("deposit", "replay", "oedometer")
-    with pytest.raises(PipelineError, match=r"built-in scenes are deposit, replay, oedometer"):
+    assert list(K.KINDS) == ["deposit", "replay", "oedometer", "triaxial", "simple_shear", "custom"]
+    assert K.builtin_scenes() == ("deposit", "replay", "oedometer", "triaxial", "simple_shear")
+    with pytest.raises(PipelineError, match=r"built-in scenes are deposit, replay, oedometer, triaxial, simple_shear"):
         template_path("custom")
     with pytest.raises(PipelineError, match="unknown scene kind 'shear'"):
         K.scene_kind("shear")
@@ -87,3 +87,16 @@ def test_check_builds_the_scene_the_simulation_settles(name, tmp_path, monkeypat
     assert checked.materials == settling.materials
     assert checked.walls == settling.walls
     assert checked.gravity == settling.gravity and checked.time_step == settling.time_step
+
+
+@pytest.mark.parametrize("name", ["triaxial", "simple_shear"])
+def test_check_builds_the_periodic_cell_the_consolidation_starts_with(name, tmp_path):
+    from pipelines.simulate import scene_for_check
+
+    small = tmp_path / "scene.toml"
+    small.write_text(template_path(name).read_text().replace('count = "auto"', "count = 300"))
+    scene, packed = scene_for_check(small, LIBRARY)
+    assert scene.cell is not None and scene.walls == () and scene.gravity == (0.0, 0.0, 0.0)
+    assert scene.cell.stress == {"xx": 1e5, "yy": 1e5, "zz": 1e5}
+    assert scene.particles.n == 300
+    assert scene.materials[0].friction == 0.0  # the consolidation friction of the template

@@ -1,0 +1,137 @@
+"""Triaxial compression of the sample grains against spheres of the same sizes, with run times.
+
+    python benchmarks/study_triaxial.py                      # both, defaults below
+    python benchmarks/study_triaxial.py --only grains --count 250 --inertial 2e-3 --strain 0.3
+
+Runs the ``triaxial`` scene (pipelines/scenes/triaxial.toml) through ``lsdem simulate`` on
+
+- ``grains``: the sample library (data_samples/sample_library.h5, about 110 scanned grains, drawn
+  ``count`` times in all);
+- ``spheres``: a library of level-set spheres with the volume-equivalent diameters of those
+  grains (same grid spacing per diameter and node count as the sample library's median), so the
+  size distribution is the same and only the shape differs. (Level-set spheres: their node
+  sampling acts as a small rolling resistance, docs/resolution.md; true analytic spheres are a
+  next step.)
+
+Writes ``benchmarks/out/triaxial/<name>/`` (the run folders), ``summary.json`` and
+``triaxial.png`` (q/p and dilation of both against the axial strain), and prints a markdown table
+of the peak and critical-state friction angles, the dilatancy at the peak and the run time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+SAMPLE = ROOT / "data_samples" / "sample_library.h5"
+
+
+def sphere_twin(library_path: Path, out: Path) -> Path:
+    """Level-set spheres with the volume-equivalent diameters of the library's grains."""
+    import lsdem
+
+    lib = lsdem.ParticleLibrary.load(library_path)
+    table = lib.table()
+    spacing_per_d = float(np.median(table["grid_spacing"] / table["equivalent_diameter"]))
+    n_nodes = int(np.median(table["n_nodes"]))
+    shapes = []
+    for d in table["equivalent_diameter"]:
+        ls = lsdem.LevelSet.sphere(0.5 * float(d), spacing_per_d * float(d))
+        shapes.append(lsdem.Shape.from_level_set(ls, n_nodes=n_nodes, seed=len(shapes)))
+    twin = lsdem.ParticleLibrary(shapes, provenance={"source": f"spheres of the sizes of {library_path.name}"})
+    twin.save(out)
+    return out
+
+
+def scene_file(template: Path, out: Path, library: Path, count: int, inertial: float, strain: float, seed: int) -> Path:
+    text = template.read_text()
+    for key, value in (
+        ("library", f'"{library}"'),
+        ("count", str(count)),
+        ("seed", str(seed)),
+        ("axial_strain", str(strain)),
+        ("inertial_number", str(inertial)),
+    ):
+        text, n = re.subn(rf"(?m)^{key} = [^#\n]*", f"{key} = {value}  ", text)
+        if n == 0:
+            raise SystemExit(f"template has no key {key}")
+    out.write_text(text)
+    return out
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--only", choices=["grains", "spheres"], help="run one of the two")
+    parser.add_argument("--count", type=int, default=250)
+    parser.add_argument("--inertial", type=float, default=2e-3)
+    parser.add_argument("--strain", type=float, default=0.3)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    out = HERE / "out" / "triaxial"
+    out.mkdir(parents=True, exist_ok=True)
+    libraries = {"grains": SAMPLE}
+    if args.only != "grains":
+        libraries["spheres"] = sphere_twin(SAMPLE, out / "spheres_library.h5")
+    if args.only:
+        libraries = {args.only: libraries[args.only]}
+    results = {}
+    template = ROOT / "pipelines" / "scenes" / "triaxial.toml"
+    for name, lib in libraries.items():
+        folder = out / name
+        scene = scene_file(template, out / f"{name}.toml", lib, args.count, args.inertial, args.strain, args.seed)
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "pipelines", "simulate", str(scene), "-o", str(folder)], check=True)
+        wall = time.perf_counter() - t0
+        sim = json.loads((folder / "simulation.json").read_text())
+        series = json.loads((folder / "series.json").read_text())["triaxial"]
+        results[name] = {
+            "summary": sim["chosen"].get("triaxial_summary"),
+            "wall_s": wall,
+            "steps": sum(p["steps"] for p in sim["phases"]),
+            "grains": sim["n_particles"],
+            "consolidated_fraction": json.loads((folder / "series.json").read_text())["consolidate"][
+                "packing_fraction"
+            ][-1],
+            "series": {k: series[k] for k in ("axial", "ratio", "volumetric")},
+        }
+    (out / "summary.json").write_text(
+        json.dumps({k: {a: b for a, b in v.items() if a != "series"} for k, v in results.items()}, indent=1)
+    )
+    from lsdem.analysis import element_test_summary
+    from lsdem.analysis.plots import element_test
+
+    runs, summaries = [], []
+    for name, r in results.items():
+        s = r["series"]
+        runs.append({"strain": s["axial"], "ratio": s["ratio"], "volumetric": s["volumetric"], "label": name})
+        summaries.append(
+            element_test_summary(np.asarray(s["axial"]), np.asarray(s["ratio"]), np.asarray(s["volumetric"]))
+        )
+    element_test(runs, summary=summaries).savefig(out / "triaxial.png", dpi=110)
+    print(f"Machine: {platform.processor() or platform.machine()}; {args.count} grains, I = {args.inertial:g}\n")
+    print(
+        "| specimen | grains | phi_peak (deg) | phi_cs (deg) | steady | psi at peak (deg) | consolidated fraction | steps | wall (s) |"
+    )
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for name, r in results.items():
+        s = r["summary"]
+        print(
+            f"| {name} | {r['grains']} | {s['peak_friction_angle']:.1f} | {s['critical_friction_angle']:.1f} | "
+            f"{'yes' if s['steady'] else 'no'} | {s['dilatancy_angle_at_peak']:.1f} | {r['consolidated_fraction']:.3f} | "
+            f"{r['steps']} | {r['wall_s']:.0f} |"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,345 @@
+"""The element tests: a specimen in a periodic cell, consolidated under a pressure, then sheared.
+
+Kinds (templates ``pipelines/scenes/triaxial.toml`` and ``simple_shear.toml``, every key with its
+meaning there):
+
+- **triaxial**: isotropic consolidation to ``pressure``, then axial compression along z at a
+  constant logarithmic strain rate with both lateral stresses held at ``pressure`` by the cell's
+  servo (:mod:`lsdem.engine.servo`), to ``axial_strain``;
+- **simple_shear**: consolidation, then shear ``gamma`` in the x-z plane (the top of the cell moving
+  towards +x) at a constant rate, with the normal stress on the z planes held at ``pressure`` and
+  the x and y lengths fixed.
+
+Rules for the "auto" values (D50 the median volume-equivalent diameter, rho the grain density,
+p the pressure):
+
+- **specimen**: ``count`` grains drawn uniformly from the library (every shape once when the
+  library has at least that many), placed without overlap (of any image) in a cubic cell at the
+  solid fraction ``initial_fraction``, or lower where the grains' bounding spheres would fill
+  more than :data:`pipelines.builders.PLACEMENT_FILL` of the cell (elongated grains);
+- **kn**: the stiffness number ``kappa = kn / (p D50)`` (linear law; for Hertz the same overlap
+  ``D50 / kappa`` under the force ``p D50^2``): contacts overlap by about ``1 / kappa`` of a
+  diameter at the test pressure;
+- **rate**: from the inertial number, ``rate = I sqrt(p / rho) / D50`` (axial strain rate, or
+  shear rate); the consolidation runs at ``consolidation_inertial_number`` (its end state only
+  matters), the shear at ``inertial_number`` (quasi-static at 1e-3 and below);
+- **dense or loose**: the friction of the consolidation (``consolidation_friction``: 0 packs
+  densest, the test's own friction loosest), the test then runs with the material's friction.
+
+Every frame records the element measures (:func:`element_measures`); the summary of the test
+(peak and critical-state friction angles, dilatancy at the peak, :func:`lsdem.analysis.element_test_summary`)
+goes into ``simulation.json``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+import lsdem
+from lsdem.analysis import (
+    cell_strain,
+    contact_data,
+    coordination,
+    element_test_summary,
+    fabric_anisotropy,
+    fabric_tensor,
+    inertial_number,
+    sliding_fraction,
+    stress_invariants,
+    stress_ratio,
+)
+from lsdem.engine.cell import Cell, Servo
+
+from . import builders as B
+from .errors import PipelineError
+from .phases import PhaseResult, run_phase
+from .scene_phases import make_sim
+
+#: ``[specimen]`` of the element tests.
+SPECIMEN = {"count": "auto", "initial_fraction": 0.15, "seed": 0, "stiffness_number": 1000.0}
+#: ``[consolidation]``.
+CONSOLIDATION = {
+    "pressure": 1e5,
+    "consolidation_friction": 0.0,
+    "consolidation_inertial_number": 0.02,
+    "tolerance": 0.02,
+    "max_time": "auto",
+    "frames": 40,
+    "max_wall_seconds": 1800.0,
+}
+#: ``[triaxial]``.
+TRIAXIAL = {"axial_strain": 0.3, "inertial_number": 1e-3, "frames": 150, "max_wall_seconds": 7200.0}
+#: ``[simple_shear]``.
+SIMPLE_SHEAR = {"shear_strain": 0.5, "inertial_number": 1e-3, "frames": 150, "max_wall_seconds": 7200.0}
+#: Grains of an "auto" specimen.
+AUTO_COUNT = 500
+
+
+def cell_layout(library, spec, sc: B.Scales) -> B.Layout:
+    """The loose specimen in a cubic periodic cell (module rules)."""
+    sp = spec.sections["specimen"]
+    packed = library.packed
+    n_shapes = len(library)
+    count = AUTO_COUNT if sp["count"] == "auto" else int(sp["count"])
+    if count < 2:
+        raise PipelineError(f"{spec.source}: specimen.count must be at least 2; got {count}")
+    fraction = float(sp["initial_fraction"])
+    if not 0 < fraction < 0.3:
+        raise PipelineError(f"{spec.source}: specimen.initial_fraction must lie in (0, 0.3); got {fraction}")
+    rng = np.random.default_rng(int(sp["seed"]))
+    ids = np.concatenate([rng.permutation(n_shapes)] * (count // n_shapes + 1))[:count]
+    solid = float(packed.volume[ids].sum())
+    spheres = float((4.0 / 3.0 * math.pi * packed.bounding_radius[ids] ** 3).sum())
+    # random placement needs the bounding spheres to fill at most PLACEMENT_FILL of the cell
+    width = max(solid / fraction, spheres / B.PLACEMENT_FILL) ** (1.0 / 3.0)
+    fraction = solid / width**3
+    reach = 2.0 * float(packed.bounding_radius[ids].max())
+    if width < 2.5 * reach:
+        raise PipelineError(
+            f"{spec.source}: specimen.count = {count} grains make a cell {width:.3g} m wide, less than "
+            f"2.5 times the largest grain's reach ({reach:.3g} m): a periodic cell needs more grains"
+        )
+    cell = Cell.box((width,) * 3)
+    try:
+        parts = lsdem.place_random(
+            packed.bounding_radius,
+            count,
+            None,
+            None,
+            seed=int(sp["seed"]),
+            material=B.MATERIAL,
+            cell=cell,
+            shape_ids=ids,
+        )
+    except lsdem.SceneError as exc:
+        raise PipelineError(f"{spec.source}: specimen: {exc}; lower specimen.initial_fraction") from None
+    notes = {"count": count, "cell_width": width, "initial_fraction": fraction, "solid_volume": solid}
+    return B.Layout(parts, np.zeros(3), np.full(3, width), 0.0, width / sc.d50, notes)
+
+
+def stiffness(spec, sc: B.Scales) -> tuple[float, str]:
+    """kn of an element test: the given one, or from the stiffness number (module rules)."""
+    if spec.material.get("kn", "auto") != "auto":
+        return float(spec.material["kn"]), "given"
+    kappa = float(spec.sections["specimen"]["stiffness_number"])
+    p = float(spec.sections["consolidation"]["pressure"])
+    law = spec.material.get("normal_law", "linear")
+    if law == "linear":
+        kn = kappa * p * sc.d50
+    elif law == "hertz":
+        kn = p * sc.d50**2 / (sc.d50 / kappa) ** 1.5
+    else:
+        raise PipelineError(f"{spec.source}: material.kn must be given for the {law!r} law in an element test")
+    return kn, f"stiffness number kn / (p D50) = {kappa:g}: contacts overlap by about {1 / kappa:.2g} D50 at p"
+
+
+def _density(spec) -> float:
+    return float(spec.material.get("density", 2650.0))
+
+
+def _rate(inertial: float, pressure: float, density: float, d50: float) -> float:
+    return inertial * math.sqrt(pressure / density) / d50
+
+
+def cell_scene(setup, particles, h, friction, loading: dict, servo: Servo) -> lsdem.Scene:
+    """The scene of an element-test phase: the setup's material with ``friction``, no gravity,
+    the periodic cell ``h`` with its ``loading`` (velocity gradient, stress targets)."""
+    mat = B.material(setup.spec, setup.material.kn, friction=friction)
+    cell = Cell(h, **loading, servo=servo)
+    return lsdem.Scene(
+        particles,
+        materials=(mat,),
+        gravity=(0.0, 0.0, 0.0),
+        time_step=lsdem.TimeStep(safety=setup.safety),
+        cell=cell,
+    )
+
+
+def consolidation_scene(setup) -> lsdem.Scene:
+    """The scene the consolidation starts with (also what ``lsdem check`` checks)."""
+    con = setup.spec.sections["consolidation"]
+    p = float(con["pressure"])
+    servo = Servo(max_inertial_number=float(con["consolidation_inertial_number"]), tolerance=float(con["tolerance"]))
+    width = float(setup.layout.upper[0])
+    loading = {"stress": {"xx": p, "yy": p, "zz": p}}
+    friction = float(con["consolidation_friction"])
+    return cell_scene(setup, setup.layout.particles, np.diag([width] * 3), friction, loading, servo)
+
+
+def element_measures(sim, h0, test: str, rate: float, d50: float, density: float, friction: float) -> dict:
+    """The measures of one frame of an element test (all SI, compression positive).
+
+    ``stress_xx`` ... ``stress_yz`` (Pa, Love-Weber with the kinetic part,
+    :meth:`lsdem.Simulation.stress`), ``p``, ``q``, ``ratio`` (q/p or tau/sigma_n), strains from
+    the cell since ``h0`` (``axial`` = eps_zz, ``volumetric``, ``deviatoric``, ``shear`` gamma),
+    ``packing_fraction`` (solid over cell volume), ``coordination`` (contacts per grain) and
+    ``mechanical_coordination`` (without rattlers), ``fabric_anisotropy`` (of the contact normals),
+    ``sliding_fraction`` (contacts at the Coulomb limit), ``inertial_number`` (at the loading rate
+    and the pressure now), ``servo_error`` (largest relative error of a controlled stress).
+    """
+    sigma = sim.stress()
+    inv = stress_invariants(sigma)
+    strain = cell_strain(h0, sim.cell.h)
+    row = {f"stress_{'xyz'[a]}{'xyz'[b]}": float(0.5 * (sigma[a, b] + sigma[b, a])) for a, b in _PAIRS}
+    row.update(p=inv["p"], q=inv["q"], ratio=float(stress_ratio(sigma, test)))
+    row.update(
+        axial=float(strain["strain"][2, 2]),
+        volumetric=float(strain["volumetric"]),
+        deviatoric=float(strain["deviatoric"]),
+        shear=float(strain["shear"]),
+    )
+    st = sim.state
+    row["packing_fraction"] = float(sim.packed.volume[st.shape_id].sum() / sim.cell.volume)
+    contacts = sim.contacts()
+    row["coordination"] = coordination(contacts, st.n)["mean"]
+    row["mechanical_coordination"] = coordination(contacts, st.n, exclude_rattlers=True)["mean"]
+    data = contact_data(sim)
+    grains = ~data["wall"]
+    if np.count_nonzero(grains) >= 3:
+        row["fabric_anisotropy"] = fabric_anisotropy(fabric_tensor(data["normal"][grains]))["anisotropy"]
+        row["sliding_fraction"] = (
+            float(sliding_fraction(data["tangential_force"][grains], data["normal_force"][grains], friction))
+            if friction > 0
+            else float("nan")  # without friction every contact is at its (zero) limit
+        )
+    else:
+        row["fabric_anisotropy"] = row["sliding_fraction"] = float("nan")
+    pressure = inv["p"] if inv["p"] > 0 else float("nan")
+    row["inertial_number"] = float(inertial_number(rate, d50, pressure, density)) if rate else 0.0
+    status = sim.servo.status() if sim.servo is not None else {}
+    row["servo_error"] = max((v["error"] for v in status.values()), default=0.0)
+    return row
+
+
+_PAIRS = ((0, 0), (1, 1), (2, 2), (1, 2), (0, 2), (0, 1))
+
+
+def _consolidated_rule(tolerance: float, consecutive: int = 2):
+    """Stop when every controlled stress has been reached and is within ``tolerance`` for
+    ``consecutive`` frames."""
+    count = [0]
+
+    def stop(sim, row):
+        status = sim.servo.status()
+        ok = all(v["reached"] and v["error"] < tolerance for v in status.values())
+        count[0] = count[0] + 1 if ok else 0
+        return count[0] >= consecutive
+
+    return stop
+
+
+def consolidate(run) -> PhaseResult:
+    """Isotropic consolidation of the loose specimen to the pressure, by the cell's servo."""
+    s, spec, reporter = run.setup, run.spec, run.reporter
+    con = spec.sections["consolidation"]
+    p = float(con["pressure"])
+    density = _density(spec)
+    d50 = s.scales.d50
+    inertial = float(con["consolidation_inertial_number"])
+    friction = float(con["consolidation_friction"])
+    sim = make_sim(consolidation_scene(s), s.library.packed, spec)
+    rate = _rate(inertial, p, density, d50)
+    fraction = float(s.layout.notes["initial_fraction"])
+    # compaction from the initial fraction to about 0.6 at the capped rate, then settling
+    compaction = math.log(0.62 / fraction) / 3.0 / rate
+    max_time = 4.0 * compaction if con["max_time"] == "auto" else float(con["max_time"])
+    run.chosen["consolidation"] = {
+        "pressure": p,
+        "friction": friction,
+        "servo": sim.servo.describe(),
+        "max_rate": rate,
+        "max_time": max_time,
+    }
+    reporter.choice("consolidation", f"to p = {p:.4g} Pa, friction {friction:g}", sim.servo.describe())
+    reporter.choice(
+        "time step", f"dt = {sim.dt:.3g} s = t_c / {sim.t_c / sim.dt:.0f}", f"collision time {sim.t_c:.3g} s"
+    )
+    h0 = sim.cell.h.copy()
+    run.sim = sim
+    return run_phase(
+        sim,
+        "consolidate",
+        run.out / "trajectory_consolidate.h5",
+        max_time=max_time,
+        frame_interval=max_time / max(int(con["frames"]), 1),
+        stop=_consolidated_rule(2.0 * float(con["tolerance"])),
+        extra=lambda now: element_measures(now, h0, "triaxial", 0.0, d50, density, friction),
+        max_wall_seconds=float(con["max_wall_seconds"]),
+        reporter=reporter,
+    )
+
+
+def _shear(run, test: str) -> PhaseResult:
+    s, spec, reporter, prev = run.setup, run.spec, run.reporter, run.sim
+    if prev is None or prev.cell is None:
+        raise PipelineError(f"{spec.source}: the {test} phase needs a consolidated specimen")
+    con = spec.sections["consolidation"]
+    sec = spec.sections[test]
+    p = float(con["pressure"])
+    density = _density(spec)
+    d50 = s.scales.d50
+    inertial = float(sec["inertial_number"])
+    rate = _rate(inertial, p, density, d50)
+    friction = float(s.material.friction)
+    servo = Servo(max_inertial_number=10.0 * inertial, tolerance=float(con["tolerance"]))
+    if test == "triaxial":
+        strain = float(sec["axial_strain"])
+        loading = {"velocity_gradient": np.diag([0.0, 0.0, -rate]), "stress": {"xx": p, "yy": p}}
+        what = f"axial compression at {rate:.3g} 1/s to a strain of {strain:g}, lateral stresses held at {p:.4g} Pa"
+    else:
+        strain = float(sec["shear_strain"])
+        L = np.zeros((3, 3))
+        L[0, 2] = rate
+        loading = {"velocity_gradient": L, "stress": {"zz": p}}
+        what = f"simple shear at {rate:.3g} 1/s to gamma = {strain:g}, normal stress held at {p:.4g} Pa"
+    sim = make_sim(cell_scene(s, B.at_rest(prev), prev.cell.h.copy(), friction, loading, servo), s.library.packed, spec)
+    duration = strain / rate
+    run.chosen[test] = {"rate": rate, "inertial_number": inertial, "duration": duration, "servo": sim.servo.describe()}
+    reporter.choice(test, what, f"inertial number {inertial:g}; {sim.servo.describe()}")
+    h0 = sim.cell.h.copy()
+    run.sim = sim
+    # the shear strain grows as rate h_zz / h0_zz (the height changes under the normal-stress
+    # servo): the phase ends when it reaches its target, at most half again the nominal duration
+    key = "axial" if test == "triaxial" else "shear"
+    result = run_phase(
+        sim,
+        test,
+        run.out / f"trajectory_{test}.h5",
+        max_time=duration if test == "triaxial" else 1.5 * duration,
+        frame_interval=duration / max(int(sec["frames"]), 1),
+        stop=None if test == "triaxial" else (lambda now, row: row[key] >= strain * (1 - 1e-9)),
+        extra=lambda now: element_measures(now, h0, test, rate, d50, density, friction),
+        max_wall_seconds=float(sec["max_wall_seconds"]),
+        reporter=reporter,
+    )
+    series = result.series
+    loading_strain = np.asarray(series[key])
+    try:
+        summary = element_test_summary(
+            loading_strain, np.asarray(series["ratio"]), np.asarray(series["volumetric"]), test=test
+        )
+        run.chosen[f"{test}_summary"] = {
+            k: (list(map(float, v)) if k == "critical_range" else v)
+            for k, v in summary.items()
+            if np.ndim(v) == 0 or k in ("method", "critical_range")
+        }
+        reporter.info(
+            f"  {test}: peak friction angle {summary['peak_friction_angle']:.1f} deg at strain "
+            f"{100 * summary['peak_strain']:.1f} %, critical state {summary['critical_friction_angle']:.1f} deg"
+            f" ({'steady' if summary['steady'] else 'NOT steady'} over the last {100 * 0.05:g} %)"
+        )
+    except lsdem.LsdemError as exc:
+        reporter.info(f"  {test}: no summary ({exc})")
+    return result
+
+
+def triaxial_shear(run) -> PhaseResult:
+    """Axial compression at constant lateral stress."""
+    return _shear(run, "triaxial")
+
+
+def simple_shear(run) -> PhaseResult:
+    """Shear in the x-z plane at constant normal stress."""
+    return _shear(run, "simple_shear")

@@ -1,0 +1,139 @@
+"""The element-test scenes on a small specimen: the consolidation reaches its pressure, the triaxial
+and simple-shear phases reach their strains with the servo holding the controlled stresses, and
+the recorded measures agree with hand computations from the recorded stress and cell."""
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import lsdem
+from pipelines.simulate import simulate_file
+
+sys.path.append(str(Path(__file__).resolve().parents[1] / "lsdem"))
+from _shapes import ellipsoid_shape  # noqa: E402
+
+PRESSURE = 5e3
+
+
+@pytest.fixture(scope="module")
+def library(tmp_path_factory):
+    path = tmp_path_factory.mktemp("lib") / "grains.h5"
+    shapes = [
+        ellipsoid_shape((0.012, 0.01, 0.009), n_nodes=200, seed=1),
+        ellipsoid_shape((0.011, 0.01, 0.0095), n_nodes=200, seed=2),
+    ]
+    lsdem.ParticleLibrary(shapes).save(path)
+    return path
+
+
+def _toml(data: dict) -> str:
+    """A scene file of top-level keys and flat tables."""
+    value = json.dumps
+    lines = [f"{k} = {value(v)}" for k, v in data.items() if not isinstance(v, dict)]
+    for name, table in data.items():
+        if isinstance(table, dict):
+            lines += [f"[{name}]"] + [f"{k} = {value(v)}" for k, v in table.items()]
+    return "\n".join(lines) + "\n"
+
+
+def _run(tmp_path_factory, library, kind, section):
+    data = {
+        "kind": kind,
+        "gravity": [0.0, 0.0, 0.0],
+        "material": {"density": 2650.0, "kn": "auto", "restitution": 0.3, "friction": 0.4},
+        "time_step": {"safety": 0.1},
+        "specimen": {"count": 40, "initial_fraction": 0.12, "seed": 1, "stiffness_number": 300.0},
+        "consolidation": {"pressure": PRESSURE, "consolidation_inertial_number": 0.05, "frames": 20, "tolerance": 0.05},
+        kind: section,
+    }
+    out = tmp_path_factory.mktemp(kind)
+    scene = out / "scene.toml"
+    scene.write_text(_toml(data))
+    simulate_file(scene, out, library=library)  # as `lsdem simulate SCENE -o OUT --library LIB`
+    sim = json.loads((out / "simulation.json").read_text())
+    sim["folder"] = str(out)
+    return sim, json.loads((out / "series.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def triaxial(tmp_path_factory, library):
+    return _run(tmp_path_factory, library, "triaxial", {"axial_strain": 0.08, "inertial_number": 2e-3, "frames": 16})
+
+
+@pytest.fixture(scope="module")
+def simple_shear(tmp_path_factory, library):
+    return _run(
+        tmp_path_factory, library, "simple_shear", {"shear_strain": 0.15, "inertial_number": 2e-3, "frames": 15}
+    )
+
+
+def test_consolidation_reaches_the_pressure_and_densifies(triaxial):
+    sim, series = triaxial
+    assert [p["name"] for p in sim["phases"]] == ["consolidate", "triaxial"]
+    assert sim["phases"][0]["stopped_by"] == "rule"
+    con = series["consolidate"]
+    stress = np.array([con[f"stress_{c}"][-1] for c in ("xx", "yy", "zz")])
+    assert np.abs(stress - PRESSURE).max() / PRESSURE < 0.05
+    assert con["packing_fraction"][-1] > 2 * con["packing_fraction"][0]
+    assert con["coordination"][-1] > 3
+    assert sim["chosen"]["kn"]["value"] == pytest.approx(300.0 * PRESSURE * sim["chosen"]["d50"])
+
+
+def test_triaxial_reaches_its_strain_with_the_lateral_stress_held(triaxial):
+    sim, series = triaxial
+    tx = series["triaxial"]
+    axial = np.asarray(tx["axial"])
+    assert axial[0] == 0.0
+    assert axial[-1] == pytest.approx(0.08, rel=0.02)
+    half = len(axial) // 2
+    lateral = np.array([tx["stress_xx"][half:], tx["stress_yy"][half:]])
+    assert np.abs(lateral.mean(axis=1) - PRESSURE).max() / PRESSURE < 0.1
+    assert np.mean(tx["stress_zz"][half:]) > 1.5 * PRESSURE  # the axial stress carries the deviator
+    assert np.mean(tx["ratio"][half:]) > 0.4
+    # measured inertial number close to the requested one (p grows with q)
+    assert 0.5e-3 < np.median(tx["inertial_number"][1:]) < 2.5e-3
+    summary = sim["chosen"]["triaxial_summary"]
+    assert 0 < summary["critical_friction_angle"] <= summary["peak_friction_angle"] < 60
+
+
+def test_recorded_measures_agree_with_hand_computations(triaxial):
+    _, series = triaxial
+    tx = series["triaxial"]
+    s = {c: np.asarray(tx[f"stress_{c}"]) for c in ("xx", "yy", "zz", "yz", "xz", "xy")}
+    p = (s["xx"] + s["yy"] + s["zz"]) / 3
+    np.testing.assert_allclose(tx["p"], p, rtol=1e-12)
+    dev2 = sum((s[c] - p) ** 2 for c in ("xx", "yy", "zz")) + 2 * sum(s[c] ** 2 for c in ("yz", "xz", "xy"))
+    np.testing.assert_allclose(tx["q"], np.sqrt(1.5 * dev2), rtol=1e-12)
+    np.testing.assert_allclose(tx["ratio"], np.asarray(tx["q"]) / p, rtol=1e-12)
+    # the solid fraction times the cell volume is the solid volume, constant
+    fraction = np.asarray(tx["packing_fraction"])
+    volume_change = np.exp(-np.asarray(tx["volumetric"]))  # det F
+    np.testing.assert_allclose(fraction * volume_change, fraction[0], rtol=1e-9)
+
+
+def test_simple_shear_reaches_gamma_with_the_normal_stress_held(simple_shear):
+    sim, series = simple_shear
+    sh = series["simple_shear"]
+    gamma = np.asarray(sh["shear"])
+    assert 0.15 <= gamma[-1] < 0.15 * (1 + 1.5 / 15)  # stops at the frame that reaches it
+    assert sim["phases"][1]["stopped_by"] == "rule"
+    half = len(gamma) // 2
+    assert abs(np.mean(sh["stress_zz"][half:]) - PRESSURE) / PRESSURE < 0.1
+    ratio = np.asarray(sh["ratio"][half:])  # tau / sigma_n, resisting the shear
+    assert 0.1 < ratio.mean() < 1.0
+    np.testing.assert_allclose(sh["ratio"], -np.asarray(sh["stress_xz"]) / np.asarray(sh["stress_zz"]), rtol=1e-12)
+    assert "simple_shear_summary" in sim["chosen"] or gamma[-1] < 0.1
+
+
+def test_the_report_plots_the_response_and_tabulates_the_summary(triaxial):
+    from pipelines.report import write_report
+
+    sim, _ = triaxial
+    page = write_report(sim["folder"]).read_text()
+    assert "Triaxial compression: q/p and dilation against strain" in page
+    summary = sim["chosen"]["triaxial_summary"]
+    assert f"{summary['peak_friction_angle']:.1f} deg" in page
+    assert "critical state reached" in page
