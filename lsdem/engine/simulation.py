@@ -20,7 +20,7 @@ from ..errors import SceneError, SimulationError
 from ..shapes.packed import PackedLibrary
 from . import contact as C
 from .broadphase import NeighbourList, carried, pair_keys
-from .cell import CellState, PeriodicBodies, lattice_change, reduce_tilt, widths, wrap
+from .cell import CellState, PeriodicBodies, image_vectors, lattice_change, reduce_tilt, widths, wrap
 from .coherence import Coherence
 from .energy import EnergyLedger, EnergyReport, gravitational_energy, kinetic_energy, rotational_energy
 from .integrate import drift, kick, kinematics
@@ -173,6 +173,10 @@ class Simulation:
             self.gate.margin if self.gate is not None else 0.0,
         )
         self.dt, self.t_c = choose_time_step(scene, packed, self.state, self.table)
+        if self.cell is not None:
+            self._check_cell_rate(self.cell.L)
+            if self.servo is not None:
+                self._check_cell_rate(np.diag([self.servo.rate_max if a in self.servo.axes else 0.0 for a in range(3)]))
         self._allocate()
         self.time = 0.0
         self.step_count = 0
@@ -431,11 +435,26 @@ class Simulation:
                 self.servo = None
         self._set_velocity_gradient(checked.velocity_gradient)
 
+    def _check_cell_rate(self, L) -> None:
+        """Refuse a velocity gradient that moves an image across the boundary by more than half
+        a node spacing per step: contacts through the boundary would tunnel."""
+        cell = self.cell
+        n = image_vectors(cell.periodic)
+        step = float(np.sqrt(((L @ cell.h @ n.T) ** 2).sum(axis=0)).max()) * self.dt if len(n) else 0.0
+        limit = 0.5 * float(self.geometry.node_spacing.min())
+        if step > limit:
+            raise SimulationError(
+                f"the periodic cell deforms too fast: velocity gradient {np.round(L, 6).tolist()} 1/s moves an "
+                f"image by {step:.3g} m per step, more than half a node spacing ({limit:.3g} m): contacts across "
+                "the boundary would tunnel; lower the rate (or cell.servo.max_inertial_number) or the time step"
+            )
+
     def _set_velocity_gradient(self, L) -> None:
         """``L`` for the next step; the grains follow the change (work of the cell booked)."""
         st, cell = self.state, self.cell
         dL = L - cell.L
         if np.any(dL != 0):
+            self._check_cell_rate(L)
             before = kinetic_energy(st.mass, st.velocity)
             st.velocity[:] += (st.position - cell.origin) @ dL.T
             self.ledger.cell += kinetic_energy(st.mass, st.velocity) - before

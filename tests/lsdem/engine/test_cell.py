@@ -386,3 +386,33 @@ def test_the_analysis_contacts_of_a_periodic_cell_give_the_cell_stress():
     assert np.all(np.linalg.norm(data["branch"], axis=1) < 0.03)  # through the images, not across the cell
     sigma = love_weber_stress(data["force"], data["branch"], sim.cell.volume)
     np.testing.assert_allclose(sigma, sim.stress(kinetic=False), rtol=1e-12, atol=1e-12 * np.abs(sigma).max())
+
+
+def test_a_cell_deforming_faster_than_contacts_can_follow_is_refused():
+    packed = lib()
+    parts = Particles.at([SMALL], [[0.05, 0.05, 0.05]])
+    mat = Material("default", density=2650, kn=1e5)
+    fast = Cell.box((0.1,) * 3, velocity_gradient=np.diag([0.0, 0.0, -1e4]))
+    with pytest.raises(SimulationError, match="deforms too fast"):
+        Simulation(Scene(parts, materials=(mat,), cell=fast), packed)
+    servo = Cell.box((0.1,) * 3, stress={"zz": 1e9}, servo=Servo(max_inertial_number=1.0))
+    with pytest.raises(SimulationError, match="max_inertial_number"):
+        Simulation(Scene(parts, materials=(mat,), cell=servo), packed)
+    sim = Simulation(Scene(parts, materials=(mat,), cell=Cell.box((0.1,) * 3)), packed)
+    with pytest.raises(SimulationError, match="deforms too fast"):
+        sim.set_cell_loading(velocity_gradient=np.diag([1e4, 0.0, 0.0]))
+
+
+def test_the_ledger_of_a_servo_consolidation_closes_with_a_potential_law():
+    """Consolidation from a gas by the servo, with the volumetric law (forces from a potential):
+    the cell's work (contacts across the boundary, the kicks of the velocity-gradient changes, the
+    grains replaced by their images) balances the damping and the stored energy."""
+    scene, p = _consolidation_scene()
+    kn = 1e5 / (np.pi * 0.25 * 0.02 * 0.02 * 0.02)  # about the linear 1e5 N/m at a 2 % overlap
+    mat = Material("default", density=2650, kn=kn, damping_ratio=0.2, normal_law="volumetric")
+    sim = Simulation(dataclasses.replace(scene, materials=(mat,)), lib())
+    sim.step(6000)
+    e = sim.energy()
+    assert np.abs(np.diag(sim.stress()) - p).max() / p < 0.1
+    assert e.work_cell > 0.5 * e.dissipated_damping > 0
+    assert abs(e.balance_error) < 0.03 * e.work_cell
