@@ -341,6 +341,90 @@ def _collect_wall(
     return m
 
 
+#: Fixed-point steps that find an analytic sphere's deepest point in a level-set grain.
+SPHERE_STEPS = 4
+
+
+@nb.njit(cache=True)
+def _sphere_entry(sf, si, side, x, y, z, nx, ny, nz, depth):
+    """Scratch row 0: the deepest point (x, y, z) of one side, the unit normal along the force on
+    the pair's first particle, the depth."""
+    si[0, 0] = 0
+    si[0, 1] = side
+    sf[0, _SX], sf[0, _SX + 1], sf[0, _SX + 2] = x, y, z
+    sf[0, _SN], sf[0, _SN + 1], sf[0, _SN + 2] = nx, ny, nz
+    sf[0, _SD] = depth
+    sf[0, _SA] = 0.0
+    sf[0, _SG] = 1.0
+    return 1
+
+
+@nb.njit(cache=True)
+def _sphere_wall(i, r, pos, nx, ny, nz, offset, si, sf):
+    """An analytic sphere of radius ``r`` on the plane ``n . x = offset``: (scratch rows, gap)."""
+    gap = nx * pos[i, 0] + ny * pos[i, 1] + nz * pos[i, 2] - offset - r
+    if gap >= 0.0:
+        return 0, gap
+    m = _sphere_entry(sf, si, 2, pos[i, 0] - r * nx, pos[i, 1] - r * ny, pos[i, 2] - r * nz, nx, ny, nz, -gap)
+    return m, gap
+
+
+@nb.njit(cache=True)
+def _collect_sphere(i, j, s_i, s_j, r_i, r_j, pos, rot, phi, off, dims, origin, h, brad, si, sf):
+    """The one contact of a pair with an analytic sphere: (scratch rows, gap).
+
+    Two spheres: depth ``r_i + r_j - |x_i - x_j|`` along the line of centres. A sphere and a
+    level-set grain: the depth of the sphere in the grain is its radius minus the grain's
+    distance at its centre; it is evaluated at the sphere's deepest point ``c - r n``, where ``n``
+    (the grain's outward normal, central differences over one grid spacing) points from the grain
+    to the centre, because a grain's grid covers only a band around its surface and a large
+    sphere's centre lies outside it. The gap reported for the coherence proof is the bounding
+    spheres' where no contact is found, a lower bound wherever the grid ends.
+    """
+    if r_i > 0.0 and r_j > 0.0:
+        dx, dy, dz = pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], pos[i, 2] - pos[j, 2]
+        dist = math.sqrt(dx * dx + dy * dy + dz * dz)
+        gap = dist - r_i - r_j
+        if gap >= 0.0 or dist <= 0.0:
+            return 0, gap
+        nx, ny, nz = dx / dist, dy / dist, dz / dist
+        return _sphere_entry(
+            sf, si, 0, pos[i, 0] - r_i * nx, pos[i, 1] - r_i * ny, pos[i, 2] - r_i * nz, nx, ny, nz, -gap
+        ), gap
+    if r_i > 0.0:  # sphere i in grain j: the force on i along j's outward normal
+        sphere, grain, s_g, r, sign, side = i, j, s_j, r_i, 1.0, 0
+    else:  # grain i, sphere j: the force on i against i's outward normal
+        sphere, grain, s_g, r, sign, side = j, i, s_i, r_j, -1.0, 1
+    cx, cy, cz = pos[sphere, 0], pos[sphere, 1], pos[sphere, 2]
+    ex, ey, ez = cx - pos[grain, 0], cy - pos[grain, 1], cz - pos[grain, 2]
+    dist = math.sqrt(ex * ex + ey * ey + ez * ez)
+    # a lower bound of the gap whatever the grid covers (the coherence proof's): bounding spheres
+    bound = dist - r - brad[s_g]
+    if dist <= 0.0:
+        return 0, bound
+    # the sphere's deepest point in the grain, p = c - r n(p) with n the grain's outward unit
+    # normal (for a distance function the point of the sphere's surface where phi is least),
+    # from the surface point towards the grain's centre; a few fixed-point steps
+    nx, ny, nz = ex / dist, ey / dist, ez / dist
+    for _ in range(SPHERE_STEPS):
+        gx, gy, gz = _central_normal(
+            phi, off, dims, origin, h, s_g, grain, rot, pos, cx - r * nx, cy - r * ny, cz - r * nz, 1.0
+        )
+        if gx == 0.0 and gy == 0.0 and gz == 0.0:
+            break
+        nx, ny, nz = gx, gy, gz
+    px, py, pz = cx - r * nx, cy - r * ny, cz - r * nz
+    qx, qy, qz = px - pos[grain, 0], py - pos[grain, 1], pz - pos[grain, 2]
+    bx = rot[grain, 0, 0] * qx + rot[grain, 1, 0] * qy + rot[grain, 2, 0] * qz
+    by = rot[grain, 0, 1] * qx + rot[grain, 1, 1] * qy + rot[grain, 2, 1] * qz
+    bz = rot[grain, 0, 2] * qx + rot[grain, 1, 2] * qy + rot[grain, 2, 2] * qz
+    value, _, _, _ = _phi(phi, off, dims, origin, h, s_g, bx, by, bz)
+    if value >= 0.0:
+        return 0, min(value, max(bound, 0.0))
+    m = _sphere_entry(sf, si, side, px, py, pz, sign * nx, sign * ny, sign * nz, -value)
+    return m, value
+
+
 @nb.njit(cache=True)
 def _central_normal(phi, off, dims, origin, h, s, b, rot, pos, x, y, z, sign):
     """Unit gradient of body ``b``'s phi at world point (x, y, z), by central differences of the
@@ -570,6 +654,7 @@ def _pair_forces(
     cn_nodes,
     ell,
     band,
+    sphere_r,
     pos,
     rot,
     vel_h,
@@ -624,6 +709,9 @@ def _pair_forces(
     band (n_shapes,): candidate band of each shape for the per-patch laws (nodes with the
         partner's phi below it are collected and refined), :attr:`ContactGeometry.node_band`;
         zeros with ``refine = 0``.
+    sphere_r (n_shapes,): radius of each shape that is an analytic sphere, 0 for level-set
+        shapes: a pair with a sphere takes its one contact from the exact geometry
+        (:func:`_collect_sphere`), without nodes.
     pos (N, 3), rot (N, 3, 3), vel_h, omega_h (N, 3) half-step velocities (spring increments),
     vel_p, omega_p (N, 3) predicted end-of-step velocities (damping, friction rate).
     shape, mat (N,) int64; mass (N,).
@@ -683,7 +771,15 @@ def _pair_forces(
             per_node = params[mat_i, mat_j, P_PER_NODE] != 0.0
             band_i = 0.0 if per_node else band[s_i]
             m = 0
-            if wall:
+            analytic = sphere_r[s_i] > 0.0
+            if wall and analytic:
+                m, out_gap[p] = _sphere_wall(
+                    i, sphere_r[s_i], pos, w_normal[w, 0], w_normal[w, 1], w_normal[w, 2], w_offset[w], si, sf
+                )
+                mstar = mass[i]
+                spacing = ell[s_i]
+                scale = 1.0
+            elif wall:
                 out_gap[p] = (
                     w_normal[w, 0] * pos[i, 0]
                     + w_normal[w, 1] * pos[i, 1]
@@ -728,92 +824,98 @@ def _pair_forces(
                 if r2 > reach * reach:
                     out_gap[p] = math.sqrt(r2) - brad[s_i] - brad[s_j] - max(band_i, band_j)
                     continue
-                # q = Rj^T Ri maps i-body to j-body; t = Rj^T (xi - xj)
-                q = (
-                    rot[j, 0, 0] * rot[i, 0, 0] + rot[j, 1, 0] * rot[i, 1, 0] + rot[j, 2, 0] * rot[i, 2, 0],
-                    rot[j, 0, 0] * rot[i, 0, 1] + rot[j, 1, 0] * rot[i, 1, 1] + rot[j, 2, 0] * rot[i, 2, 1],
-                    rot[j, 0, 0] * rot[i, 0, 2] + rot[j, 1, 0] * rot[i, 1, 2] + rot[j, 2, 0] * rot[i, 2, 2],
-                    rot[j, 0, 1] * rot[i, 0, 0] + rot[j, 1, 1] * rot[i, 1, 0] + rot[j, 2, 1] * rot[i, 2, 0],
-                    rot[j, 0, 1] * rot[i, 0, 1] + rot[j, 1, 1] * rot[i, 1, 1] + rot[j, 2, 1] * rot[i, 2, 1],
-                    rot[j, 0, 1] * rot[i, 0, 2] + rot[j, 1, 1] * rot[i, 1, 2] + rot[j, 2, 1] * rot[i, 2, 2],
-                    rot[j, 0, 2] * rot[i, 0, 0] + rot[j, 1, 2] * rot[i, 1, 0] + rot[j, 2, 2] * rot[i, 2, 0],
-                    rot[j, 0, 2] * rot[i, 0, 1] + rot[j, 1, 2] * rot[i, 1, 1] + rot[j, 2, 2] * rot[i, 2, 1],
-                    rot[j, 0, 2] * rot[i, 0, 2] + rot[j, 1, 2] * rot[i, 1, 2] + rot[j, 2, 2] * rot[i, 2, 2],
-                )
-                t = (
-                    rot[j, 0, 0] * dx + rot[j, 1, 0] * dy + rot[j, 2, 0] * dz,
-                    rot[j, 0, 1] * dx + rot[j, 1, 1] * dy + rot[j, 2, 1] * dz,
-                    rot[j, 0, 2] * dx + rot[j, 1, 2] * dy + rot[j, 2, 2] * dz,
-                )
-                m, gap_i = _collect_grid(
-                    0,
-                    s_i,
-                    s_j,
-                    i,
-                    j,
-                    rot,
-                    rot,
-                    pos,
-                    q,
-                    t,
-                    1.0,
-                    margin,
-                    band_i,
-                    phi,
-                    off,
-                    dims,
-                    origin,
-                    h,
-                    nodes,
-                    areas,
-                    brad,
-                    c_start,
-                    c_centre,
-                    c_rad,
-                    cn_start,
-                    cn_nodes,
-                    si,
-                    sf,
-                    0,
-                )
-                qt = (q[0], q[3], q[6], q[1], q[4], q[7], q[2], q[5], q[8])
-                tt = (
-                    -(q[0] * t[0] + q[3] * t[1] + q[6] * t[2]),
-                    -(q[1] * t[0] + q[4] * t[1] + q[7] * t[2]),
-                    -(q[2] * t[0] + q[5] * t[1] + q[8] * t[2]),
-                )
-                m, gap_j = _collect_grid(
-                    1,
-                    s_j,
-                    s_i,
-                    j,
-                    i,
-                    rot,
-                    rot,
-                    pos,
-                    qt,
-                    tt,
-                    -1.0,
-                    margin,
-                    band_j,
-                    phi,
-                    off,
-                    dims,
-                    origin,
-                    h,
-                    nodes,
-                    areas,
-                    brad,
-                    c_start,
-                    c_centre,
-                    c_rad,
-                    cn_start,
-                    cn_nodes,
-                    si,
-                    sf,
-                    m,
-                )
-                out_gap[p] = min(gap_i, gap_j)
+                if analytic or sphere_r[s_j] > 0.0:
+                    analytic = True
+                    m, out_gap[p] = _collect_sphere(
+                        i, j, s_i, s_j, sphere_r[s_i], sphere_r[s_j], pos, rot, phi, off, dims, origin, h, brad, si, sf
+                    )
+                else:
+                    # q = Rj^T Ri maps i-body to j-body; t = Rj^T (xi - xj)
+                    q = (
+                        rot[j, 0, 0] * rot[i, 0, 0] + rot[j, 1, 0] * rot[i, 1, 0] + rot[j, 2, 0] * rot[i, 2, 0],
+                        rot[j, 0, 0] * rot[i, 0, 1] + rot[j, 1, 0] * rot[i, 1, 1] + rot[j, 2, 0] * rot[i, 2, 1],
+                        rot[j, 0, 0] * rot[i, 0, 2] + rot[j, 1, 0] * rot[i, 1, 2] + rot[j, 2, 0] * rot[i, 2, 2],
+                        rot[j, 0, 1] * rot[i, 0, 0] + rot[j, 1, 1] * rot[i, 1, 0] + rot[j, 2, 1] * rot[i, 2, 0],
+                        rot[j, 0, 1] * rot[i, 0, 1] + rot[j, 1, 1] * rot[i, 1, 1] + rot[j, 2, 1] * rot[i, 2, 1],
+                        rot[j, 0, 1] * rot[i, 0, 2] + rot[j, 1, 1] * rot[i, 1, 2] + rot[j, 2, 1] * rot[i, 2, 2],
+                        rot[j, 0, 2] * rot[i, 0, 0] + rot[j, 1, 2] * rot[i, 1, 0] + rot[j, 2, 2] * rot[i, 2, 0],
+                        rot[j, 0, 2] * rot[i, 0, 1] + rot[j, 1, 2] * rot[i, 1, 1] + rot[j, 2, 2] * rot[i, 2, 1],
+                        rot[j, 0, 2] * rot[i, 0, 2] + rot[j, 1, 2] * rot[i, 1, 2] + rot[j, 2, 2] * rot[i, 2, 2],
+                    )
+                    t = (
+                        rot[j, 0, 0] * dx + rot[j, 1, 0] * dy + rot[j, 2, 0] * dz,
+                        rot[j, 0, 1] * dx + rot[j, 1, 1] * dy + rot[j, 2, 1] * dz,
+                        rot[j, 0, 2] * dx + rot[j, 1, 2] * dy + rot[j, 2, 2] * dz,
+                    )
+                    m, gap_i = _collect_grid(
+                        0,
+                        s_i,
+                        s_j,
+                        i,
+                        j,
+                        rot,
+                        rot,
+                        pos,
+                        q,
+                        t,
+                        1.0,
+                        margin,
+                        band_i,
+                        phi,
+                        off,
+                        dims,
+                        origin,
+                        h,
+                        nodes,
+                        areas,
+                        brad,
+                        c_start,
+                        c_centre,
+                        c_rad,
+                        cn_start,
+                        cn_nodes,
+                        si,
+                        sf,
+                        0,
+                    )
+                    qt = (q[0], q[3], q[6], q[1], q[4], q[7], q[2], q[5], q[8])
+                    tt = (
+                        -(q[0] * t[0] + q[3] * t[1] + q[6] * t[2]),
+                        -(q[1] * t[0] + q[4] * t[1] + q[7] * t[2]),
+                        -(q[2] * t[0] + q[5] * t[1] + q[8] * t[2]),
+                    )
+                    m, gap_j = _collect_grid(
+                        1,
+                        s_j,
+                        s_i,
+                        j,
+                        i,
+                        rot,
+                        rot,
+                        pos,
+                        qt,
+                        tt,
+                        -1.0,
+                        margin,
+                        band_j,
+                        phi,
+                        off,
+                        dims,
+                        origin,
+                        h,
+                        nodes,
+                        areas,
+                        brad,
+                        c_start,
+                        c_centre,
+                        c_rad,
+                        cn_start,
+                        cn_nodes,
+                        si,
+                        sf,
+                        m,
+                    )
+                    out_gap[p] = min(gap_i, gap_j)
                 mstar = mass[i] * mass[j] / (mass[i] + mass[j])
                 spacing = max(ell[s_i], ell[s_j])
                 scale = 0.5
@@ -902,12 +1004,13 @@ def _pair_forces(
                     # the deepest point of each side, from its deepest node along its surface; the
                     # first step is the Newton step of two touching spheres of the bounding radii
                     r_step = 0.0
-                    if refine > 0:
+                    refined = refine > 0 and not analytic
+                    if refined:
                         r_step = brad[s_i] if wall else brad[s_i] * brad[shape[j]] / (brad[s_i] + brad[shape[j]])
                     ax = ay = az = bx = by = bz = 0.0
                     if kA >= 0:
                         ax, ay, az = sf[kA, _SX], sf[kA, _SX + 1], sf[kA, _SX + 2]
-                        if refine > 0:
+                        if refined:
                             wnx = wny = wnz = woff = 0.0
                             if wall:
                                 wnx, wny, wnz, woff = w_normal[w, 0], w_normal[w, 1], w_normal[w, 2], w_offset[w]
@@ -936,7 +1039,7 @@ def _pair_forces(
                             )
                     if kB >= 0:
                         bx, by, bz = sf[kB, _SX], sf[kB, _SX + 1], sf[kB, _SX + 2]
-                        if refine > 0:
+                        if refined:
                             bx, by, bz, dB = deepest_point(
                                 phi,
                                 off,
@@ -967,7 +1070,7 @@ def _pair_forces(
                     px = py = pz = 0.0
                     cnt = 0.0
                     if dA > 0.0:
-                        if wall:
+                        if wall or analytic:  # the plane's normal, or the exact one of a sphere
                             gx, gy, gz = sf[kA, _SN], sf[kA, _SN + 1], sf[kA, _SN + 2]
                         else:
                             gx, gy, gz = _central_normal(
@@ -981,7 +1084,10 @@ def _pair_forces(
                         pz += az + 0.5 * dA * gz
                         cnt += 1.0
                     if dB > 0.0:
-                        gx, gy, gz = _central_normal(phi, off, dims, origin, h, s_i, i, rot, pos, bx, by, bz, -1.0)
+                        if analytic:
+                            gx, gy, gz = sf[kB, _SN], sf[kB, _SN + 1], sf[kB, _SN + 2]
+                        else:
+                            gx, gy, gz = _central_normal(phi, off, dims, origin, h, s_i, i, rot, pos, bx, by, bz, -1.0)
                         nx += gx
                         ny += gy
                         nz += gz

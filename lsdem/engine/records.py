@@ -185,6 +185,7 @@ def patch_records(
             g.cluster_nodes,
             g.node_spacing,
             g.node_band if refinement > 0 else np.zeros(packed.n_shapes),
+            packed.sphere_radius,
             position,
             rotation,
             zeros,

@@ -221,6 +221,13 @@ class Simulation:
         self.tangential_code = TANGENTIAL_LAWS[tang[0]] if tang else TANGENTIAL_LAWS["none"]
         self.rolling = bool(used["rolling"])
         self.per_node_friction = self.friction and any(normal_law(n).per_node for n in used["normal"])
+        spheres = self.packed.sphere_radius[np.unique(self.state.shape_id)] > 0
+        per_node = [n for n in used["normal"] if normal_law(n).per_node]
+        if np.any(spheres) and per_node:
+            raise SceneError(
+                f"normal law {per_node[0]!r} acts per node, and analytic spheres have no nodes in contact: "
+                "give the spheres' materials a per-patch law (linear, hertz)"
+            )
         self.uses = {
             "friction": self.friction,
             "rolling": self.rolling,
@@ -583,6 +590,7 @@ class Simulation:
             g.cluster_nodes,
             g.node_spacing,
             self.band,
+            pk.sphere_radius,
             *bodies,
             *constants,
             w.normal,

@@ -78,6 +78,9 @@ def library_fingerprint(packed: PackedLibrary) -> str:
         h.update(str(a.dtype).encode())
         h.update(np.asarray(a.shape, dtype=np.int64).tobytes())
         h.update(a.tobytes())
+    if np.any(packed.sphere_radius):  # analytic spheres (libraries without any hash as before)
+        h.update(b"sphere_radius")
+        h.update(np.ascontiguousarray(packed.sphere_radius).tobytes())
     return h.hexdigest()[:32]
 
 

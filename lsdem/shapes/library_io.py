@@ -49,6 +49,7 @@ def save_library(library, path) -> Path:
         n["normals"] = np.concatenate([s.node_normals for s in shapes])
         s = f.create_group("shapes")
         s["volume"], s["inertia"], s["bounding_radius"] = packed.volume, packed.inertia, packed.bounding_radius
+        s["sphere_radius"] = packed.sphere_radius
         s["pose_rotation"] = np.array([sh.pose.rotation for sh in shapes])
         s["pose_translation"] = np.array([sh.pose.translation for sh in shapes])
         s.create_dataset("name", data=[sh.name for sh in shapes], dtype=h5py.string_dtype())
@@ -94,6 +95,8 @@ def _read_v1(f) -> dict:
         "volume": s["volume"][()],
         "inertia": s["inertia"][()],
         "radius": s["bounding_radius"][()],
+        # analytic spheres (Shape.sphere); files written before them have none
+        "sphere_radius": s["sphere_radius"][()] if "sphere_radius" in s else np.zeros(len(s["volume"])),
         "rotation": s["pose_rotation"][()],
         "translation": s["pose_translation"][()],
         "names": [v.decode() if isinstance(v, bytes) else str(v) for v in s["name"][()]],
@@ -176,6 +179,7 @@ def load_library(path):
                 descriptors={k: _scalar(v[i]) for k, v in data["descriptors"].items()},
                 pose=pose,
                 name=data["names"][i],
+                sphere_radius=float(data["sphere_radius"][i]) if "sphere_radius" in data else 0.0,
             )
         )
     return ParticleLibrary(tuple(shapes), data["provenance"], data["columns"])

@@ -44,6 +44,9 @@ class PackedLibrary:
         Principal moments of inertia per unit density, about x, y, z of the body frame.
     bounding_radius : ndarray, shape (n_shapes,), float64
         Radius of the sphere about the centre of mass that contains the whole shape.
+    sphere_radius : ndarray, shape (n_shapes,), float64
+        Radius of each shape that is an analytic sphere (:meth:`lsdem.Shape.sphere`: its contacts
+        use the exact geometry, not its nodes), 0 for level-set shapes; all zeros when omitted.
     """
 
     phi: np.ndarray
@@ -57,8 +60,11 @@ class PackedLibrary:
     volume: np.ndarray
     inertia: np.ndarray
     bounding_radius: np.ndarray
+    sphere_radius: np.ndarray | None = None
 
     def __post_init__(self):
+        if self.sphere_radius is None:
+            object.__setattr__(self, "sphere_radius", np.zeros(len(self.grid_offset)))
         for f in fields(self):
             a = np.ascontiguousarray(getattr(self, f.name))
             a.setflags(write=False)
@@ -116,4 +122,5 @@ def pack(shapes) -> PackedLibrary:
         volume=np.array([s.volume for s in shapes], dtype=np.float64),
         inertia=np.array([s.inertia for s in shapes], dtype=np.float64),
         bounding_radius=np.array([s.bounding_radius for s in shapes], dtype=np.float64),
+        sphere_radius=np.array([getattr(s, "sphere_radius", 0.0) for s in shapes], dtype=np.float64),
     )

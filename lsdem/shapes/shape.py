@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass, field
 
@@ -58,6 +59,10 @@ class Shape:
         Body frame to the frame the shape came from (for a scanned grain: the scan).
     name : str
         Free label (e.g. "grain 17").
+    sphere_radius : float
+        Radius of an analytic sphere (:meth:`sphere`), 0 for a level-set shape. The contacts of
+        a sphere use its exact geometry (no nodes); its level set and nodes serve the other tools
+        (rendering, packing fraction).
     """
 
     level_set: LevelSet
@@ -70,6 +75,7 @@ class Shape:
     descriptors: dict = field(repr=False)
     pose: Pose = field(default_factory=Pose.identity)
     name: str = ""
+    sphere_radius: float = 0.0
 
     def __post_init__(self):
         for name in ("nodes", "node_areas", "node_normals", "inertia"):
@@ -84,6 +90,33 @@ class Shape:
     @property
     def surface_area(self) -> float:
         return float(self.descriptors["surface_area"])
+
+    @classmethod
+    def sphere(cls, radius: float, spacing: float | None = None, n_nodes: int = 100, name: str = "") -> Shape:
+        """An analytic sphere: exact volume, inertia and contacts (the engine uses its radius,
+        not its nodes); a coarse level set (``spacing``, default a fifth of the radius) and
+        ``n_nodes`` nodes for the tools that draw or sample shapes.
+
+        Raises
+        ------
+        ShapeError
+            For a radius that is not a positive finite number.
+        """
+        from dataclasses import replace
+
+        r = float(radius)
+        if not (math.isfinite(r) and r > 0):
+            raise ShapeError(f"Shape.sphere: radius must be a positive finite number; got {radius!r}")
+        base = cls.from_level_set(LevelSet.sphere(r, 0.2 * r if spacing is None else float(spacing)), n_nodes)
+        volume = 4.0 / 3.0 * math.pi * r**3
+        return replace(
+            base,
+            volume=volume,
+            inertia=np.full(3, 0.4 * volume * r * r),
+            bounding_radius=r,
+            sphere_radius=r,
+            name=name or "sphere",
+        )
 
     @classmethod
     def from_level_set(

@@ -78,7 +78,8 @@ def test_nbytes_by_hand(shapes, packed):
         + 8 * n
         + 8 * 3 * n
         + 8 * n
-    )  # volume, inertia, bounding_radius
+        + 8 * n
+    )  # volume, inertia, bounding_radius, sphere_radius
     assert packed.nbytes == expected
 
 
