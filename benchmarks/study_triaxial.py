@@ -1,17 +1,18 @@
 """Triaxial compression of the sample grains against spheres of the same sizes, with run times.
 
-    python benchmarks/study_triaxial.py                      # both, defaults below
-    python benchmarks/study_triaxial.py --only grains --count 250 --inertial 2e-3 --strain 0.3
+    python benchmarks/study_triaxial.py                      # all three, defaults below
+    python benchmarks/study_triaxial.py --only grains spheres --count 250 --inertial 2e-3 --strain 0.3
 
 Runs the ``triaxial`` scene (pipelines/scenes/triaxial.toml) through ``lsdem simulate`` on
 
 - ``grains``: the sample library (data_samples/sample_library.h5, about 110 scanned grains, drawn
   ``count`` times in all);
-- ``spheres``: a library of level-set spheres with the volume-equivalent diameters of those
-  grains (same grid spacing per diameter and node count as the sample library's median), so the
-  size distribution is the same and only the shape differs. (Level-set spheres: their node
-  sampling acts as a small rolling resistance, docs/resolution.md; true analytic spheres are a
-  next step.)
+- ``spheres``: analytic spheres (:meth:`lsdem.Shape.sphere`: exact contacts, no nodes) with the
+  volume-equivalent diameters of those grains, so the size distribution is the same and only the
+  shape differs;
+- ``ls_spheres``: the same spheres as level sets with nodes (the sample library's median grid
+  spacing per diameter and node count), whose node sampling acts as a small rolling resistance
+  (docs/resolution.md): the difference from ``spheres`` is that artefact.
 
 Writes ``benchmarks/out/triaxial/<name>/`` (the run folders), ``summary.json`` and
 ``triaxial.png`` (q/p and dilation of both against the axial strain), and prints a markdown table
@@ -34,10 +35,12 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 SAMPLE = ROOT / "data_samples" / "sample_library.h5"
+KINDS = ("grains", "spheres", "ls_spheres")
 
 
-def sphere_twin(library_path: Path, out: Path) -> Path:
-    """Level-set spheres with the volume-equivalent diameters of the library's grains."""
+def sphere_twin(library_path: Path, out: Path, analytic: bool) -> Path:
+    """Spheres with the volume-equivalent diameters of the library's grains: analytic, or level
+    sets with nodes at the library's median resolution."""
     import lsdem
 
     lib = lsdem.ParticleLibrary.load(library_path)
@@ -46,6 +49,9 @@ def sphere_twin(library_path: Path, out: Path) -> Path:
     n_nodes = int(np.median(table["n_nodes"]))
     shapes = []
     for d in table["equivalent_diameter"]:
+        if analytic:
+            shapes.append(lsdem.Shape.sphere(0.5 * float(d)))
+            continue
         ls = lsdem.LevelSet.sphere(0.5 * float(d), spacing_per_d * float(d))
         shapes.append(lsdem.Shape.from_level_set(ls, n_nodes=n_nodes, seed=len(shapes)))
     twin = lsdem.ParticleLibrary(shapes, provenance={"source": f"spheres of the sizes of {library_path.name}"})
@@ -71,7 +77,7 @@ def scene_file(template: Path, out: Path, library: Path, count: int, inertial: f
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--only", choices=["grains", "spheres"], help="run one of the two")
+    parser.add_argument("--only", nargs="+", choices=list(KINDS), help="run only these")
     parser.add_argument("--count", type=int, default=250)
     parser.add_argument("--inertial", type=float, default=2e-3)
     parser.add_argument("--strain", type=float, default=0.3)
@@ -79,11 +85,13 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     out = HERE / "out" / "triaxial"
     out.mkdir(parents=True, exist_ok=True)
-    libraries = {"grains": SAMPLE}
-    if args.only != "grains":
-        libraries["spheres"] = sphere_twin(SAMPLE, out / "spheres_library.h5")
-    if args.only:
-        libraries = {args.only: libraries[args.only]}
+    names = args.only or list(KINDS)
+    libraries = {}
+    for name in names:
+        if name == "grains":
+            libraries[name] = SAMPLE
+        else:
+            libraries[name] = sphere_twin(SAMPLE, out / f"{name}_library.h5", analytic=name == "spheres")
     results = {}
     template = ROOT / "pipelines" / "scenes" / "triaxial.toml"
     for name, lib in libraries.items():
@@ -104,7 +112,7 @@ def main(argv=None) -> int:
             ][-1],
             "series": {k: series[k] for k in ("axial", "ratio", "volumetric")},
         }
-    (out / "summary.json").write_text(
+    (out / f"summary_{'_'.join(names)}.json").write_text(
         json.dumps({k: {a: b for a, b in v.items() if a != "series"} for k, v in results.items()}, indent=1)
     )
     from lsdem.analysis import element_test_summary

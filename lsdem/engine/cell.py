@@ -311,8 +311,10 @@ class CellState:
     h_reference : ndarray, shape (3, 3)
         At the last neighbour-list build.
     path : float
-        Running sum of ``|(h_{k+1} - h_k)|_2`` over the steps: a bound on how far any image
-        ``j + h n`` has moved relative to ``j`` is ``|n| path`` growth (coherence proof).
+        Running sum of the Frobenius norms ``|h_{k+1} - h_k|`` over the steps: an image
+        ``j + h n`` moves relative to ``j`` by at most ``|n|`` times its growth (coherence proof).
+    images : ndarray, shape (K, 3)
+        :func:`image_vectors` of the periodic axes (float).
     flips : int
         Tilt reductions so far (:func:`reduce_tilt`).
     """
@@ -327,6 +329,7 @@ class CellState:
         self.h_reference = self.h.copy()
         self.path = 0.0
         self.flips = 0
+        self.images = image_vectors(self.periodic).astype(np.float64)
 
     @property
     def volume(self) -> float:
@@ -334,10 +337,18 @@ class CellState:
         return float(np.linalg.det(self.h))
 
     def advance(self, dt: float) -> None:
-        """``h <- (I + L dt) h``; the path grows by the spectral norm of the change."""
+        """``h <- (I + L dt) h``; the path grows by the Frobenius norm of the change (a bound of
+        its spectral norm, which bounds ``|dh n| / |n|``)."""
+        if not self.L.any():
+            return
         dh = (self.L @ self.h) * dt
         self.h += dh
-        self.path += float(np.linalg.norm(dh, 2))
+        self.path += math.sqrt(float((dh * dh).sum()))
+
+    def lattice_change(self) -> float:
+        """:func:`lattice_change` since the last neighbour-list build (m)."""
+        d = (self.h - self.h_reference) @ self.images.T
+        return math.sqrt(float((d * d).sum(axis=0).max())) if d.size else 0.0
 
     def affine_velocity(self, pos) -> np.ndarray:
         """``L (x - o)`` (N, 3)."""

@@ -20,7 +20,7 @@ from ..errors import SceneError, SimulationError
 from ..shapes.packed import PackedLibrary
 from . import contact as C
 from .broadphase import NeighbourList, carried, pair_keys
-from .cell import CellState, PeriodicBodies, image_vectors, lattice_change, reduce_tilt, widths, wrap
+from .cell import CellState, PeriodicBodies, reduce_tilt, widths, wrap
 from .coherence import Coherence
 from .energy import EnergyLedger, EnergyReport, gravitational_energy, kinetic_energy, rotational_energy
 from .integrate import drift, kick, kinematics
@@ -30,7 +30,7 @@ from .records import geometry_of, unpack_records
 from .scene import Scene
 from .servo import StressServo
 from .state import angular_velocity, build_state
-from .stress import contact_modulus, kinetic_stress, love_weber_stress
+from .stress import cell_sums
 from .timestep import choose_time_step
 from .walls import wall_planes
 
@@ -401,13 +401,25 @@ class Simulation:
         """
         if self.cell is None:
             raise SimulationError("stress(): the scene has no periodic cell; use lsdem.analysis.measure(sim, region)")
+        contact, kin, _ = self._cell_sums()
         volume = self.cell.volume
-        real = self.pairs.pair_j < self.state.n
-        sigma = love_weber_stress(self.pairs.out_f[real], self.branch_vectors()[real], volume)
-        if kinetic:
-            st = self.state
-            sigma += kinetic_stress(st.mass, st.velocity - self.cell.affine_velocity(st.position), volume)
-        return sigma
+        return ((kin if kinetic else 0.0) - contact) / volume
+
+    def _cell_sums(self):
+        st, cell, pairs = self.state, self.cell, self.pairs
+        return cell_sums(
+            pairs.pair_i,
+            pairs.pair_j,
+            self.bodies.pair_image,
+            cell.h,
+            st.position,
+            pairs.out_f,
+            pairs.out_e[:, C.E_DEPTH],
+            st.mass,
+            st.velocity,
+            cell.L,
+            cell.origin,
+        )
 
     def set_cell_loading(self, velocity_gradient=None, stress=None) -> None:
         """Change the loading of the periodic cell, from the next step on.
@@ -446,7 +458,7 @@ class Simulation:
         """Refuse a velocity gradient that moves an image across the boundary by more than half
         a node spacing per step: contacts through the boundary would tunnel."""
         cell = self.cell
-        n = image_vectors(cell.periodic)
+        n = cell.images
         step = float(np.sqrt(((L @ cell.h @ n.T) ** 2).sum(axis=0)).max()) * self.dt if len(n) else 0.0
         limit = 0.5 * float(self.geometry.node_spacing.min())
         if step > limit:
@@ -480,14 +492,11 @@ class Simulation:
         """End of a step: the servo sets the stress-controlled rates of the next step."""
         if self.servo is None:
             return
-        cell, st, pairs = self.cell, self.state, self.pairs
+        cell, st = self.cell, self.state
         volume = cell.volume
-        real = pairs.pair_j < st.n
-        branch = self.branch_vectors()[real]
-        sigma = love_weber_stress(pairs.out_f[real], branch, volume) + kinetic_stress(
-            st.mass, st.velocity - cell.affine_velocity(st.position), volume
-        )
-        modulus = contact_modulus(pairs.out_f[real], branch, pairs.out_e[real, C.E_DEPTH], volume)
+        contact, kin, modulus = self._cell_sums()
+        sigma = (kin - contact) / volume
+        modulus = modulus / volume
         prescribed = [abs(cell.L[a, a]) for a in range(3) if a not in self.servo.axes]
         reference = max(prescribed + [0.0])
         L = self.servo.update(cell.L, sigma, modulus, float(st.mass.sum()) / volume, widths(cell.h), self.dt, reference)
@@ -741,7 +750,7 @@ class Simulation:
             lattice = 0.0
             if self.cell is not None:
                 self.cell.advance(dt)
-                lattice = lattice_change(self.cell.h, self.cell.h_reference, self.cell.periodic)
+                lattice = self.cell.lattice_change()
             self.step_count += 1
             self.time = self.step_count * dt
             if self.walls.n:

@@ -15,6 +15,7 @@ branch component ``j``: symmetric in equilibrium, not symmetrised here.
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 
 from ..errors import LsdemError
@@ -77,3 +78,53 @@ def contact_modulus(force, branch, depth, volume: float) -> np.ndarray:
     k = 2.0 * mag[on] / d[on]
     n = f[on] / mag[on, None]
     return (k[:, None] * (n * b[on]) ** 2).sum(axis=0) / float(volume)
+
+
+@nb.njit(cache=True)
+def cell_sums(pair_i, pair_j, image, h, position, force, depth, mass, velocity, L, origin):
+    """The sums behind :meth:`lsdem.Simulation.stress` and the servo's modulus, in one pass.
+
+    Returns ``(contact, kinetic, modulus)``: ``sum_c f^c (x) l^c`` over the grain pairs (branch
+    ``l = x_j + h n - x_i``), ``sum_p m_p u_p (x) u_p`` with ``u = v - L (x - o)``, and
+    ``sum_c k_c (n_a l_a)^2`` of :func:`contact_modulus` (divide each by the volume; the stress is
+    ``(kinetic - contact) / V``, compression positive).
+    """
+    n = position.shape[0]
+    contact = np.zeros((3, 3))
+    kinetic = np.zeros((3, 3))
+    modulus = np.zeros(3)
+    for p in range(pair_i.shape[0]):
+        j = pair_j[p]
+        if j >= n:
+            continue
+        i = pair_i[p]
+        f0, f1, f2 = force[p, 0], force[p, 1], force[p, 2]
+        if f0 == 0.0 and f1 == 0.0 and f2 == 0.0:
+            continue
+        lb = np.empty(3)
+        for a in range(3):
+            lb[a] = (
+                position[j, a] - position[i, a] + h[a, 0] * image[p, 0] + h[a, 1] * image[p, 1] + h[a, 2] * image[p, 2]
+            )
+        f = (f0, f1, f2)
+        for a in range(3):
+            for b in range(3):
+                contact[a, b] += f[a] * lb[b]
+        mag = np.sqrt(f0 * f0 + f1 * f1 + f2 * f2)
+        if depth[p] > 0.0:
+            k = 2.0 * mag / depth[p]
+            for a in range(3):
+                nl = f[a] / mag * lb[a]
+                modulus[a] += k * nl * nl
+    for q in range(n):
+        u = np.empty(3)
+        for a in range(3):
+            u[a] = velocity[q, a] - (
+                L[a, 0] * (position[q, 0] - origin[0])
+                + L[a, 1] * (position[q, 1] - origin[1])
+                + L[a, 2] * (position[q, 2] - origin[2])
+            )
+        for a in range(3):
+            for b in range(3):
+                kinetic[a, b] += mass[q] * u[a] * u[b]
+    return contact, kinetic, modulus
