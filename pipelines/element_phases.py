@@ -294,6 +294,7 @@ def _shear(run, test: str) -> PhaseResult:
         L[0, 2] = rate
         loading = {"velocity_gradient": L, "stress": {"zz": p}}
         what = f"simple shear at {rate:.3g} 1/s to gamma = {strain:g}, normal stress held at {p:.4g} Pa"
+    _check_cell_stays_wide(spec, prev, test, strain)
     sim = make_sim(cell_scene(s, B.at_rest(prev), prev.cell.h.copy(), friction, loading, servo), s.library.packed, spec)
     duration = strain / rate
     run.chosen[test] = {"rate": rate, "inertial_number": inertial, "duration": duration, "servo": sim.servo.describe()}
@@ -333,6 +334,28 @@ def _shear(run, test: str) -> PhaseResult:
     except lsdem.LsdemError as exc:
         reporter.info(f"  {test}: no summary ({exc})")
     return result
+
+
+def _check_cell_stays_wide(spec, sim, test: str, strain: float) -> None:
+    """Refuse, before it starts, a test whose cell would become too narrow for its grains: the
+    triaxial's height after the axial strain (the lateral widths grow), the simple shear's widths
+    at the largest tilt it keeps (one half)."""
+    from lsdem.engine.cell import widths
+
+    h = sim.cell.h.copy()
+    if test == "triaxial":
+        h[:, 2] *= math.exp(-strain)
+    else:
+        h[0, 2] = 0.5 * h[0, 0]
+    reach = 2.0 * float(sim.radius.max()) + sim.skin
+    narrow = float(widths(h).min())
+    if narrow <= 2.0 * reach:
+        grains = int(math.ceil(sim.state.n * (2.0 * reach / narrow) ** 3 * 1.1))
+        raise PipelineError(
+            f"{spec.source}: the cell would be {narrow:.3g} m wide at the end of the {test} test, not more "
+            f"than twice the pairing reach ({reach:.3g} m) of its largest grain: give specimen.count = "
+            f"{grains} or more, or a smaller strain"
+        )
 
 
 def triaxial_shear(run) -> PhaseResult:
