@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import re
 import subprocess
 import sys
@@ -82,13 +81,16 @@ def main(argv=None) -> int:
     parser.add_argument("--inertial", type=float, default=2e-3)
     parser.add_argument("--strain", type=float, default=0.3)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--report", action="store_true", help="only the table and figure of the runs already in out/")
     args = parser.parse_args(argv)
     out = HERE / "out" / "triaxial"
     out.mkdir(parents=True, exist_ok=True)
     names = args.only or list(KINDS)
     libraries = {}
     for name in names:
-        if name == "grains":
+        if args.report:
+            libraries[name] = None
+        elif name == "grains":
             libraries[name] = SAMPLE
         else:
             libraries[name] = sphere_twin(SAMPLE, out / f"{name}_library.h5", analytic=name == "spheres")
@@ -96,10 +98,15 @@ def main(argv=None) -> int:
     template = ROOT / "pipelines" / "scenes" / "triaxial.toml"
     for name, lib in libraries.items():
         folder = out / name
-        scene = scene_file(template, out / f"{name}.toml", lib, args.count, args.inertial, args.strain, args.seed)
-        t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "pipelines", "simulate", str(scene), "-o", str(folder)], check=True)
-        wall = time.perf_counter() - t0
+        if args.report:
+            if not (folder / "simulation.json").is_file():
+                continue
+            wall = json.loads((folder / "simulation.json").read_text())["wall_s"]
+        else:
+            scene = scene_file(template, out / f"{name}.toml", lib, args.count, args.inertial, args.strain, args.seed)
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "pipelines", "simulate", str(scene), "-o", str(folder)], check=True)
+            wall = time.perf_counter() - t0
         sim = json.loads((folder / "simulation.json").read_text())
         series = json.loads((folder / "series.json").read_text())["triaxial"]
         results[name] = {
@@ -126,13 +133,17 @@ def main(argv=None) -> int:
             element_test_summary(np.asarray(s["axial"]), np.asarray(s["ratio"]), np.asarray(s["volumetric"]))
         )
     element_test(runs, summary=summaries).savefig(out / "triaxial.png", dpi=110)
-    print(f"Machine: {platform.processor() or platform.machine()}; {args.count} grains, I = {args.inertial:g}\n")
+    from _machine import machine
+
+    print(f"Machine: {machine(load=True)}\n")
     print(
         "| specimen | grains | phi_peak (deg) | phi_cs (deg) | steady | psi at peak (deg) | consolidated fraction | steps | wall (s) |"
     )
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for name, r in results.items():
         s = r["summary"]
+        if s is None:
+            continue
         print(
             f"| {name} | {r['grains']} | {s['peak_friction_angle']:.1f} | {s['critical_friction_angle']:.1f} | "
             f"{'yes' if s['steady'] else 'no'} | {s['dilatancy_angle_at_peak']:.1f} | {r['consolidated_fraction']:.3f} | "
