@@ -9,8 +9,9 @@ ROOT = Path(__file__).resolve().parent.parent
 
 #: Loaded on use only: open3d (mesh distance, node sampling; it needs system libraries and prints
 #: a web-visualizer banner in Jupyter, with dash behind it), trimesh (meshes), matplotlib (plots),
-#: torch (ml), scipy.stats (library comparison, segmentation scores).
-ON_USE = ("open3d", "dash", "trimesh", "matplotlib", "torch", "scipy.stats")
+#: torch (ml), scipy.stats (library comparison, segmentation scores), scipy.optimize and
+#: scipy.integrate (the restitution relations of eqs. 3 and 5).
+ON_USE = ("open3d", "dash", "trimesh", "matplotlib", "torch", "scipy.stats", "scipy.optimize", "scipy.integrate")
 
 
 def _modules_after(code: str) -> set:

@@ -7,9 +7,6 @@ from __future__ import annotations
 
 import math
 
-from scipy.integrate import solve_ivp
-from scipy.optimize import brentq
-
 from ...errors import SceneError
 from .damping import DAMPING_TREATMENTS
 
@@ -33,6 +30,8 @@ def damping_ratio_from_restitution(e: float, treatment: str) -> float:
         return 0.0
     if treatment == "eq1":
         return _alpha_eq2(e)
+    from scipy.optimize import brentq  # here: it costs a third of a second to import
+
     if treatment == "eq3":
         return float(brentq(lambda a: restitution_from_damping_ratio(a, "eq3") - e, 0.0, 1e3, xtol=1e-14, rtol=1e-14))
     if treatment == "eq5":
@@ -84,6 +83,8 @@ def restitution_from_damping_ratio(alpha: float, treatment: str) -> float:
         raise SceneError(f"damping treatment must be one of {sorted(DAMPING_TREATMENTS)}; got {treatment!r}")
     if alpha == 0.0:
         return 1.0
+
+    from scipy.integrate import solve_ivp  # here: it costs a third of a second to import
 
     # x = overlap / (v0 / omega0), tau = omega0 t: x'' = -x - 2 alpha x', x(0) = 0, x'(0) = 1
     def rhs(t, y):
