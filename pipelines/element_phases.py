@@ -75,6 +75,9 @@ TRIAXIAL = {"axial_strain": 0.3, "inertial_number": 1e-3, "frames": 150, "max_wa
 SIMPLE_SHEAR = {"shear_strain": 0.5, "inertial_number": 1e-3, "frames": 150, "max_wall_seconds": 7200.0}
 #: Grains of an "auto" specimen.
 AUTO_COUNT = 500
+#: Solid fraction beyond which no consolidated specimen is expected (frictionless irregular grains
+#: reach about 0.72), for the check that the consolidated cell is wide enough.
+DENSEST = 0.75
 
 
 def cell_layout(library, spec, sc: B.Scales) -> B.Layout:
@@ -95,11 +98,16 @@ def cell_layout(library, spec, sc: B.Scales) -> B.Layout:
     # random placement needs the bounding spheres to fill at most PLACEMENT_FILL of the cell
     width = max(solid / fraction, spheres / B.PLACEMENT_FILL) ** (1.0 / 3.0)
     fraction = solid / width**3
-    reach = 2.0 * float(packed.bounding_radius[ids].max())
-    if width < 2.5 * reach:
+    # the consolidated cell, at the densest packing these grains could reach, must stay wider
+    # than twice the pairing reach 2 R_max + skin (the skin is a tenth of the median radius)
+    reach = 2.0 * float(packed.bounding_radius[ids].max()) + 0.1 * float(np.median(packed.bounding_radius[ids]))
+    dense = (solid / DENSEST) ** (1.0 / 3.0)
+    if dense <= 2.2 * reach:
+        needed = int(math.ceil(count * (2.2 * reach / dense) ** 3))
         raise PipelineError(
-            f"{spec.source}: specimen.count = {count} grains make a cell {width:.3g} m wide, less than "
-            f"2.5 times the largest grain's reach ({reach:.3g} m): a periodic cell needs more grains"
+            f"{spec.source}: specimen.count = {count} grains make a consolidated cell about {dense:.3g} m wide, "
+            f"too narrow for twice the pairing reach of the largest grain ({reach:.3g} m): give "
+            f"specimen.count = {needed} or more"
         )
     cell = Cell.box((width,) * 3)
     try:

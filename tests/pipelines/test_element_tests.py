@@ -39,13 +39,13 @@ def _toml(data: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _run(tmp_path_factory, library, kind, section):
+def _run(tmp_path_factory, library, kind, section, count=40):
     data = {
         "kind": kind,
         "gravity": [0.0, 0.0, 0.0],
         "material": {"density": 2650.0, "kn": "auto", "restitution": 0.3, "friction": 0.4},
         "time_step": {"safety": 0.1},
-        "specimen": {"count": 40, "initial_fraction": 0.12, "seed": 1, "stiffness_number": 300.0},
+        "specimen": {"count": count, "initial_fraction": 0.12, "seed": 1, "stiffness_number": 300.0},
         "consolidation": {"pressure": PRESSURE, "consolidation_inertial_number": 0.05, "frames": 20, "tolerance": 0.05},
         kind: section,
     }
@@ -144,3 +144,11 @@ def test_a_test_that_would_make_the_cell_too_narrow_is_refused_before_it_starts(
 
     with pytest.raises(PipelineError, match=r"give specimen.count = \d+ or more"):
         _run(tmp_path_factory, library, "triaxial", {"axial_strain": 0.6, "inertial_number": 2e-3, "frames": 4})
+
+
+def test_a_specimen_too_small_for_a_periodic_cell_is_refused_with_the_count_needed(tmp_path_factory, library):
+    from pipelines.errors import PipelineError
+
+    data_section = {"axial_strain": 0.05, "inertial_number": 2e-3, "frames": 4}
+    with pytest.raises(PipelineError, match=r"consolidated cell about .* give specimen.count = (\d+) or more"):
+        _run(tmp_path_factory, library, "triaxial", data_section, count=12)
