@@ -13,10 +13,11 @@ meaning there):
 Rules for the "auto" values (D50 the median volume-equivalent diameter, rho the grain density,
 p the pressure):
 
-- **specimen**: ``count`` grains drawn uniformly from the library (every shape once when the
-  library has at least that many), placed without overlap (of any image) in a cubic cell at the
-  solid fraction ``initial_fraction``, or lower where the grains' bounding spheres would fill
-  more than :data:`pipelines.builders.PLACEMENT_FILL` of the cell (elongated grains);
+- **specimen**: ``count`` grains drawn uniformly from the library, every shape once when it has
+  at least that many (with ``spheres``: analytic spheres of its shapes' volume-equivalent
+  diameters instead, :func:`specimen_library`), placed without overlap (of any image) in a cubic
+  cell at the solid fraction ``initial_fraction``, or lower where the grains' bounding spheres
+  would fill more than :data:`pipelines.builders.PLACEMENT_FILL` of the cell (elongated grains);
 - **kn**: the stiffness number ``kappa = kn / (p D50)`` (linear law; for Hertz the same overlap
   ``D50 / kappa`` under the force ``p D50^2``): contacts overlap by about ``1 / kappa`` of a
   diameter at the test pressure;
@@ -58,7 +59,7 @@ from .phases import PhaseResult, run_phase
 from .scene_phases import make_sim
 
 #: ``[specimen]`` of the element tests.
-SPECIMEN = {"count": "auto", "initial_fraction": 0.15, "seed": 0, "stiffness_number": 1000.0}
+SPECIMEN = {"count": "auto", "initial_fraction": 0.15, "seed": 0, "stiffness_number": 1000.0, "spheres": False}
 #: ``[consolidation]``.
 CONSOLIDATION = {
     "pressure": 1e5,
@@ -78,6 +79,29 @@ AUTO_COUNT = 500
 #: Solid fraction beyond which no consolidated specimen is expected (frictionless irregular grains
 #: reach about 0.72), for the check that the consolidated cell is wide enough.
 DENSEST = 0.75
+
+
+#: File of the specimen's library in the run folder when it is not the scene's (``spheres``).
+SPECIMEN_LIBRARY = "specimen_library.h5"
+
+
+def specimen_library(spec, library):
+    """The library the specimen is drawn from: the scene's, or with ``specimen.spheres`` analytic
+    spheres (:meth:`lsdem.Shape.sphere`) of its shapes' volume-equivalent diameters, in the same
+    order, so that the same test on the same size distribution shows what shape does."""
+    spheres = spec.sections["specimen"]["spheres"]
+    if not isinstance(spheres, bool):
+        raise PipelineError(f"{spec.source}: specimen.spheres must be true or false; got {spheres!r}")
+    if not spheres:
+        return library
+    diameters = (6.0 * library.packed.volume / math.pi) ** (1.0 / 3.0)
+    shapes = [
+        lsdem.Shape.sphere(0.5 * float(d), name=f"sphere of {s.name or k}")
+        for k, (d, s) in enumerate(zip(diameters, library.shapes))
+    ]
+    return lsdem.ParticleLibrary(
+        shapes, provenance={"source": "analytic spheres of the volume-equivalent diameters", "of": library.provenance}
+    )
 
 
 def cell_layout(library, spec, sc: B.Scales) -> B.Layout:
@@ -151,9 +175,15 @@ def _rate(inertial: float, pressure: float, density: float, d50: float) -> float
     return inertial * math.sqrt(pressure / density) / d50
 
 
-def cell_scene(setup, particles, h, friction, loading: dict, servo: Servo) -> lsdem.Scene:
+#: Largest overlap accepted at the start of a phase that continues a simulated specimen, as a
+#: fraction of the smaller bounding radius: its overlaps are those of its contact forces.
+CONTINUED_OVERLAP = 0.25
+
+
+def cell_scene(setup, particles, h, friction, loading: dict, servo: Servo, continued: bool = False) -> lsdem.Scene:
     """The scene of an element-test phase: the setup's material with ``friction``, no gravity,
-    the periodic cell ``h`` with its ``loading`` (velocity gradient, stress targets)."""
+    the periodic cell ``h`` with its ``loading`` (velocity gradient, stress targets);
+    ``continued``: the particles are a simulated specimen (:data:`CONTINUED_OVERLAP`)."""
     mat = B.material(setup.spec, setup.material.kn, friction=friction)
     cell = Cell(h, **loading, servo=servo)
     return lsdem.Scene(
@@ -162,6 +192,7 @@ def cell_scene(setup, particles, h, friction, loading: dict, servo: Servo) -> ls
         gravity=(0.0, 0.0, 0.0),
         time_step=lsdem.TimeStep(safety=setup.safety),
         cell=cell,
+        options=lsdem.EngineOptions(overlap_tolerance=CONTINUED_OVERLAP) if continued else lsdem.EngineOptions(),
     )
 
 
@@ -303,7 +334,11 @@ def _shear(run, test: str) -> PhaseResult:
         loading = {"velocity_gradient": L, "stress": {"zz": p}}
         what = f"simple shear at {rate:.3g} 1/s to gamma = {strain:g}, normal stress held at {p:.4g} Pa"
     _check_cell_stays_wide(spec, prev, test, strain)
-    sim = make_sim(cell_scene(s, B.at_rest(prev), prev.cell.h.copy(), friction, loading, servo), s.library.packed, spec)
+    sim = make_sim(
+        cell_scene(s, B.at_rest(prev), prev.cell.h.copy(), friction, loading, servo, continued=True),
+        s.library.packed,
+        spec,
+    )
     duration = strain / rate
     run.chosen[test] = {"rate": rate, "inertial_number": inertial, "duration": duration, "servo": sim.servo.describe()}
     reporter.choice(test, what, f"inertial number {inertial:g}; {sim.servo.describe()}")

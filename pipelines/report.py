@@ -242,6 +242,8 @@ def _simulation_section(run: Path, manifest: dict, library) -> tuple[str, dict |
         if test in series:
             parts.append(_element_test_section(test, series[test]))
     state_path = sim_dir / "final_state.npz"
+    if (sim_dir / "specimen_library.h5").is_file():  # the grains the simulation drew (e.g. spheres)
+        library = lsdem.ParticleLibrary.load(sim_dir / "specimen_library.h5")
     if library is not None and state_path.is_file():
         with np.load(state_path) as state:
             meshes = _final_meshes(library, dict(state))

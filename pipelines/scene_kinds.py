@@ -63,6 +63,9 @@ class SceneKind:
     check_scene : callable or None
         ``check_scene(setup) -> lsdem.Scene``: the scene its first phase builds, for ``lsdem
         check``; None: the setup's box scene (:meth:`pipelines.builders.Setup.scene`).
+    library : callable or None
+        ``library(spec, library) -> ParticleLibrary``: the library its grains come from, when it
+        may differ from the scene's (the element tests' ``specimen.spheres``); None: the scene's.
     """
 
     name: str
@@ -72,6 +75,7 @@ class SceneKind:
     phases: tuple
     stiffness: Callable | None = None
     check_scene: Callable | None = None
+    library: Callable | None = None
 
 
 #: The registry, in the order the messages list the kinds.
@@ -95,6 +99,7 @@ KINDS = {
             (E.consolidate, E.triaxial_shear),
             E.stiffness,
             E.consolidation_scene,
+            E.specimen_library,
         ),
         SceneKind(
             "simple_shear",
@@ -104,6 +109,7 @@ KINDS = {
             (E.consolidate, E.simple_shear),
             E.stiffness,
             E.consolidation_scene,
+            E.specimen_library,
         ),
         SceneKind("custom", None, {"settle": SETTLE}, None, (P.run_custom,)),
     )

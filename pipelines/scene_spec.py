@@ -186,6 +186,10 @@ def spec_from_dict(data: dict, path, library=None) -> SceneSpec:
         for key, value in merged.items():
             if value == "auto" and defaults[key] == "auto":
                 continue
+            if isinstance(defaults[key], bool):  # a switch
+                if not isinstance(value, bool):
+                    raise PipelineError(f"{where}: {name}.{key} must be true or false; got {value!r}")
+                continue
             if not isinstance(value, (int, float)) or isinstance(value, bool) or value < 0:
                 alt = ' or "auto"' if defaults[key] == "auto" else ""
                 raise PipelineError(f"{where}: {name}.{key} must be a number >= 0{alt}; got {value!r}")

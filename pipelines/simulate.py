@@ -140,6 +140,12 @@ def simulate(spec, out_dir, reporter=None, library=None) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     if library is None:
         library = _load_library(spec)
+    kind = scene_kind(spec.kind)
+    if kind.library is not None:
+        specimen = kind.library(spec, library)
+        if specimen is not library:  # kept beside the outputs: the report draws the grains from it
+            library = specimen
+            library.save(out / "specimen_library.h5")
     packed = library.packed
     announce_compilation(reporter)
     wall0 = time.perf_counter()
@@ -232,6 +238,8 @@ def scene_for_check(path, library=None):
     spec = spec_from_dict(data, path, library)
     lib = _load_library(spec)
     kind = scene_kind(spec.kind)
+    if kind.library is not None:
+        lib = kind.library(spec, lib)
     if kind.layout is None:
         return B.custom_scene(spec, lib.packed), lib.packed
     setup = B.setup(spec, lib, kind.layout, kind.stiffness)

@@ -39,13 +39,19 @@ def _toml(data: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _run(tmp_path_factory, library, kind, section, count=40):
+def _run(tmp_path_factory, library, kind, section, count=40, spheres=False):
     data = {
         "kind": kind,
         "gravity": [0.0, 0.0, 0.0],
         "material": {"density": 2650.0, "kn": "auto", "restitution": 0.3, "friction": 0.4},
         "time_step": {"safety": 0.1},
-        "specimen": {"count": count, "initial_fraction": 0.12, "seed": 1, "stiffness_number": 300.0},
+        "specimen": {
+            "count": count,
+            "initial_fraction": 0.12,
+            "seed": 1,
+            "stiffness_number": 300.0,
+            "spheres": spheres,
+        },
         "consolidation": {"pressure": PRESSURE, "consolidation_inertial_number": 0.05, "frames": 20, "tolerance": 0.05},
         kind: section,
     }
@@ -152,3 +158,19 @@ def test_a_specimen_too_small_for_a_periodic_cell_is_refused_with_the_count_need
     data_section = {"axial_strain": 0.05, "inertial_number": 2e-3, "frames": 4}
     with pytest.raises(PipelineError, match=r"consolidated cell about .* give specimen.count = (\d+) or more"):
         _run(tmp_path_factory, library, "triaxial", data_section, count=12)
+
+
+def test_the_same_test_on_spheres_of_the_grains_sizes(tmp_path_factory, library):
+    sim, series = _run(
+        tmp_path_factory,
+        library,
+        "triaxial",
+        {"axial_strain": 0.06, "inertial_number": 2e-3, "frames": 12},
+        spheres=True,
+    )
+    folder = Path(sim["folder"])
+    spheres = lsdem.ParticleLibrary.load(folder / "specimen_library.h5").packed
+    grains = lsdem.ParticleLibrary.load(library).packed
+    np.testing.assert_allclose(spheres.volume, grains.volume, rtol=1e-12)  # the same sizes
+    np.testing.assert_allclose(spheres.sphere_radius, (3 * grains.volume / (4 * np.pi)) ** (1 / 3), rtol=1e-12)
+    assert series["triaxial"]["axial"][-1] == pytest.approx(0.06, rel=0.02)
