@@ -51,6 +51,7 @@ from lsdem.analysis import (
     stress_invariants,
     stress_ratio,
 )
+from lsdem.engine.broadphase import default_skin
 from lsdem.engine.cell import Cell, Servo
 
 from . import builders as B
@@ -123,8 +124,9 @@ def cell_layout(library, spec, sc: B.Scales) -> B.Layout:
     width = max(solid / fraction, spheres / B.PLACEMENT_FILL) ** (1.0 / 3.0)
     fraction = solid / width**3
     # the consolidated cell, at the densest packing these grains could reach, must stay wider
-    # than twice the pairing reach 2 R_max + skin (the skin is a tenth of the median radius)
-    reach = 2.0 * float(packed.bounding_radius[ids].max()) + 0.1 * float(np.median(packed.bounding_radius[ids]))
+    # than twice the pairing reach 2 R_max + skin
+    radius = packed.bounding_radius[ids]
+    reach = 2.0 * float(radius.max()) + default_skin(radius)
     dense = (solid / DENSEST) ** (1.0 / 3.0)
     if dense <= 2.2 * reach:
         needed = int(math.ceil(count * (2.2 * reach / dense) ** 3))

@@ -91,6 +91,15 @@ def _wall_pairs(pos, radius, skin, w_normal, w_offset, emit, pi, pj):
     return found
 
 
+#: Neighbour-list skin without ``options.skin``, as a fraction of the median bounding radius.
+SKIN_FRACTION = 0.1
+
+
+def default_skin(radius) -> float:
+    """The neighbour-list skin of grains of bounding radii ``radius`` when the scene gives none (m)."""
+    return SKIN_FRACTION * float(np.median(radius))
+
+
 def wall_pairs(pos, radius, skin, w_normal, w_offset) -> tuple[np.ndarray, np.ndarray]:
     """Candidate particle-wall pairs ``(i, N + w)``, in particle order."""
     pos = np.ascontiguousarray(pos, dtype=np.float64)

@@ -286,13 +286,11 @@ def ghosts_for_pairing(pos, h, origin, periodic, reach: float) -> tuple[np.ndarr
     return np.concatenate(owners).astype(np.int64), np.concatenate(images).astype(np.int64).reshape(-1, 3)
 
 
-def lattice_change(h, h_reference, periodic) -> float:
+def lattice_change(h, h_reference, images) -> float:
     """Largest displacement of a neighbouring image since ``h_reference``: ``max_n |(h - h_ref) n|``
-    over :func:`image_vectors` (m)."""
-    n = image_vectors(periodic)
-    if not len(n):
-        return 0.0
-    return float(np.sqrt((((h - h_reference) @ n.T) ** 2).sum(axis=0)).max())
+    over the image vectors ``images`` (K, 3), :func:`image_vectors` of the periodic axes (m)."""
+    d = (h - h_reference) @ np.asarray(images, dtype=np.float64).T
+    return math.sqrt(float((d * d).sum(axis=0).max())) if d.size else 0.0
 
 
 class CellState:
@@ -347,8 +345,7 @@ class CellState:
 
     def lattice_change(self) -> float:
         """:func:`lattice_change` since the last neighbour-list build (m)."""
-        d = (self.h - self.h_reference) @ self.images.T
-        return math.sqrt(float((d * d).sum(axis=0).max())) if d.size else 0.0
+        return lattice_change(self.h, self.h_reference, self.images)
 
     def affine_velocity(self, pos) -> np.ndarray:
         """``L (x - o)`` (N, 3)."""
@@ -456,13 +453,3 @@ class PeriodicBodies:
         ):
             dst[:n] = src
             dst[n:] = src[o] if add is None else src[o] + add
-
-    def branch(self, pair_i, position_of_rows=None) -> np.ndarray:
-        """Branch vectors ``x_j + h n - x_i`` of the particle pairs (P, 3) from the last refresh
-        (walls: zeros)."""
-        pos = self.position if position_of_rows is None else position_of_rows
-        j = self.kernel_j
-        real = j < len(pos)
-        out = np.zeros((len(j), 3))
-        out[real] = pos[j[real]] - pos[np.asarray(pair_i)[real]]
-        return out

@@ -7,7 +7,7 @@ For a controlled axis ``a`` with target ``sigma*`` (compression positive) and er
 ``L_aa = -(e + (1 / (4 tau_a)) int e dt) / (E_a tau_a)``,  ``tau_a = response * w_a / sqrt(E_a / rho)``,
 
 clipped to ``+- rate_max``: ``E_a`` is the packing's stiffness against a strain of that axis from its
-contacts (:func:`lsdem.engine.stress.contact_modulus`), ``w_a`` the cell's width across it, ``rho``
+contacts (:func:`lsdem.engine.stress.cell_sums`), ``w_a`` the cell's width across it, ``rho``
 the bulk density (grain mass over cell volume) and ``w_a / sqrt(E_a / rho)`` the transit time of
 an elastic wave across the cell. With ``dsigma_aa / dt = -E_a L_aa`` the error obeys
 ``tau e'' + e' + e / (4 tau) = 0``: critically damped, settling in a few ``tau``, a loop a few
@@ -49,6 +49,8 @@ from .cell import COMPONENTS, Servo
 
 #: Mean relative error, in units of the tolerance, beyond which a reached target is "not held".
 HOLD_FACTOR = 5.0
+#: The per-axis state a checkpoint keeps and a new loading phase carries over.
+STATE = ("reached", "hold_error", "error", "smoothed", "integral", "fluctuation", "approach")
 #: Response times ``tau`` over which the servo's errors are averaged (at least).
 HOLD_TAUS = 50.0
 #: Response times over which the error is averaged to decide that a target is reached.
@@ -202,26 +204,15 @@ class StressServo:
             j = old.get(name)
             if j is None or other.target[j] != self.target[k]:
                 continue
-            for a in ("reached", "hold_error", "error", "smoothed", "integral", "fluctuation", "approach"):
+            for a in STATE:
                 getattr(self, a)[k] = getattr(other, a)[j]
 
     def to_arrays(self) -> dict:
-        return {
-            "reached": self.reached.copy(),
-            "hold_error": self.hold_error.copy(),
-            "error": self.error.copy(),
-            "smoothed": self.smoothed.copy(),
-            "integral": self.integral.copy(),
-            "fluctuation": self.fluctuation.copy(),
-            "approach": self.approach.copy(),
-        }
+        """The per-axis state (:data:`STATE`), for a checkpoint."""
+        return {a: getattr(self, a).copy() for a in STATE}
 
     def from_arrays(self, data: dict) -> None:
+        """Continue from :meth:`to_arrays` of a servo on the same axes."""
         if len(data["reached"]) == len(self.reached):
-            self.reached[:] = data["reached"]
-            self.hold_error[:] = data["hold_error"]
-            self.error[:] = data["error"]
-            self.smoothed[:] = data["smoothed"]
-            self.integral[:] = data["integral"]
-            self.fluctuation[:] = data["fluctuation"]
-            self.approach[:] = data["approach"]
+            for a in STATE:
+                getattr(self, a)[:] = data[a]

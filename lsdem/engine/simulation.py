@@ -19,7 +19,7 @@ import numpy as np
 from ..errors import SceneError, SimulationError
 from ..shapes.packed import PackedLibrary
 from . import contact as C
-from .broadphase import NeighbourList, carried, pair_keys
+from .broadphase import NeighbourList, carried, default_skin, pair_keys
 from .cell import CellState, PeriodicBodies, reduce_tilt, widths, wrap
 from .coherence import Coherence
 from .energy import EnergyLedger, EnergyReport, gravitational_energy, kinetic_energy, rotational_energy
@@ -148,10 +148,7 @@ class Simulation:
             # the grains start moving with the cell (module notes of lsdem.engine.cell)
             self.state.velocity[:] += self.cell.affine_velocity(self.state.position)
             if scene.cell.stress:
-                volume = packed.volume[self.state.shape_id]
-                diameter = float(np.mean((6.0 * volume / np.pi) ** (1.0 / 3.0)))
-                density = float(self.state.mass.sum() / volume.sum())
-                self.servo = StressServo(scene.cell.stress, scene.cell.servo, diameter, density)
+                self.servo = self._new_servo(scene.cell.stress)
         self._check_inside_walls()
         self.table = scene.pair_table
         self.params = self.table.values
@@ -160,7 +157,7 @@ class Simulation:
         self.geometry = geometry_of(packed)
         self.radius = packed.bounding_radius[self.state.shape_id].astype(np.float64)
         opts = scene.options
-        self.skin = float(opts.skin) if opts.skin is not None else 0.1 * float(np.median(self.radius))
+        self.skin = float(opts.skin) if opts.skin is not None else default_skin(self.radius)
         self.link = float(opts.link)
         self.w_reg = float(opts.rolling_regularization)
         self.refine = int(opts.contact_refinement)
@@ -443,10 +440,7 @@ class Simulation:
         checked = replace(spec, velocity_gradient=L, stress=targets)  # validates
         if stress is not None:
             if targets:
-                volume = self.packed.volume[self.state.shape_id]
-                diameter = float(np.mean((6.0 * volume / np.pi) ** (1.0 / 3.0)))
-                density = float(self.state.mass.sum() / volume.sum())
-                servo = StressServo(targets, spec.servo, diameter, density)
+                servo = self._new_servo(targets)
                 if self.servo is not None:
                     servo.carry_from(self.servo)
                 self.servo = servo
@@ -467,6 +461,14 @@ class Simulation:
                 f"image by {step:.3g} m per step, more than half a node spacing ({limit:.3g} m): contacts across "
                 "the boundary would tunnel; lower the rate (or cell.servo.max_inertial_number) or the time step"
             )
+
+    def _new_servo(self, targets: dict) -> StressServo:
+        """A servo on ``targets`` with the scene's ``cell.servo`` options, scaled by the grains'
+        mean equivalent diameter and density."""
+        volume = self.packed.volume[self.state.shape_id]
+        diameter = float(np.mean((6.0 * volume / np.pi) ** (1.0 / 3.0)))
+        density = float(self.state.mass.sum() / volume.sum())
+        return StressServo(targets, self.scene.cell.servo, diameter, density)
 
     def _set_velocity_gradient(self, L) -> None:
         """``L`` for the next step; the grains follow the change (work of the cell booked)."""

@@ -52,42 +52,18 @@ def love_weber_stress(force, branch, volume: float, *, compression_positive: boo
     return -sigma if compression_positive else sigma
 
 
-def kinetic_stress(mass, velocity, volume: float) -> np.ndarray:
-    """``(1/V) sum_p m_p u_p u_p^T`` (Pa, compression positive): the momentum flux of the grains'
-    fluctuating velocities ``u`` (N, 3)."""
-    m = np.asarray(mass, dtype=np.float64)
-    u = np.asarray(velocity, dtype=np.float64).reshape(-1, 3)
-    return np.einsum("p,pa,pb->ab", m, u, u) / float(volume)
-
-
-def contact_modulus(force, branch, depth, volume: float) -> np.ndarray:
-    """Stiffness of the packing along each axis against an affine strain of that axis (Pa, (3,)):
-    ``E_a = (1/V) sum_c k_c (n_a l_a)^2`` with ``n`` the direction of the contact force and
-    ``k_c = 2 |f_c| / delta_c``, an upper bound of the tangent stiffness of any normal law
-    ``F ~ delta^b`` with ``b <= 2`` (linear 1, Hertz 1.5, volumetric on curved surfaces up to 2).
-
-    Over-estimating it only slows the servo down; it never makes it unstable.
-    """
-    f = np.asarray(force, dtype=np.float64).reshape(-1, 3)
-    b = np.asarray(branch, dtype=np.float64).reshape(-1, 3)
-    d = np.asarray(depth, dtype=np.float64).reshape(-1)
-    mag = np.sqrt((f * f).sum(axis=1))
-    on = (d > 0) & (mag > 0)
-    if not np.any(on):
-        return np.zeros(3)
-    k = 2.0 * mag[on] / d[on]
-    n = f[on] / mag[on, None]
-    return (k[:, None] * (n * b[on]) ** 2).sum(axis=0) / float(volume)
-
-
 @nb.njit(cache=True)
 def cell_sums(pair_i, pair_j, image, h, position, force, depth, mass, velocity, L, origin):
     """The sums behind :meth:`lsdem.Simulation.stress` and the servo's modulus, in one pass.
 
     Returns ``(contact, kinetic, modulus)``: ``sum_c f^c (x) l^c`` over the grain pairs (branch
     ``l = x_j + h n - x_i``), ``sum_p m_p u_p (x) u_p`` with ``u = v - L (x - o)``, and
-    ``sum_c k_c (n_a l_a)^2`` of :func:`contact_modulus` (divide each by the volume; the stress is
-    ``(kinetic - contact) / V``, compression positive).
+    ``sum_c k_c (n_a l_a)^2``. Divide each by the volume: the stress is ``(kinetic - contact) / V``
+    (compression positive), and the modulus ``E_a`` is the packing's stiffness along axis ``a``
+    against an affine strain of that axis (Pa), with ``n`` the direction of the contact force and
+    ``k_c = 2 |f_c| / delta_c``, an upper bound of the tangent stiffness of any normal law
+    ``F ~ delta^b`` with ``b <= 2`` (linear 1, Hertz 1.5, volumetric on curved surfaces up to 2):
+    over-estimating it only slows the servo down, it never makes it unstable.
     """
     n = position.shape[0]
     contact = np.zeros((3, 3))

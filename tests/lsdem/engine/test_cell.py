@@ -89,8 +89,9 @@ def test_lattice_change_is_the_largest_image_displacement():
     h = h0 + np.array([[0.0, 0.0, 0.02], [0.0, 0.0, 0.0], [0.0, 0.0, -0.01]])
     n = image_vectors((True, True, True))
     expected = np.linalg.norm((h - h0) @ n.T, axis=0).max()
-    assert lattice_change(h, h0, (True, True, True)) == pytest.approx(expected)
-    assert lattice_change(h, h0, (True, True, False)) == 0.0  # z images absent, x and y unchanged
+    assert lattice_change(h, h0, n) == pytest.approx(expected)
+    # z images absent, x and y unchanged
+    assert lattice_change(h, h0, image_vectors((True, True, False))) == 0.0
 
 
 # ---------------------------------------------------------------------------- forces
