@@ -14,6 +14,17 @@ proof, not an approximation, like the narrow phase's other rejections.
 Widening the loop's rejections by a margin ``m`` costs node work on the checked pairs and buys
 up to ``m`` of motion before a separated pair is checked again; the neighbour list's skin plays
 the same role one level up.
+
+The same proof works one level down, inside the pairs that are checked: a pair of level-set
+grains keeps, for each node cluster of either grain (:class:`lsdem.engine.contact.ContactGeometry`),
+the lower bound of the cluster's phi when the loop last looked at it, and the loop skips a
+cluster whose bound still exceeds the motion since. In a quasi-static bed, where a touching pair
+moves by a tiny fraction of its nodes' gaps each step, only the clusters at the contact are
+evaluated. The cluster bound is grown by :data:`CLUSTER_GROWTH` times the paths: the
+interpolated phi of a trilinear grid of distances changes by up to sqrt(3) times the distance
+a point moves (each component of its gradient is a mean of finite differences of at most 1), and
+a node of a cluster near j may lie somewhat outside j's bounding radius, where j's rotation moves
+it further than ``R_j theta_j``; a factor of 2 covers both.
 """
 
 from __future__ import annotations
@@ -22,6 +33,9 @@ import math
 
 import numba as nb
 import numpy as np
+
+#: Factor on the paths that bounds how far a cluster's phi can fall (see the module notes).
+CLUSTER_GROWTH = 2.0
 
 
 @nb.njit(cache=True)
@@ -43,18 +57,34 @@ def advance_paths(position, quaternion, previous_position, previous_quaternion, 
 
 
 @nb.njit(cache=True)
-def proven_apart(pair_i, pair_j, path, pair_path, last_gap, path_at_check, skip):
+def proven_apart(pair_i, pair_j, path, pair_path, last_gap, path_at_check, skip, cluster_grown):
     """``skip[p]``: the particle pair p cannot touch (walls are always checked). ``pair_path``
-    (P,) or empty: motion of the pair's image relative to its particle, added to the paths."""
+    (P,) or empty: motion of the pair's image relative to its particle, added to the paths.
+    ``cluster_grown[p]``: the pair's paths times :data:`CLUSTER_GROWTH` (0 for walls)."""
     n = path.shape[0]
     extra = pair_path.shape[0] > 0
     for p in range(pair_i.shape[0]):
         j = pair_j[p]
         if j >= n:
             skip[p] = False
+            cluster_grown[p] = 0.0
             continue
         grown = path[pair_i[p]] + path[j] + (pair_path[p] if extra else 0.0)
         skip[p] = last_gap[p] > grown - path_at_check[p]
+        cluster_grown[p] = CLUSTER_GROWTH * grown
+
+
+@nb.njit(cache=True)
+def carry_cluster_bounds(old_start, old_bound, new_start, new_bound, where, hit):
+    """Copy the cluster bounds of the pairs that stay in a rebuilt list (``where, hit`` from
+    :func:`lsdem.engine.broadphase.carried`); the rest keep ``-inf`` (never looked at)."""
+    for k in range(hit.shape[0]):
+        if not hit[k]:
+            continue
+        a = old_start[where[k]]
+        b = new_start[k]
+        for c in range(new_start[k + 1] - b):
+            new_bound[b + c] = old_bound[a + c]
 
 
 @nb.njit(cache=True)
@@ -80,9 +110,26 @@ class Coherence:
         The poses the paths start from.
     radius : ndarray, shape (N,)
         Bounding radius of every particle (m).
+    clusters : ndarray, shape (N,), int, optional
+        Node clusters of every particle whose grain-grain pairs keep cluster bounds (0 for
+        analytic spheres, whose pairs have no nodes); None: no cluster memory.
+
+    Attributes
+    ----------
+    cluster_start : ndarray, shape (P + 1,), int64
+        Where each pair's cluster bounds start in :attr:`cluster_bound` (those of i, then j).
+    cluster_bound : ndarray, shape (cluster_start[-1],)
+        Lower bound of each cluster's phi at its last look plus the pair's grown paths then
+        (``-inf``: never looked at). Written by the contact loop.
+    cluster_grown : ndarray, shape (P,)
+        :data:`CLUSTER_GROWTH` times each pair's paths at this step (:meth:`decide`).
     """
 
-    def __init__(self, position, quaternion, radius):
+    def __init__(self, position, quaternion, radius, clusters=None):
+        self.clusters = None if clusters is None else np.asarray(clusters, dtype=np.int64)
+        self.cluster_start = np.zeros(1, np.int64)
+        self.cluster_bound = np.zeros(0)
+        self.cluster_grown = np.zeros(0)
         self.radius = np.asarray(radius, dtype=np.float64)
         self.previous_position = np.array(position, dtype=np.float64)
         self.previous_quaternion = np.array(quaternion, dtype=np.float64)
@@ -106,6 +153,32 @@ class Coherence:
         at[hit] = self.path_at_check[where[hit]]
         self.last_gap, self.path_at_check = gap, at
 
+    def lay_out_clusters(self, pair_i, pair_j, where=None, hit=None) -> None:
+        """Room for the cluster bounds of a new pair list, carrying those of the pairs that stay
+        (``where, hit`` as in :meth:`remap`; None: a first list, nothing carried)."""
+        n_pairs = len(pair_i)
+        self.cluster_grown = np.zeros(n_pairs)
+        if self.clusters is None:
+            return
+        n = len(self.clusters)
+        count = np.zeros(n_pairs, np.int64)
+        grains = pair_j < n
+        count[grains] = self.clusters[pair_i[grains]] + self.clusters[pair_j[grains]]
+        count[grains & ((self.clusters[pair_i] == 0) | (self.clusters[np.minimum(pair_j, n - 1)] == 0))] = 0
+        start = np.zeros(n_pairs + 1, np.int64)
+        np.cumsum(count, out=start[1:])
+        bound = np.full(int(start[-1]), -np.inf)
+        if where is not None and len(self.cluster_bound):
+            carry_cluster_bounds(self.cluster_start, self.cluster_bound, start, bound, where, hit)
+        self.cluster_start, self.cluster_bound = start, bound
+
+    def skipped_cluster_fraction(self, margin: float) -> float:
+        """Share of the remembered clusters that the loop would skip now (after :meth:`decide`)."""
+        if not len(self.cluster_bound):
+            return 0.0
+        grown = np.repeat(self.cluster_grown, np.diff(self.cluster_start))
+        return float(np.mean(self.cluster_bound - grown > margin))
+
     def advance(self, position, quaternion) -> None:
         """Account for the motion of the step just taken."""
         advance_paths(position, quaternion, self.previous_position, self.previous_quaternion, self.radius, self.path)
@@ -118,7 +191,9 @@ class Coherence:
         the cell).
         """
         pair_path = _NONE if pair_path is None else pair_path
-        proven_apart(pair_i, pair_j, self.path, pair_path, self.last_gap, self.path_at_check, skip)
+        if len(self.cluster_grown) != len(skip):
+            self.cluster_grown = np.zeros(len(skip))
+        proven_apart(pair_i, pair_j, self.path, pair_path, self.last_gap, self.path_at_check, skip, self.cluster_grown)
         n_skip = int(np.count_nonzero(skip))
         self.skipped += n_skip
         self.checked += len(skip) - n_skip

@@ -14,11 +14,12 @@ Geometry of one pair (i, j):
    first: phi is a distance to within its interpolation error (covered by one grid spacing), so
    ``phi_j(centre_i) > R_i + h_j`` proves that no node of i is inside j. Nodes are grouped in
    compact clusters (:func:`build_geometry`); a cluster of radius r whose centre is outside j's
-   bounding sphere by more than r, or where ``phi_j > r + h_j``, is skipped whole, and in a
-   cluster that is not, a node closer to the centre than ``phi_j(centre) - h_j`` is skipped
-   without evaluation (a third fewer evaluations on CT-like grains), so the work per pair scales
-   with the nodes near the contact. All rejections are proofs: the forces are the same as with
-   every node evaluated. Widened by ``margin``, they also give each pair's node gap wherever it
+   bounding sphere by more than r, or where ``phi_j > r + h_j``, is skipped whole, so the work
+   per pair scales with the nodes near the contact. With temporal coherence on, each pair also
+   remembers a lower bound of every cluster's phi from the last step it looked at it: a
+   cluster whose bound exceeds the motion since (:mod:`lsdem.engine.coherence`) is skipped
+   without a look, which leaves, in a bed where grains barely move, only the clusters at the
+   contact. All rejections are proofs: the forces are the same as with every node evaluated. Widened by ``margin``, they also give each pair's node gap wherever it
    is below the margin (``out_gap``, used by the surrogate gate, :mod:`lsdem.learned.gate`).
 3. The penetrating nodes (depth ``-phi``, normal the partner's gradient) are split into patches:
    connected sets of nodes, linked when closer than ``link`` node spacings. Each patch is one
@@ -213,6 +214,9 @@ def _collect_grid(
     si,
     sf,
     m,
+    bound,
+    base,
+    grown,
 ):
     """Record the nodes of particle ``ps`` (shape ``src``) with ``phi_dst < band``: those inside
     particle ``pd`` (shape ``dst``), and with ``band > 0`` those near enough for the surface
@@ -227,7 +231,14 @@ def _collect_grid(
     evaluated, a bound for the rest, up to the interpolation error). Rejections are widened by
     ``max(margin, band)``, so a bound below ``margin - band`` always comes from an evaluated
     node: with ``margin > 0`` the gap is known wherever it is below the margin.
+
+    ``bound[base + c]`` (empty: not used) is the temporal memory of cluster ``c`` of src in this
+    pair, ``g + grown`` at its last evaluation with ``g`` a lower bound of its nodes' phi then:
+    with ``grown`` the pair's motion bound now (:mod:`lsdem.engine.coherence`), ``bound - grown``
+    is a lower bound of its nodes' phi now, and a cluster where it exceeds the widened margin
+    is skipped without a look; every cluster looked at stores its fresh bound.
     """
+    temporal = bound.shape[0] > 0
     hd = h[dst]
     rd = brad[dst]
     margin = max(margin, band)
@@ -238,6 +249,13 @@ def _collect_grid(
     gap = np.inf
     far2 = np.inf  # smallest squared distance of a node outside dst's bounding sphere
     for cl in range(c_start[src], c_start[src + 1]):
+        slot = base + cl - c_start[src]
+        if temporal:
+            since = bound[slot] - grown
+            if since > margin:
+                # proven apart since its last look: no node of the cluster can be below the band
+                gap = min(gap, since)
+                continue
         cx, cy, cz = c_centre[cl, 0], c_centre[cl, 1], c_centre[cl, 2]
         yx = q[0] * cx + q[1] * cy + q[2] * cz + t[0]
         yy = q[3] * cx + q[4] * cy + q[5] * cz + t[1]
@@ -247,12 +265,18 @@ def _collect_grid(
         r2 = yx * yx + yy * yy + yz * yz
         if r2 > reach * reach:
             # outside dst's bounding sphere, where phi >= the distance to that sphere
-            gap = min(gap, math.sqrt(r2) - rc - rd)
+            g = math.sqrt(r2) - rc - rd
+            gap = min(gap, g)
+            if temporal:
+                bound[slot] = g + grown
             continue
         value, _, _, _ = _phi(phi, off, dims, origin, h, dst, yx, yy, yz)
         if value > rc + hd + margin:
             gap = min(gap, value - rc - hd)
+            if temporal:
+                bound[slot] = value - rc - hd + grown
             continue
+        g = np.inf
         for kk in range(cn_start[cl], cn_start[cl + 1]):
             k = cn_nodes[kk]
             px, py, pz = nodes[k, 0], nodes[k, 1], nodes[k, 2]
@@ -262,9 +286,11 @@ def _collect_grid(
             r2 = yx * yx + yy * yy + yz * yz
             if r2 > (rd + margin) * (rd + margin):
                 far2 = min(far2, r2)
+                g = min(g, math.sqrt(r2) - rd)
                 continue
             value, gx, gy, gz = _phi(phi, off, dims, origin, h, dst, yx, yy, yz)
             gap = min(gap, value)
+            g = min(g, value)
             if value >= band:
                 continue
             gn = math.sqrt(gx * gx + gy * gy + gz * gz)
@@ -282,6 +308,8 @@ def _collect_grid(
             sf[m, _SA] = areas[k]
             sf[m, _SG] = gn
             m += 1
+        if temporal:
+            bound[slot] = g + grown
     if far2 < np.inf:
         gap = min(gap, math.sqrt(far2) - rd)
     return m, gap - band
@@ -671,6 +699,9 @@ def _pair_forces(
     pair_i,
     pair_j,
     pair_skip,
+    pair_grown,
+    cl_start,
+    cl_bound,
     params,
     hk_in,
     hx_in,
@@ -720,6 +751,11 @@ def _pair_forces(
     pair_i, pair_j (P,) int64: j >= N means wall j - N.
     pair_skip (P,) bool: pairs not checked at all (their outputs are zero, ``out_gap`` is left
         as it was): the gate of a contact surrogate.
+    pair_grown (P,), cl_start (P + 1,) int64, cl_bound (T,): the temporal memory of node
+        clusters (:class:`lsdem.engine.coherence.Coherence`): the motion bound of each pair now,
+        and for a pair of level-set grains, from ``cl_start[p]``, one bound per cluster of i then
+        one per cluster of j, read and written by :func:`_collect_grid`. Empty ``cl_bound``:
+        every cluster is looked at.
     params (M, M, N_PARAMS): law parameters per material pair.
     hk_in, hx_in, hp_in (P, K), (P, K, 3), (P, K, 3): springs of the previous step (K may be 0).
     hk_out, hx_out, hp_out: same shapes, written.
@@ -830,6 +866,8 @@ def _pair_forces(
                         i, j, s_i, s_j, sphere_r[s_i], sphere_r[s_j], pos, rot, phi, off, dims, origin, h, brad, si, sf
                     )
                 else:
+                    base = cl_start[p] if cl_bound.shape[0] > 0 else 0
+                    grown = pair_grown[p] if cl_bound.shape[0] > 0 else 0.0
                     # q = Rj^T Ri maps i-body to j-body; t = Rj^T (xi - xj)
                     q = (
                         rot[j, 0, 0] * rot[i, 0, 0] + rot[j, 1, 0] * rot[i, 1, 0] + rot[j, 2, 0] * rot[i, 2, 0],
@@ -877,6 +915,9 @@ def _pair_forces(
                         si,
                         sf,
                         0,
+                        cl_bound,
+                        base,
+                        grown,
                     )
                     qt = (q[0], q[3], q[6], q[1], q[4], q[7], q[2], q[5], q[8])
                     tt = (
@@ -914,6 +955,9 @@ def _pair_forces(
                         si,
                         sf,
                         m,
+                        cl_bound,
+                        base + c_start[s_i + 1] - c_start[s_i],
+                        grown,
                     )
                     out_gap[p] = min(gap_i, gap_j)
                 mstar = mass[i] * mass[j] / (mass[i] + mass[j])

@@ -202,6 +202,9 @@ def patch_records(
             pair_i,
             pair_j,
             np.zeros(n_pairs, np.bool_),
+            np.zeros(0),  # no temporal cluster memory: every cluster is looked at
+            np.zeros(1, np.int64),
+            np.zeros(0),
             params,
             *springs,
             *outputs,

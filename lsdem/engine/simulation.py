@@ -40,6 +40,8 @@ from .walls import wall_planes
 WALL_CHECK_STEPS = 1000
 #: Candidate pairs from which the contact loop runs multi-threaded by default.
 PARALLEL_MIN_PAIRS = 256
+#: The contact loop's cluster memory when coherence is off (none).
+_NO_CLUSTERS = (np.zeros(0), np.zeros(1, np.int64), np.zeros(0))
 
 
 @dataclass(frozen=True)
@@ -171,7 +173,7 @@ class Simulation:
         self.refine = int(opts.contact_refinement)
         self.band = self.geometry.node_band if self.refine > 0 else np.zeros(packed.n_shapes)
         self.neighbours = NeighbourList(self.radius, self.skin)
-        self.coherence = Coherence(self.state.position, self.state.quaternion, self.radius) if opts.coherence else None
+        self.coherence = self._new_coherence() if opts.coherence else None
         self.gate = self._make_gate(surrogate)
         self.margin = max(
             float(opts.coherence_margin) * float(np.median(self.radius)) if opts.coherence else 0.0,
@@ -304,6 +306,13 @@ class Simulation:
         """Second particle of every candidate pair (P,); ``>= N`` is wall plane ``pair_j - N``."""
         return self.pairs.pair_j
 
+    def _new_coherence(self) -> Coherence:
+        """Pair and cluster memory of the coherence proof, from the current poses."""
+        shape = self.state.shape_id
+        clusters = np.diff(self.geometry.cluster_start)[shape]
+        clusters[self.packed.sphere_radius[shape] > 0] = 0  # analytic spheres: no nodes in their pairs
+        return Coherence(self.state.position, self.state.quaternion, self.radius, clusters)
+
     # ------------------------------------------------------------------ neighbour list
     def rebuild_neighbours(self, initial: bool = False) -> None:
         """Rebuild the candidate pairs; springs and pair memories of pairs that stay are carried.
@@ -350,6 +359,8 @@ class Simulation:
                 memory.reset(pairs.n)
             else:
                 memory.remap(where, remembered)
+        if self.coherence is not None:
+            self.coherence.lay_out_clusters(pairs.pair_i, pairs.pair_j, where, remembered)
         if not self._speed_warned:
             vmax = float(np.sqrt((self.state.velocity**2).sum(axis=1)).max())
             limit = 0.5 * float(self.geometry.node_spacing.min())
@@ -700,9 +711,16 @@ class Simulation:
         )
         return C.contact_kernel(parallel)
 
-    def _loop_arguments(self, springs, outputs, records, n_records, spring_dt):
+    def _loop_arguments(self, springs, outputs, records, n_records, spring_dt, clusters=None):
+        """The contact loop's arguments; ``clusters``: its temporal cluster memory (pair growth,
+        starts, bounds; the coherence's own by default, which the loop updates)."""
         st, pk, g, w = self.state, self.packed, self.geometry, self.walls
         pairs = self.pairs
+        if clusters is None:
+            co = self.coherence
+            clusters = (
+                (co.cluster_grown, co.cluster_start, co.cluster_bound) if co is not None else _NO_CLUSTERS
+            )
         if self.bodies is None:
             bodies = (st.position, self.rot, self.vel_h, self.omega_h, self.vel_p, self.omega_p)
             constants = (st.shape_id, st.material_id, st.mass)
@@ -741,6 +759,7 @@ class Simulation:
             pairs.pair_i,
             pair_j,
             pairs.pair_skip,
+            *clusters,
             self.params,
             *springs,
             *outputs,
@@ -824,7 +843,11 @@ class Simulation:
             )
             records = np.zeros((n_pairs, capacity, C.N_RECORD))
             count = np.zeros(n_pairs, np.int64)
-            self._kernel(n_pairs)(*self._loop_arguments(springs, outputs, records, count, self._spring_dt))
+            co = self.coherence  # the rerun must leave the cluster memory as the step left it
+            clusters = (co.cluster_grown, co.cluster_start, co.cluster_bound.copy()) if co is not None else None
+            self._kernel(n_pairs)(
+                *self._loop_arguments(springs, outputs, records, count, self._spring_dt, clusters)
+            )
             if not len(count) or count.max() <= capacity:
                 break
             capacity = int(count.max())
@@ -1185,8 +1208,9 @@ class Simulation:
         self._spring_dt = float(data.get("spring_dt", self.dt))
         self.ledger = EnergyLedger.from_array(data["ledger"])
         if self.coherence is not None:
-            self.coherence = Coherence(self.state.position, self.state.quaternion, self.radius)
+            self.coherence = self._new_coherence()
             self.coherence.reset(self.pairs.n)
+            self.coherence.lay_out_clusters(self.pairs.pair_i, self.pairs.pair_j)
         if self.gate is not None:
             self.gate.reset(self.pairs.n)
 

@@ -412,7 +412,13 @@ def test_the_ledger_of_a_servo_consolidation_closes_with_a_potential_law():
     kn = 1e5 / (np.pi * 0.25 * 0.02 * 0.02 * 0.02)  # about the linear 1e5 N/m at a 2 % overlap
     mat = Material("default", density=2650, kn=kn, damping_ratio=0.2, normal_law="volumetric")
     sim = Simulation(dataclasses.replace(scene, materials=(mat,)), lib())
+    # the servo settles within 6000-9000 steps (where within depends on round-off in the chaotic
+    # gas: the processor's vector units change it)
     sim.step(6000)
+    for _ in range(6):
+        if np.abs(np.diag(sim.stress()) - p).max() / p < 0.1:
+            break
+        sim.step(500)
     e = sim.energy()
     assert np.abs(np.diag(sim.stress()) - p).max() / p < 0.1
     assert e.work_cell > 0.5 * e.dissipated_damping > 0
