@@ -426,7 +426,10 @@ class EngineOptions:
     coherence_margin : float
         Width by which the narrow phase's rejections are widened, as a fraction of the median
         bounding radius, so that it measures each pair's gap up to that width: the motion a
-        separated pair may make before it is checked again.
+        separated pair may make before it is checked again. 0 by default: a pair checked again
+        costs little, since its node clusters keep their own bounds, and a wider margin makes
+        the loop look at the clusters within it (0.01 was 20 % slower on the settled beds of
+        benchmarks/bench_engine.py).
     surrogate : str, optional
         A trained contact surrogate (``.npz``, see docs/surrogate.md) used as a gate between the
         broad phase and the exact narrow phase (:mod:`lsdem.learned.gate`); relative to the scene file.
@@ -452,7 +455,7 @@ class EngineOptions:
     overlap_tolerance: float = 0.02
     rolling_regularization: float = 1e-3
     coherence: bool = True
-    coherence_margin: float = 0.01
+    coherence_margin: float = 0.0
     surrogate: str | None = None
     surrogate_audit: float = 0.05
     surrogate_miss_budget: float = 1e-3
