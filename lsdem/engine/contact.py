@@ -109,6 +109,11 @@ class ContactGeometry:
         CSR pointer into ``cluster_nodes``.
     cluster_nodes : ndarray, shape (total_nodes,), int64
         Indices into the packed node arrays, grouped by cluster.
+    cluster_xyz : ndarray, shape (total_nodes, 3)
+        Body-frame node positions in that order, ``packed.nodes[cluster_nodes]``: the loop reads
+        a cluster's nodes from consecutive memory.
+    cluster_area : ndarray, shape (total_nodes,)
+        Node areas in that order.
     node_spacing : ndarray, shape (n_shapes,)
         Typical distance between neighbouring nodes, ``sqrt(mean node area)``.
     node_band : ndarray, shape (n_shapes,)
@@ -122,6 +127,8 @@ class ContactGeometry:
     cluster_radius: np.ndarray
     cluster_node_start: np.ndarray
     cluster_nodes: np.ndarray
+    cluster_xyz: np.ndarray
+    cluster_area: np.ndarray
     node_spacing: np.ndarray
     node_band: np.ndarray
     max_nodes: int
@@ -161,12 +168,15 @@ def build_geometry(packed: PackedLibrary, leaf_size: int = 24) -> ContactGeometr
             node_starts.append(node_starts[-1] + len(idx))
         starts.append(starts[-1] + len(leaves))
         spacing.append(float(np.sqrt(packed.node_areas[lo:hi].mean())))
+    order = np.concatenate(members).astype(np.int64)
     return ContactGeometry(
         cluster_start=np.asarray(starts, dtype=np.int64),
         cluster_centre=np.asarray(centres, dtype=np.float64).reshape(-1, 3),
         cluster_radius=np.asarray(radii, dtype=np.float64),
         cluster_node_start=np.asarray(node_starts, dtype=np.int64),
-        cluster_nodes=np.concatenate(members).astype(np.int64),
+        cluster_nodes=order,
+        cluster_xyz=np.ascontiguousarray(packed.nodes[order], dtype=np.float64),
+        cluster_area=np.ascontiguousarray(packed.node_areas[order], dtype=np.float64),
         node_spacing=np.asarray(spacing, dtype=np.float64),
         node_band=BAND * np.asarray(spacing, dtype=np.float64),
         max_nodes=int(np.diff(packed.node_start).max()),
@@ -279,7 +289,7 @@ def _collect_grid(
         g = np.inf
         for kk in range(cn_start[cl], cn_start[cl + 1]):
             k = cn_nodes[kk]
-            px, py, pz = nodes[k, 0], nodes[k, 1], nodes[k, 2]
+            px, py, pz = nodes[kk, 0], nodes[kk, 1], nodes[kk, 2]
             yx = q[0] * px + q[1] * py + q[2] * pz + t[0]
             yy = q[3] * px + q[4] * py + q[5] * pz + t[1]
             yz = q[6] * px + q[7] * py + q[8] * pz + t[2]
@@ -305,7 +315,7 @@ def _collect_grid(
                 sf[m, _SX + a] = Rs[ps, a, 0] * px + Rs[ps, a, 1] * py + Rs[ps, a, 2] * pz + xs[ps, a]
                 sf[m, _SN + a] = Rd[pd, a, 0] * gx + Rd[pd, a, 1] * gy + Rd[pd, a, 2] * gz
             sf[m, _SD] = -value
-            sf[m, _SA] = areas[k]
+            sf[m, _SA] = areas[kk]
             sf[m, _SG] = gn
             m += 1
         if temporal:
@@ -351,7 +361,7 @@ def _collect_wall(
             continue
         for kk in range(cn_start[cl], cn_start[cl + 1]):
             k = cn_nodes[kk]
-            px, py, pz = nodes[k, 0], nodes[k, 1], nodes[k, 2]
+            px, py, pz = nodes[kk, 0], nodes[kk, 1], nodes[kk, 2]
             d = bx * px + by * py + bz * pz + s0
             if d >= band:
                 continue
@@ -363,7 +373,7 @@ def _collect_wall(
             sf[m, _SN + 1] = ny
             sf[m, _SN + 2] = nz
             sf[m, _SD] = -d
-            sf[m, _SA] = areas[k]
+            sf[m, _SA] = areas[kk]
             sf[m, _SG] = 1.0
             m += 1
     return m
@@ -736,7 +746,9 @@ def _pair_forces(
     ----------
     friction, rolling : bool
         Whether tangential and rolling laws are evaluated at all.
-    phi .. brad : packed library arrays; c_start .. ell : :class:`ContactGeometry` arrays.
+    phi .. brad : packed library arrays, but ``nodes`` and ``areas`` in cluster order
+        (:attr:`ContactGeometry.cluster_xyz`, :attr:`ContactGeometry.cluster_area`);
+        c_start .. ell : :class:`ContactGeometry` arrays.
     band (n_shapes,): candidate band of each shape for the per-patch laws (nodes with the
         partner's phi below it are collected and refined), :attr:`ContactGeometry.node_band`;
         zeros with ``refine = 0``.

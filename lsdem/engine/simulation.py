@@ -718,9 +718,7 @@ class Simulation:
         pairs = self.pairs
         if clusters is None:
             co = self.coherence
-            clusters = (
-                (co.cluster_grown, co.cluster_start, co.cluster_bound) if co is not None else _NO_CLUSTERS
-            )
+            clusters = (co.cluster_grown, co.cluster_start, co.cluster_bound) if co is not None else _NO_CLUSTERS
         if self.bodies is None:
             bodies = (st.position, self.rot, self.vel_h, self.omega_h, self.vel_p, self.omega_p)
             constants = (st.shape_id, st.material_id, st.mass)
@@ -739,8 +737,8 @@ class Simulation:
             pk.grid_dims,
             pk.grid_origin,
             pk.grid_spacing,
-            pk.nodes,
-            pk.node_areas,
+            g.cluster_xyz,
+            g.cluster_area,
             pk.bounding_radius,
             g.cluster_start,
             g.cluster_centre,
@@ -845,9 +843,7 @@ class Simulation:
             count = np.zeros(n_pairs, np.int64)
             co = self.coherence  # the rerun must leave the cluster memory as the step left it
             clusters = (co.cluster_grown, co.cluster_start, co.cluster_bound.copy()) if co is not None else None
-            self._kernel(n_pairs)(
-                *self._loop_arguments(springs, outputs, records, count, self._spring_dt, clusters)
-            )
+            self._kernel(n_pairs)(*self._loop_arguments(springs, outputs, records, count, self._spring_dt, clusters))
             if not len(count) or count.max() <= capacity:
                 break
             capacity = int(count.max())
