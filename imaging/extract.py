@@ -31,8 +31,10 @@ import numpy as np
 import scipy.ndimage as ndi
 
 import lsdem
+import lsdem.shapes.levelset
 from lsdem.errors import ShapeError
 
+from .allocation import check_allocation
 from .errors import ScanFormatError
 
 #: Voxels of background kept around each grain's bounding box.
@@ -128,6 +130,69 @@ def _unguarded_script_line() -> int | None:
     return line
 
 
+#: Bytes per node of a grain's grid while its level set is built (float64 node positions and
+#: distances); the library keeps 4 (float32 distances).
+GRID_WORK_BYTES = 32
+
+
+def check_grid_memory(
+    volume, boxes, grid_spacing=None, *, limit: float | None = None, grain: str = "the largest grain"
+) -> None:
+    """Refuse level-set grids that would not fit in memory, before any is built.
+
+    Parameters
+    ----------
+    volume : imaging.Volume
+        The scan (its spacing, source and where the spacing came from).
+    boxes : list of tuple of 3 slices
+        Bounding boxes (z, y, x voxel indices) of the grains.
+    grid_spacing : float, optional
+        Grid spacing of the shapes; default the smallest voxel edge (as :func:`extract_library`).
+    limit : float, optional
+        Largest bytes accepted; default the machine's physical memory.
+    grain : str
+        The grain of the largest box, as the message names it.
+
+    Raises
+    ------
+    ShapeError
+        When the largest grain's grid while it is built (:data:`GRID_WORK_BYTES` per node) or
+        all grids of the library (float32) would need more: the message gives the bytes, the
+        grid spacing and the voxel size at fault.
+    """
+    spacing = np.asarray(volume.spacing, dtype=np.float64)
+    h = float(spacing.min()) if grid_spacing is None else float(grid_spacing)
+    if not boxes:
+        return
+    lengths = np.array([[s.stop - s.start + 2 * CROP_MARGIN for s in box] for box in boxes], dtype=np.float64)
+    nodes = np.ceil(lengths * spacing / h) + 1 + 2 * lsdem.shapes.levelset.DEFAULT_PADDING
+    per_grain = np.prod(nodes, axis=1)
+    big = int(np.argmax(per_grain))
+    source = volume.meta.get("source")
+    read = f" ({volume.meta.get('spacing_source', 'given')}{f', {source}' if source else ''})"
+    voxel = f"voxel size (z, y, x) {spacing.tolist()} m{read}"
+    if grid_spacing is None:
+        cause = f"the grid spacing is the smallest voxel edge of the {voxel}: check the voxel size"
+    else:
+        cause = (
+            f"grid_spacing {h:g} m is {float(spacing.max()) / h:.3g} times finer than the coarsest voxel edge of the "
+            f"{voxel}: choose a coarser grid spacing or check the voxel size"
+        )
+    dims = tuple(int(n) for n in nodes[big][::-1])
+    check_allocation(
+        float(per_grain[big]) * GRID_WORK_BYTES,
+        f"the level-set grid of {grain} ({dims} nodes (x, y, z) at grid spacing {h:g} m)",
+        cause,
+        limit=limit,
+    )
+    check_allocation(
+        float(per_grain.sum()) * 4.0,
+        f"the level-set grids of {len(boxes)} grains ({float(per_grain.sum()):.3g} nodes at grid spacing {h:g} m)",
+        cause,
+        limit=limit,
+    )
+
+
 def extract_library(
     volume,
     labels: np.ndarray,
@@ -175,6 +240,12 @@ def extract_library(
         Shapes with poses in the scan's physical frame (x, y, z); columns ``label_id``,
         ``voxel_count`` and ``cut_by_border``; provenance with the scan file, voxel size and the
         grains skipped and why.
+
+    Raises
+    ------
+    ShapeError
+        Also before any grain is built, when the grids would not fit in memory at this grid
+        spacing and voxel size (:func:`check_grid_memory`).
     """
     labels = np.asarray(labels)
     data = np.asarray(volume.data)
@@ -209,6 +280,7 @@ def extract_library(
         grains.append((label, box, cut))
     if not grains:
         raise ShapeError(f"no grain has at least {min_voxels} voxels")
+    check_grid_memory(volume, [box for _, box, _ in grains], grid_spacing)
 
     def jobs():
         """The grains' crops, made one at a time as the workers need them (bounded memory)."""

@@ -36,7 +36,10 @@ file of the same stem. Keys::
       "file": "scan.raw"           optional: data file, relative to the header
     }
 
-Arguments given to :func:`read_volume` take precedence over the header.
+Arguments given to :func:`read_volume` take precedence over the header. Every value is checked
+for its type: a dimension or offset must be a whole number (``64.5`` and ``"64"`` are refused), a
+voxel size finite and positive; a header that breaks this raises :class:`ScanFormatError` naming
+the file and the field.
 
 Voxel size
 ----------
@@ -53,6 +56,17 @@ came from:
   (with ``units``, default m) or ``element_size_um`` on the dataset or a parent group, or the
   RAW header.
 - ``"default"``: none of the above: 1 voxel.
+
+A voxel size stored in the file that is not a finite positive number (zero, negative, NaN, a
+string) is refused: for a RAW header or an HDF5 attribute, which are written on purpose, this is
+a :class:`ScanFormatError` naming the file and the field unless a `spacing` is given; for a TIFF,
+whose resolution tags are often placeholders, the voxel size counts as not stored. Either way
+``meta["spacing_refused"]`` says which value was refused and why.
+
+Truncated TIFF
+--------------
+A TIFF whose pages or image data reach beyond the end of the file (an interrupted copy or write)
+raises :class:`ScanFormatError` saying that the file is truncated, with what is missing.
 
 Memory mapping
 --------------
@@ -83,18 +97,23 @@ case. Other voxel types keep the voxel size in the tifffile JSON description.
 from __future__ import annotations
 
 import json
+import logging
+import math
 import os
 import struct
 import warnings
+from contextlib import contextmanager
 from pathlib import Path
+from typing import NamedTuple
 
 import h5py
 import numpy as np
 import tifffile
 
-from lsdem.atomic import atomic_path
+from lsdem.atomic import atomic_hdf5, atomic_path
 from lsdem.axes import check_spacing
 from lsdem.errors import ShapeError
+from lsdem.values import integer, number
 
 from .errors import ScanFormatError
 from .volume import Volume
@@ -147,10 +166,38 @@ def _unit_factor(unit) -> float | None:
     return _UNIT_TO_M.get(str(unit).strip().lower())
 
 
+def _plain(value):
+    """Python numbers and lists for NumPy scalars and arrays (HDF5 attributes, arguments), so that
+    :mod:`lsdem.values` checks them as it checks JSON values."""
+    return value.tolist() if isinstance(value, (np.ndarray, np.generic)) else value
+
+
+class _Stored(NamedTuple):
+    """A voxel size as the file stores it, before it is checked (:func:`_check_stored`)."""
+
+    values: object  # a number or 3 numbers (z, y, x), in `unit`
+    factor: float  # metres per unit
+    field: str | tuple  # where the file keeps it, as messages name it (or one name per axis z, y, x)
+    strict: bool  # refused values are an error (RAW header, HDF5) rather than "not stored" (TIFF)
+    file: Path | None = None  # the file that holds it, when not the one read (a RAW header)
+
+
+def _check_stored(stored: _Stored, where) -> np.ndarray:
+    """The stored voxel size (z, y, x) in metres, or ScanFormatError naming `where` and the field."""
+    values = _plain(stored.values)
+    if not isinstance(values, (list, tuple)):
+        values = [values] * 3
+    if len(values) != 3:
+        raise ScanFormatError(f"{where}: {stored.field} must be one number or 3 (z, y, x); got {values!r}")
+    names = stored.field if isinstance(stored.field, tuple) else [f"{stored.field}[{k}]" for k in range(3)]
+    checked = [number(v, f"{where}: {n}", positive=True, error=ScanFormatError) for v, n in zip(values, names)]
+    return np.array(checked) * float(stored.factor)
+
+
 def _check_dtype(dtype, path) -> np.dtype:
     try:
         dt = np.dtype(dtype)
-    except TypeError as exc:
+    except (TypeError, ValueError) as exc:
         raise ScanFormatError(f"{path}: unknown voxel type {dtype!r}") from exc
     if dt.newbyteorder("=") not in SUPPORTED_DTYPES:
         names = ", ".join(str(t) for t in SUPPORTED_DTYPES)
@@ -169,14 +216,13 @@ def _check_3d(shape, path, what="data"):
 # Readers: each returns (data, stored spacing in metres or None, stored origin in metres or None, meta)
 
 
-def _tiff_spacing(tif: tifffile.TiffFile):
-    """Voxel size (z, y, x) in metres stored in a TIFF, or None."""
+def _tiff_spacing(tif: tifffile.TiffFile) -> _Stored | None:
+    """Voxel size (z, y, x) stored in a TIFF, unchecked, or None."""
     shaped = tif.shaped_metadata
     if shaped and "spacing" in shaped[0]:
         factor = _unit_factor(shaped[0].get("units", "m"))
         if factor is not None:
-            s = np.broadcast_to(np.asarray(shaped[0]["spacing"], dtype=np.float64), (3,))
-            return s * factor
+            return _Stored(shaped[0]["spacing"], factor, "spacing of the tifffile description", False)
     page = tif.pages.first if hasattr(tif.pages, "first") else tif.pages[0]
     tags = page.tags
     xres, yres = tags.get("XResolution"), tags.get("YResolution")
@@ -185,23 +231,21 @@ def _tiff_spacing(tif: tifffile.TiffFile):
 
     def step(tag):
         num, den = tag.value
-        return den / num if num else None
+        return den / num if num else math.inf  # 0 pixels per unit: refused as infinite
 
     dx, dy = step(xres), step(yres)
-    if not dx or not dy:
-        return None
     ij = tif.imagej_metadata
     if ij is not None:
         factor = _unit_factor(ij.get("unit"))
         if factor is None:
             return None
-        dz = float(ij.get("spacing", dx))
-        return np.array([dz, dy, dx]) * factor
+        names = ("ImageJ spacing (z step)", "YResolution", "XResolution")
+        return _Stored([ij.get("spacing", dx), dy, dx], factor, names, False)
     unit = tags.get("ResolutionUnit")
     factor = {2: 0.0254, 3: 0.01}.get(int(unit.value) if unit is not None else 2)
     if factor is None:
         return None
-    return np.array([dx, dy, dx]) * factor
+    return _Stored([dx, dy, dx], factor, ("XResolution (z taken equal to x)", "YResolution", "XResolution"), False)
 
 
 def _tiff_origin(tif: tifffile.TiffFile, spacing):
@@ -220,14 +264,90 @@ def _tiff_origin(tif: tifffile.TiffFile, spacing):
     return None
 
 
-def _read_tiff(path: Path, mmap: bool):
+class _Records(logging.Handler):
+    """Keeps the records of a logger (tifffile reports a broken chain of pages by logging)."""
+
+    def __init__(self):
+        super().__init__()
+        self.records: list[logging.LogRecord] = []
+
+    def emit(self, record):
+        self.records.append(record)
+
+
+@contextmanager
+def _tifffile_log():
+    """Collect what tifffile logs while a file is read; the records are logged again afterwards
+    unless the reading raised (then the error says what they said)."""
+    logger = logging.getLogger("tifffile")
+    handler, propagate = _Records(), logger.propagate
+    logger.addHandler(handler)
+    logger.propagate = False
     try:
-        with tifffile.TiffFile(path) as tif:
+        yield handler.records
+    except BaseException:
+        handler.records.clear()
+        raise
+    finally:
+        logger.removeHandler(handler)
+        logger.propagate = propagate
+        for record in handler.records:
+            logger.handle(record)
+
+
+def _tiff_truncation(tif: tifffile.TiffFile, series, size: int, records) -> str | None:
+    """What a TIFF of `size` bytes lacks, or None when its pages, their tags and their image data
+    all lie within it. tifffile reports a chain of pages that points beyond the end of the file by
+    logging (`records`), not by raising; the rest is measured here."""
+    pages, index = [], 0
+    while True:  # every page, as far as the chain goes
+        try:
+            page = tif.pages[index] if index < len(tif.pages) else None
+        except (tifffile.TiffFileError, ValueError, IndexError, struct.error) as exc:
+            return f"page {index} cannot be read ({exc})"
+        if page is None:
+            break
+        pages.append(page)
+        index += 1
+    for record in records:
+        if "invalid page offset" in record.getMessage():
+            return f"its chain of pages breaks off after page {len(pages)} at an offset beyond its {size} bytes"
+    fmt = tif.tiff
+    for index, page in enumerate(pages):
+        if not isinstance(page, tifffile.TiffPage):
+            continue
+        tags = list(page.tags.values())
+        ifd_end = max((t.offset + fmt.tagsize for t in tags), default=page.offset) + fmt.offsetsize
+        value_end = max((t.valueoffset + t.valuebytecount for t in tags), default=0)
+        data_end = max((o + c for o, c in zip(page.dataoffsets, page.databytecounts)), default=0)
+        for what, end in (("its directory of tags", ifd_end), ("its tag values", value_end), ("image data", data_end)):
+            if end > size:
+                return f"page {index} has {what} up to byte {end}, the file has {size}"
+    offset = getattr(series, "dataoffset", None)
+    if offset is not None and offset + series.nbytes > size:
+        return f"its image data of {series.nbytes} bytes from byte {offset} end beyond its {size} bytes"
+    ij = tif.imagej_metadata
+    declared = ij.get("images") if ij else None
+    if isinstance(declared, int) and offset is None and declared > len(pages):
+        return f"its ImageJ description declares {declared} images, the file holds {len(pages)} pages"
+    return None
+
+
+def _read_tiff(path: Path, mmap: bool):
+    size = path.stat().st_size
+    try:
+        with _tifffile_log() as records, tifffile.TiffFile(path) as tif:
             series = tif.series[0]
+            truncated = _tiff_truncation(tif, series, size, records)
+            if truncated is not None:
+                raise ScanFormatError(f"{path}: truncated TIFF: {truncated} (an interrupted copy or write?)")
             shape = tuple(n for n in series.shape if n != 1) if len(series.shape) > 3 else tuple(series.shape)
             dtype = series.dtype
             stored = _tiff_spacing(tif)
-            origin = _tiff_origin(tif, stored)
+            try:
+                origin = _tiff_origin(tif, None if stored is None else _check_stored(stored, path))
+            except ScanFormatError:
+                origin = None  # the voxel size is refused below
             data = None
             if not mmap:
                 data = series.asarray()
@@ -269,7 +389,11 @@ def _read_tiff_folder(path: Path, mmap: bool):
     data = np.empty((len(files),) + shape, dtype=dtype)
     for i, name in enumerate(files):
         try:
-            image = tifffile.imread(path / name)
+            with _tifffile_log() as records, tifffile.TiffFile(path / name) as tif:
+                truncated = _tiff_truncation(tif, tif.series[0], (path / name).stat().st_size, records)
+                if truncated is not None:
+                    raise ScanFormatError(f"{path / name}: truncated TIFF slice: {truncated}")
+                image = tif.series[0].asarray()
         except (tifffile.TiffFileError, ValueError, IndexError, struct.error) as exc:
             raise ScanFormatError(f"{path / name}: not a readable TIFF slice ({exc})") from exc
         if image.shape != shape:
@@ -295,6 +419,8 @@ def _raw_paths(path: Path):
     """(data file, header file or None, header contents)."""
     if path.suffix.lower() == ".json":
         header = _read_header(path)
+        if "file" in header and not isinstance(header["file"], str):
+            raise ScanFormatError(f"{path}: file must be the data file's name; got {header['file']!r}")
         data = path.parent / header["file"] if "file" in header else path.with_suffix(".raw")
         return data, path, header
     for candidate in (path.with_suffix(".json"), path.with_name(path.name + ".json")):
@@ -303,28 +429,40 @@ def _raw_paths(path: Path):
     return path, None, {}
 
 
+def _raw_field(name, argument, header, header_path, data_path):
+    """A RAW description value, the file its messages name, and whether the header gave it."""
+    if argument is not None:
+        return _plain(argument), data_path, f"{name} argument", False
+    return header.get(name), header_path, name, True
+
+
 def _read_raw(path: Path, shape, dtype, byte_order, mmap: bool):
     data_path, header_path, header = _raw_paths(path)
-    where = header_path or data_path
-    shape = shape if shape is not None else header.get("shape")
-    dtype = dtype if dtype is not None else header.get("dtype")
-    byte_order = byte_order if byte_order is not None else header.get("byte_order", "little")
+    shape, shape_file, shape_name, _ = _raw_field("shape", shape, header, header_path, data_path)
+    dtype, dtype_file, dtype_name, dtype_in_header = _raw_field("dtype", dtype, header, header_path, data_path)
     if shape is None or dtype is None:
         raise ScanFormatError(
             f"{data_path}: RAW needs shape and dtype, as arguments or in a JSON header "
             f"({data_path.with_suffix('.json').name})"
         )
-    try:
-        shape = tuple(int(n) for n in shape)
-    except (TypeError, ValueError) as exc:
-        raise ScanFormatError(f"{where}: shape must be 3 integers (z, y, x); got {shape!r}") from exc
-    _check_3d(shape, where, "shape")
-    dt = _check_dtype(dtype, where)
+    if not isinstance(shape, (list, tuple)):
+        raise ScanFormatError(f"{shape_file}: {shape_name} must be 3 whole numbers (z, y, x); got {shape!r}")
+    if len(shape) != 3:
+        raise ScanFormatError(f"{shape_file}: {shape_name} is {tuple(shape)}, not a 3-D volume (z, y, x)")
+    shape = tuple(
+        integer(n, f"{shape_file}: {shape_name} {'zyx'[k]} (entry {k})", minimum=1, error=ScanFormatError)
+        for k, n in enumerate(shape)
+    )
+    if dtype_in_header and not isinstance(dtype, str):
+        raise ScanFormatError(f"{dtype_file}: {dtype_name} must be a voxel type name such as 'uint16'; got {dtype!r}")
+    dt = _check_dtype(dtype, dtype_file)
+    byte_order = byte_order if byte_order is not None else header.get("byte_order", "little")
+    where = header_path or data_path
     order = {"little": "<", "<": "<", "big": ">", ">": ">", "native": "=", "=": "="}.get(str(byte_order).lower())
     if order is None:
         raise ScanFormatError(f"{where}: byte_order must be 'little' or 'big'; got {byte_order!r}")
     dt = dt.newbyteorder(order)
-    offset = int(header.get("offset", 0))
+    offset = integer(header.get("offset", 0), f"{where}: offset", minimum=0, error=ScanFormatError)
     if not data_path.is_file():
         raise ScanFormatError(f"{data_path}: no such RAW data file")
     size = data_path.stat().st_size
@@ -340,20 +478,27 @@ def _read_raw(path: Path, shape, dtype, byte_order, mmap: bool):
             f"{data_path}: {size - expected} bytes more than shape {shape} of {dt.name} "
             f"(offset {offset}) account for; wrong shape or dtype?"
         )
+    stored = origin = None
+    if "spacing" in header or "origin" in header:
+        units = header.get("units", "m")
+        factor = _unit_factor(units) if isinstance(units, str) else None
+        if factor is None:
+            raise ScanFormatError(f"{where}: unknown units {units!r}; use m, mm, um or nm")
+        if "spacing" in header:
+            stored = _Stored(header["spacing"], factor, "spacing", True, where)
+        if "origin" in header:
+            values = header["origin"]
+            if not isinstance(values, list) or len(values) != 3:
+                raise ScanFormatError(f"{where}: origin must be 3 numbers (z, y, x); got {values!r}")
+            origin = (
+                np.array([number(v, f"{where}: origin[{k}]", error=ScanFormatError) for k, v in enumerate(values)])
+                * factor
+            )
     if mmap:
         data = np.memmap(data_path, dtype=dt, mode="r", offset=offset, shape=shape)
     else:
         data = np.fromfile(data_path, dtype=dt, count=int(np.prod(shape)), offset=offset).reshape(shape)
         data = data.astype(dt.newbyteorder("="), copy=False)
-    stored = origin = None
-    if "spacing" in header or "origin" in header:
-        factor = _unit_factor(header.get("units", "m"))
-        if factor is None:
-            raise ScanFormatError(f"{where}: unknown units {header.get('units')!r}")
-        if "spacing" in header:
-            stored = np.broadcast_to(np.asarray(header["spacing"], dtype=np.float64), (3,)) * factor
-        if "origin" in header:
-            origin = np.asarray(header["origin"], dtype=np.float64).reshape(3) * factor
     meta = {
         "format": "raw",
         "memory_mapped": bool(mmap),
@@ -371,18 +516,26 @@ def _hdf5_datasets(f: h5py.File) -> list[str]:
     return names
 
 
-def _hdf5_spacing(ds: h5py.Dataset):
-    """Voxel size and origin (metres) from attributes of the dataset or a parent group."""
+def _hdf5_spacing(ds: h5py.Dataset, where: str):
+    """Voxel size (unchecked, :class:`_Stored`) and origin (metres) from attributes of the dataset
+    or a parent group."""
     node = ds
     while True:
         attrs = node.attrs
         factor = _unit_factor(attrs.get("units", attrs.get("unit", "m")))
         if "spacing" in attrs and factor is not None:
-            spacing = np.broadcast_to(np.asarray(attrs["spacing"], dtype=np.float64), (3,)) * factor
-            origin = np.asarray(attrs["origin"], dtype=np.float64).reshape(3) * factor if "origin" in attrs else None
+            spacing = _Stored(attrs["spacing"], factor, f"attribute 'spacing' of {node.name}", True)
+            origin = None
+            if "origin" in attrs:
+                values = _plain(attrs["origin"])
+                name = f"{where}: attribute 'origin' of {node.name}"
+                if not isinstance(values, list) or len(values) != 3:
+                    raise ScanFormatError(f"{name} must be 3 numbers (z, y, x); got {values!r}")
+                origin = np.array([number(v, f"{name}[{k}]", error=ScanFormatError) for k, v in enumerate(values)])
+                origin = origin * factor
             return spacing, origin
         if "element_size_um" in attrs:
-            return np.broadcast_to(np.asarray(attrs["element_size_um"], dtype=np.float64), (3,)) * 1e-6, None
+            return _Stored(attrs["element_size_um"], 1e-6, f"attribute 'element_size_um' of {node.name}", True), None
         if node.name == "/":
             return None, None
         node = node.parent
@@ -406,7 +559,7 @@ def _read_hdf5(path: Path, dataset, mmap: bool):
         ds = f[dataset]
         _check_3d(ds.shape, f"{path}:{dataset}")
         dt = _check_dtype(ds.dtype, f"{path}:{dataset}")
-        stored, origin = _hdf5_spacing(ds)
+        stored, origin = _hdf5_spacing(ds, str(path))
         offset = ds.id.get_offset() if (ds.chunks is None and ds.compression is None) else None
         mapped = bool(mmap and offset is not None)
         data = np.memmap(path, dtype=dt, mode="r", offset=offset, shape=ds.shape) if mapped else ds[...]
@@ -481,9 +634,15 @@ def read_volume(
         known = ", ".join(_TIFF + _RAW + _HDF5 + (".npy", ".json"))
         raise ScanFormatError(f"{path}: unknown scan format {suffix!r}; expected a folder of TIFF slices or {known}")
 
-    if stored is not None and not (np.all(np.isfinite(stored)) and np.all(stored > 0)):
-        stored = None
     meta = {"source": str(path), **meta}
+    if stored is not None:
+        try:
+            stored = _check_stored(stored, stored.file or path)
+        except ScanFormatError as exc:
+            if stored.strict and spacing is None:
+                raise ScanFormatError(f"{exc}; correct the file or give the voxel size (spacing=)") from None
+            meta["spacing_refused"] = str(exc)
+            stored = None
     if spacing is not None:
         try:
             voxel = check_spacing(spacing)
@@ -615,8 +774,8 @@ HDF5_FORMATS = {"volume": "lsdem-volume", "labels": "lsdem-labels"}
 HDF5_FORMAT_VERSION = 1
 
 
-def _write_hdf5(tmp, data, name, spacing, units, origin, compress):
-    with h5py.File(tmp, "w") as f:
+def _write_hdf5(path, data, name, spacing, units, origin, compress):
+    with atomic_hdf5(path, size_hint=data.nbytes) as f:
         kwargs = {"compression": "gzip", "compression_opts": 4, "shuffle": True} if compress else {}
         ds = f.create_dataset(name, data=data, **kwargs)
         if units != "voxel":
@@ -656,7 +815,7 @@ def _write(path, data, spacing, units, origin, h5_name, compress, labels=False):
             data = _tiff_labels(data)
         _atomic_write(path, lambda tmp: _write_tiff(tmp, data, spacing, units, origin))
     elif suffix in (".h5", ".hdf5"):
-        _atomic_write(path, lambda tmp: _write_hdf5(tmp, data, h5_name, spacing, units, origin, compress))
+        _write_hdf5(path, data, h5_name, spacing, units, origin, compress)
     else:
         raise ScanFormatError(f"{path}: cannot write {suffix!r}; use {WRITABLE}")
     return path

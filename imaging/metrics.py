@@ -83,7 +83,13 @@ def _contingency(pred, truth, n_pred, n_truth):
     return sparse.coo_matrix((ones, (p, t)), shape=(n_pred + 1, n_truth + 1)).tocsr()
 
 
-def match_labels(pred, truth, threshold: float = 0.5):
+def _same_shape(pred: np.ndarray, truth: np.ndarray, names) -> None:
+    if pred.shape != truth.shape:
+        a, b = ("pred", "truth") if names is None else (str(n) for n in names)
+        raise ShapeError(f"label volumes of different shapes: {a} is {pred.shape}, {b} is {truth.shape}")
+
+
+def match_labels(pred, truth, threshold: float = 0.5, *, names=None):
     """One-to-one matches of predicted and true grains with IoU above `threshold` (>= 0.5).
 
     Parameters
@@ -92,6 +98,8 @@ def match_labels(pred, truth, threshold: float = 0.5):
         Label volumes, 0 = background; ids need not be consecutive.
     threshold : float
         IoU threshold, at least 0.5 (which makes matches unique).
+    names : (str, str), optional
+        What `pred` and `truth` are (their files), for the message of a shape mismatch.
 
     Returns
     -------
@@ -103,8 +111,7 @@ def match_labels(pred, truth, threshold: float = 0.5):
         raise ShapeError(f"IoU threshold must lie in [0.5, 1); got {threshold!r}")
     pred = _as_labels(pred, "pred")
     truth = _as_labels(truth, "truth")
-    if pred.shape != truth.shape:
-        raise ShapeError(f"pred and truth shapes differ: {pred.shape} vs {truth.shape}")
+    _same_shape(pred, truth, names)
     p, n_p, p_orig = _sequential(pred)
     t, n_t, t_orig = _sequential(truth)
     pairs = _pairs(_contingency(p, t, n_p, n_t))
@@ -173,7 +180,9 @@ def _counts_by_majority(table, sizes_a, sizes_b, significant):
     return np.bincount(coo.col[keep], minlength=table.shape[1])
 
 
-def compare_labels(pred, truth, *, spacing=1.0, significant: float = 0.1, thresholds=IOU_THRESHOLDS) -> dict:
+def compare_labels(
+    pred, truth, *, spacing=1.0, significant: float = 0.1, thresholds=IOU_THRESHOLDS, names=None
+) -> dict:
     """Compare a predicted label volume with ground truth.
 
     Parameters
@@ -189,6 +198,8 @@ def compare_labels(pred, truth, *, spacing=1.0, significant: float = 0.1, thresh
         under-segmentation (see the module notes). Default 0.1.
     thresholds : sequence of float, optional
         IoU thresholds (each >= 0.5) for precision, recall and F1.
+    names : (str, str), optional
+        What `pred` and `truth` are (their files), for the message of a shape mismatch.
 
     Returns
     -------
@@ -211,11 +222,16 @@ def compare_labels(pred, truth, *, spacing=1.0, significant: float = 0.1, thresh
     ``elongation_error``, ``flatness_error``, ``sphericity_error`` per matched grain (predicted
     minus true, see the module notes) and the medians of their absolute values
     ``*_error_median``.
+
+    Raises
+    ------
+    ShapeError
+        Label volumes of different shapes (the message names both, by `names`, with their
+        shapes), or not integer, or negative.
     """
     pred = _as_labels(pred, "pred")
     truth = _as_labels(truth, "truth")
-    if pred.shape != truth.shape:
-        raise ShapeError(f"pred and truth shapes differ: {pred.shape} vs {truth.shape}")
+    _same_shape(pred, truth, names)
     if pred.ndim != 3:
         raise ShapeError(f"label volumes must be 3-D (z, y, x); got shape {pred.shape}")
     spacing = check_spacing(spacing)

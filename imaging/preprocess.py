@@ -16,6 +16,7 @@ from skimage.restoration import denoise_nl_means
 from lsdem.axes import check_spacing
 from lsdem.errors import ShapeError
 
+from .allocation import check_allocation
 from .volume import Volume
 
 __all__ = [
@@ -226,7 +227,9 @@ def clahe(volume: Volume, *, clip_limit: float = 2.0, tile_grid=(8, 8)) -> Volum
     return _derived(volume, out, "clahe")
 
 
-def resample_isotropic(volume: Volume, spacing: float | None = None, *, order: int = 1) -> Volume:
+def resample_isotropic(
+    volume: Volume, spacing: float | None = None, *, order: int = 1, max_bytes: float | None = None
+) -> Volume:
     """Resample to cubic voxels.
 
     Parameters
@@ -236,17 +239,38 @@ def resample_isotropic(volume: Volume, spacing: float | None = None, *, order: i
         New voxel size (volume units); default the smallest input spacing.
     order : int
         Spline order (0 nearest, for labels; 1 linear, default; 3 cubic).
+    max_bytes : float, optional
+        Largest memory the resampled grid (and the float32 copy of the input) may take; default
+        the machine's physical memory (:func:`imaging.allocation.check_allocation`).
 
     Returns
     -------
     Volume
         Same origin (centre of voxel 0) and physical extent (up to one new voxel); grid
         ``floor((n - 1) * old / new) + 1`` per axis; float32 unless ``order == 0`` (input dtype).
+
+    Raises
+    ------
+    ShapeError
+        When the new grid would not fit in memory (an absurd voxel size in the file's metadata,
+        or an axis far finer than the others): the message gives the bytes and the voxel size.
     """
     volume = _check_volume(volume)
     old = volume.spacing
     new = float(old.min()) if spacing is None else float(check_spacing(spacing)[0])
     shape = tuple(int(np.floor((n - 1) * s / new + 1e-9)) + 1 for n, s in zip(volume.shape, old))
+    itemsize = volume.data.dtype.itemsize if order == 0 else 4
+    need = float(np.prod(np.array(shape, dtype=np.float64))) * itemsize + (0 if order == 0 else 4.0 * volume.data.size)
+    source = volume.meta.get("source")
+    read = f" ({volume.meta.get('spacing_source', 'given')}{f', {source}' if source else ''})"
+    given = "the smallest voxel edge" if spacing is None else "spacing="
+    check_allocation(
+        need,
+        f"resample_isotropic to {new:g} ({given}): a grid of {shape} voxels",
+        f"voxel size (z, y, x) {[float(s) for s in old]}{read}; the coarsest axis is "
+        f"{float(old.max()) / new:.3g} times the new voxel: check the voxel size",
+        limit=max_bytes,
+    )
     data = volume.data if order == 0 else np.asarray(volume.data, dtype=np.float32)
     # Output voxel i sits at origin + i * new, i.e. at input index i * new / old.
     out = ndimage.affine_transform(data, np.full(3, new) / old, output_shape=shape, order=int(order), mode="nearest")

@@ -32,6 +32,12 @@ from there (specks and holes, distance transform, markers, watershed, merge and 
 trained to give low probability at grain contacts thus separates touching grains before any
 marker is placed, as the classifier's boundary class does.
 
+*More than two phases* (grains in a matrix, a specimen in its container or membrane, air around
+it): ``phase=`` chooses the phase holding the grains (a multi-Otsu class of ``classes=`` classes,
+or a grey range) in place of the two-phase threshold, and ``mask=`` restricts every path to the
+specimen, given or found (``"auto"``: :func:`specimen_mask` peels the container wall or membrane).
+A classifier of more classes names its grain classes (``grain_classes=``).
+
 Grains cut by the volume border are flagged (and removed on request).
 
 Memory: the classical path works in a few bytes per voxel (peak under 8 times a 16-bit scan, see
@@ -45,6 +51,7 @@ the watershed breaks ties among distances closer than a quantum first in, first 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -56,6 +63,8 @@ from scipy.spatial import ConvexHull, QhullError
 from skimage.filters import threshold_multiotsu, threshold_otsu
 from skimage.morphology import h_maxima
 from skimage.segmentation import watershed
+
+from lsdem.values import integer, number
 
 from . import flood
 from .errors import SegmentationError
@@ -73,6 +82,8 @@ __all__ = [
     "MAX_ENTROPY",
     "classifier_entropy",
     "classifier_confident",
+    "specimen_mask",
+    "phase_range",
 ]
 
 #: Largest mean normalised class entropy (:func:`classifier_entropy`) at which a classifier is
@@ -158,32 +169,114 @@ def _class_peak(values: np.ndarray) -> float:
     return float(0.5 * (edges[i] + edges[i + 1]))
 
 
-def binarize(grey: np.ndarray, threshold="iso50") -> tuple[np.ndarray, float]:
+#: Voxels of the histogram sample of a threshold (every k-th voxel beyond it).
+_SAMPLE = 2_000_000
+
+
+def _grey_sample(grey: np.ndarray, mask=None) -> np.ndarray:
+    """Every k-th grey value (of the voxels in `mask`), at most about :data:`_SAMPLE` of them,
+    as float32 for integer scans (thresholds between grey values)."""
+    flat = grey.reshape(-1)
+    step = max(1, flat.size // _SAMPLE)
+    sample = flat[::step]
+    if mask is not None:
+        sample = sample[np.asarray(mask).reshape(-1)[::step]]
+    if sample.dtype.kind != "f" or sample.dtype.itemsize < 4:
+        sample = sample.astype(np.float32)
+    return sample
+
+
+def _multiotsu(sample: np.ndarray, classes: int) -> np.ndarray:
+    """Multi-Otsu thresholds of `classes` classes (ascending), or SegmentationError."""
+    if classes == 2:
+        return np.array([threshold_otsu(sample)])
+    try:
+        return np.asarray(threshold_multiotsu(sample, classes=classes), dtype=np.float64)
+    except ValueError as exc:
+        raise SegmentationError(f"cannot split the grey values into {classes} classes (classes=): {exc}") from None
+
+
+def phase_range(grey: np.ndarray, phase, classes: int = 3, mask=None) -> tuple[float, float]:
+    """Grey-value range (lo, hi] of the phase holding the grains.
+
+    Parameters
+    ----------
+    grey : ndarray, shape (nz, ny, nx)
+    phase : int or (float, float)
+        Index of a multi-Otsu class (0 = darkest of `classes`), or a grey range (lo, hi).
+    classes : int
+        Number of multi-Otsu classes (at least 2).
+    mask : ndarray of bool, optional
+        Only its voxels set the thresholds.
+
+    Returns
+    -------
+    (float, float)
+        ``lo < grey <= hi`` is the phase; ``-inf`` and ``inf`` for the darkest and brightest class.
+    """
+    if isinstance(phase, (tuple, list)):
+        if len(phase) != 2:
+            raise SegmentationError(f"phase must be a class index or a grey range (lo, hi); got {phase!r}")
+        lo, hi = (number(v, f"phase {name}", error=SegmentationError) for v, name in zip(phase, ("lo", "hi")))
+        if not lo < hi:
+            raise SegmentationError(f"phase grey range must have lo < hi; got {phase!r}")
+        return lo, hi
+    classes = integer(classes, "classes", minimum=2, error=SegmentationError)
+    k = integer(phase, "phase", minimum=0, error=SegmentationError)
+    if k >= classes:
+        raise SegmentationError(f"phase {k} is not one of the {classes} classes (0 to {classes - 1}; classes=)")
+    t = _multiotsu(_grey_sample(grey, mask), classes)
+    return (float(t[k - 1]) if k > 0 else -math.inf), (float(t[k]) if k < classes - 1 else math.inf)
+
+
+def binarize(grey: np.ndarray, threshold="iso50", *, phase=None, classes: int = 3, mask=None):
     """Grain mask of a grey-value volume.
 
     Parameters
     ----------
     grey : ndarray, shape (nz, ny, nx)
-        Grey values; grains brighter than pores.
+        Grey values; grains brighter than pores (unless `phase` says otherwise).
     threshold : {"iso50", "otsu", "multiotsu"} or float
         ``"iso50"`` (default): halfway between the grey-value peaks of pore and grain, found on
         either side of Otsu's threshold; the usual choice in CT metrology because the surface of a
         blurred edge lies at half its height, whatever the phase fractions. ``"otsu"``: Otsu's
         threshold. ``"multiotsu"``: three classes (pore, an intermediate phase, grain); grains
         are the brightest. A number is used as is.
+    phase : int or (float, float), optional
+        The phase holding the grains, in place of `threshold`, for scans of more than two phases:
+        a multi-Otsu class index (0 = darkest of `classes` classes), or a grey range ``(lo, hi)``;
+        grains are the voxels with ``lo < grey <= hi`` (:func:`phase_range`). Where a bright and a
+        dark phase meet, their blurred edge passes through a middle class: choose a middle phase
+        by its range and expect a thin shell there, which the speck removal drops where it is thin.
+    classes : int
+        Number of multi-Otsu classes of `phase` (default 3).
+    mask : ndarray of bool, optional
+        Only the voxels in it set the threshold and can be grain (a specimen mask).
 
     Returns
     -------
     mask : ndarray of bool
-        True for grain voxels (grey > threshold).
-    threshold : float
+        True for grain voxels.
+    threshold : float or (float, float)
+        The threshold; with `phase`, the range (lo, hi).
     """
-    sample = grey.ravel()
-    if sample.size > 2_000_000:
-        # Every k-th voxel: histograms of a few million values are as good as all of them.
-        sample = sample[:: sample.size // 2_000_000]
-    if sample.dtype.kind != "f" or sample.dtype.itemsize < 4:
-        sample = sample.astype(np.float32)  # integer scans: thresholds between grey values
+    where = " in the mask" if mask is not None else ""
+    sample = _grey_sample(grey, mask)
+    if sample.size == 0:
+        raise SegmentationError("the mask holds no voxel: nothing to segment")
+    if phase is not None:
+        lo, hi = phase_range(grey, phase, classes, mask)
+        binary = _above(grey, lo) if math.isfinite(lo) else np.ones(grey.shape, dtype=bool)
+        if math.isfinite(hi):
+            binary &= ~_above(grey, hi)
+        if mask is not None:
+            binary &= mask
+        n = int(np.count_nonzero(binary))
+        if n == 0:
+            raise SegmentationError(f"no grain found: no voxel{where} in the phase's grey range ({lo:g}, {hi:g}]")
+        if n == (binary.size if mask is None else int(np.count_nonzero(mask))):
+            raise SegmentationError(f"every voxel{where} is in the phase's grey range ({lo:g}, {hi:g}]: no pore space")
+        return binary, (lo, hi)
     if isinstance(threshold, str):
         method = threshold.lower()
         if method == "otsu":
@@ -192,22 +285,24 @@ def binarize(grey: np.ndarray, threshold="iso50") -> tuple[np.ndarray, float]:
             t0 = float(threshold_otsu(sample))
             t = 0.5 * (_class_peak(sample[sample <= t0]) + _class_peak(sample[sample > t0]))
         elif method == "multiotsu":
-            t = float(threshold_multiotsu(sample, classes=3)[-1])
+            t = float(_multiotsu(sample, 3)[-1])
         else:
             raise SegmentationError(f"unknown threshold method {threshold!r}; use iso50, otsu, multiotsu or a number")
     else:
         t = float(threshold)
         if not np.isfinite(t):
             raise SegmentationError(f"threshold must be finite; got {threshold!r}")
-    mask = _above(grey, t)
-    n = int(np.count_nonzero(mask))
+    binary = _above(grey, t)
+    if mask is not None:
+        binary &= mask
+    n = int(np.count_nonzero(binary))
     if n == 0:
-        raise SegmentationError(f"no grain found: no voxel above the threshold {t:g} (max {grey.max():g})")
-    if n == mask.size:
+        raise SegmentationError(f"no grain found: no voxel{where} above the threshold {t:g} (max {grey.max():g})")
+    if n == (binary.size if mask is None else int(np.count_nonzero(mask))):
         raise SegmentationError(
-            f"every voxel is grain: all above the threshold {t:g} (min {grey.min():g}); no pore space"
+            f"every voxel{where} is grain: all above the threshold {t:g} (min {grey.min():g}); no pore space"
         )
-    return mask, t
+    return binary, t
 
 
 def _above(grey: np.ndarray, t: float) -> np.ndarray:
@@ -220,6 +315,91 @@ def _above(grey: np.ndarray, t: float) -> np.ndarray:
     for k in range(grey.shape[0]):
         np.greater(np.asarray(grey[k], dtype=np.float32), t32, out=mask[k])
     return mask
+
+
+# ---------------------------------------------------------------------------------------------
+# Specimen mask
+
+#: Solid share of a layer of the specimen's rim above which the layer is taken as container
+#: wall or membrane (and below one minus it, as the gap beside one), not as packed grains.
+SHELL_SHARE = 0.9
+
+
+def specimen_mask(volume, *, classes: int = 3, margin: int | None = None, max_margin: int | None = None):
+    """The specimen of a scan: where its grains are, without the air around it or its container.
+
+    The voxels above the lowest multi-Otsu threshold of `classes` classes are the non-background;
+    its largest connected region is the specimen with its container or membrane, holes filled
+    slice by slice (a cylinder is open at its ends) and in 3-D. Its rim is then peeled: layer by
+    layer (by the distance to the outside within the volume), layers that are almost all solid
+    (a wall, a membrane) or almost all empty (a gap beside one) are dropped, up to the first layer
+    of packed grains, and one voxel more for the blurred edge of the wall. A specimen whose rim
+    is already packed grains (a specimen in air, or cut by the field of view) or solid throughout
+    (grains in a matrix) keeps its rim.
+
+    Parameters
+    ----------
+    volume : Volume or ndarray, shape (nz, ny, nx)
+    classes : int
+        Multi-Otsu classes of the background split (at least 2; 2 is Otsu's threshold).
+    margin : int, optional
+        Voxels to peel off the specimen's rim instead of finding them.
+    max_margin : int, optional
+        Deepest rim searched for a wall, voxels; default half the specimen's largest depth.
+
+    Returns
+    -------
+    mask : ndarray of bool, shape (nz, ny, nx)
+    info : dict
+        ``threshold`` (of the background), ``margin`` (voxels peeled), ``voxels`` (in the mask),
+        ``rim_share`` (solid share of the rim layers, outermost first).
+    """
+    grey = volume.data if isinstance(volume, Volume) else np.asarray(volume)
+    classes = integer(classes, "classes", minimum=2, error=SegmentationError)
+    if margin is not None:
+        margin = integer(margin, "mask_margin", minimum=0, error=SegmentationError)
+    t = float(_multiotsu(_grey_sample(grey), classes)[0])
+    solid = _above(grey, t)
+    lab = np.empty(grey.shape, dtype=np.uint32)
+    ndimage.label(solid, output=lab)
+    sizes = flood.label_sizes(lab)
+    sizes[0] = 0
+    if not sizes.any():
+        raise SegmentationError(f"no specimen found: no voxel above the background threshold {t:g}")
+    region = lab == int(np.argmax(sizes))
+    del lab
+    for k in range(region.shape[0]):
+        region[k] = ndimage.binary_fill_holes(region[k])
+    region = ndimage.binary_fill_holes(region)
+    depth = edt.edt(region, black_border=False, parallel=1)
+    deepest = float(depth.max())
+    limit = max(1, int(0.5 * deepest)) if max_margin is None else int(max_margin)
+    bins = limit + 2
+    solid_n, all_n = np.zeros(bins), np.zeros(bins)
+    for k in range(depth.shape[0]):  # rim layers 1, 2, ... (depth in (d - 1, d]), plane by plane
+        d = np.ceil(depth[k]).astype(np.int64)
+        inside = (d > 0) & (d < bins)
+        all_n += np.bincount(d[inside], minlength=bins)
+        solid_n += np.bincount(d[inside], weights=solid[k][inside], minlength=bins)
+    share = np.divide(solid_n, all_n, out=np.full(bins, np.nan), where=all_n > 0)[1:]
+    if margin is None:
+        margin = 0
+        for layer, value in enumerate(share[:limit], start=1):
+            if not (value >= SHELL_SHARE or value <= 1.0 - SHELL_SHARE):
+                margin = layer if layer > 1 else 0  # the first layer of grains, past the wall's blurred edge
+                break
+        else:
+            margin = 0  # solid (or empty) throughout: no wall to peel
+    mask = depth > margin
+    if not mask.any():
+        raise SegmentationError(f"the specimen mask is empty after peeling {margin} voxels (mask_margin=)")
+    info = {
+        "threshold": t,
+        "margin": int(margin),
+        "voxels": int(np.count_nonzero(mask)),
+        "rim_share": [round(float(v), 3) for v in share[:limit] if np.isfinite(v)],
+    }
+    return mask, info
 
 
 def _clean(mask: np.ndarray, min_size: int, hole_size: int) -> np.ndarray:
@@ -593,10 +773,13 @@ def _classical(
     mask,
     on_step=None,
     probabilities=None,
+    phase=None,
+    classes=3,
 ):
     """The classical path; `on_step(name)`, when given, is called after each step (for
     benchmarks/bench_imaging.py's per-step breakdown). With `probabilities` (a checked grain
-    probability map) the grain mask is where it exceeds `threshold` instead of the grey values."""
+    probability map) the grain mask is where it exceeds `threshold` instead of the grey values;
+    with `phase`, the grains are that phase (:func:`binarize`)."""
     step = on_step if on_step is not None else (lambda name: None)
     info: dict[str, Any] = {}
     if probabilities is not None:
@@ -610,9 +793,9 @@ def _classical(
         if binary.all():
             raise SegmentationError(f"every voxel is grain: all probabilities above {t:g}; no pore space")
     else:
-        binary, t = binarize(grey, threshold)
+        binary, t = binarize(grey, threshold, phase=phase, classes=classes, mask=mask)
     del grey  # the smoothed copy, if any
-    info["threshold"] = t
+    info["threshold"] = [None if not math.isfinite(v) else v for v in t] if isinstance(t, tuple) else t
     if mask is not None:
         binary &= mask
     _clean(binary, min_size, hole_size)
@@ -656,17 +839,46 @@ def _in_levels(h, quantum):
     return max(1, int(np.ceil(h / quantum - 1e-6)))
 
 
-def _check_probabilities(proba, shape) -> np.ndarray:
+def _check_probabilities(proba, shape, grain_classes=None) -> np.ndarray:
+    """Checked class probabilities as (3, z, y, x): background, grain interior, grain boundary.
+
+    With `grain_classes` = (interior, boundary), `proba` may hold any number of classes (C, z, y,
+    x); those two are the grains' and every other class counts as background (a matrix, a
+    container, air)."""
     p = np.asarray(proba, dtype=np.float32)
-    if p.shape != (3,) + tuple(shape):
+    if grain_classes is None:
+        if p.shape != (3,) + tuple(shape):
+            raise SegmentationError(
+                f"classifier.predict_proba must return shape (3, z, y, x) = {(3,) + tuple(shape)}; got {p.shape}"
+            )
+    elif p.ndim != 4 or p.shape[1:] != tuple(shape):
         raise SegmentationError(
-            f"classifier.predict_proba must return shape (3, z, y, x) = {(3,) + tuple(shape)}; got {p.shape}"
+            f"classifier.predict_proba must return shape (C, z, y, x) with (z, y, x) = {tuple(shape)}; got {p.shape}"
         )
     if not np.all(np.isfinite(p)):
         raise SegmentationError("classifier probabilities hold NaN or infinite values")
     if p.min() < -1e-3 or p.max() > 1 + 1e-3:
         raise SegmentationError(f"classifier probabilities must lie in [0, 1]; got [{p.min():g}, {p.max():g}]")
-    return p
+    if grain_classes is None:
+        return p
+    interior, boundary = _grain_classes(grain_classes, p.shape[0])
+    background = np.clip(1.0 - p[interior] - p[boundary], 0.0, 1.0)
+    return np.stack([background, p[interior], p[boundary]])
+
+
+def _grain_classes(grain_classes, n_classes: int) -> tuple[int, int]:
+    """(interior, boundary) class indices among `n_classes`, checked."""
+    if not isinstance(grain_classes, (tuple, list)) or len(grain_classes) != 2:
+        raise SegmentationError(f"grain_classes must be (interior, boundary) class indices; got {grain_classes!r}")
+    interior, boundary = (
+        integer(v, f"grain_classes {name}", minimum=0, error=SegmentationError)
+        for v, name in zip(grain_classes, ("interior", "boundary"))
+    )
+    if max(interior, boundary) >= n_classes or interior == boundary:
+        raise SegmentationError(
+            f"grain_classes {tuple(grain_classes)} must be two different classes of the classifier's {n_classes}"
+        )
+    return interior, boundary
 
 
 def classifier_entropy(proba: np.ndarray) -> float:
@@ -686,10 +898,10 @@ def classifier_confident(entropy: float, max_entropy: float = MAX_ENTROPY) -> bo
     return float(entropy) <= float(max_entropy)
 
 
-def _classifier_probabilities(volume, classifier, shape):
+def _classifier_probabilities(volume, classifier, shape, grain_classes=None):
     if not hasattr(classifier, "predict_proba"):
         raise SegmentationError(f"classifier {type(classifier).__name__} has no predict_proba(volume) method")
-    return _check_probabilities(classifier.predict_proba(volume), shape)
+    return _check_probabilities(classifier.predict_proba(volume), shape, grain_classes)
 
 
 def _with_classifier(p, spacing, h, min_size, mask, merge, interface_ratio, max_groove):
@@ -721,6 +933,44 @@ def _with_classifier(p, spacing, h, min_size, mask, merge, interface_ratio, max_
     return labels, {"n_markers": int(n_markers), "n_absorbed": n_absorbed, "n_merged": n_merged}
 
 
+def _specimen(grey, mask, margin, classes):
+    """The specimen mask (bool, or None) and what it is, from the `mask` argument of :func:`segment`."""
+    if mask is None:
+        if margin is not None:
+            raise SegmentationError("mask_margin peels a mask: give mask= (an array or 'auto') too")
+        return None, None
+    if isinstance(mask, str):
+        if mask != "auto":
+            raise SegmentationError(f"mask must be an array or 'auto'; got {mask!r}")
+        mask, info = specimen_mask(grey, classes=classes, margin=margin)
+        return mask, {"source": "auto", **info}
+    mask = np.asarray(mask)
+    if mask.shape != grey.shape:
+        raise SegmentationError(f"mask shape {mask.shape} differs from the volume's {grey.shape}")
+    mask = mask.astype(bool, copy=False) if mask.dtype == bool else mask != 0
+    margin = 0 if margin is None else integer(margin, "mask_margin", minimum=0, error=SegmentationError)
+    if margin:
+        mask = edt.edt(mask, black_border=False, parallel=1) > margin
+    n = int(np.count_nonzero(mask))
+    if n == 0:
+        raise SegmentationError(f"the mask holds no voxel{f' after peeling {margin}' if margin else ''}")
+    return mask, {"source": "given", "margin": margin, "voxels": n}
+
+
+def _phase_text(phase, classes, bounds) -> str:
+    lo = "min" if bounds[0] is None else f"{bounds[0]:g}"
+    hi = "max" if bounds[1] is None else f"{bounds[1]:g}"
+    if isinstance(phase, (tuple, list)):
+        return f"of grey values ({lo}, {hi}]"
+    return f"{phase} of {classes} multi-Otsu classes, grey values ({lo}, {hi}]"
+
+
+def _mask_text(info) -> str:
+    what = "specimen found in the scan" if info["source"] == "auto" else "mask given"
+    peeled = f", rim of {info['margin']} voxels peeled" if info.get("margin") else ""
+    return f"{what} ({info['voxels']} voxels{peeled})"
+
+
 def segment(
     volume,
     classifier=None,
@@ -742,6 +992,10 @@ def segment(
     probabilities=None,
     channel: int = 0,
     probability_threshold: float = 0.5,
+    phase=None,
+    classes: int = 3,
+    mask_margin: int | None = None,
+    grain_classes=None,
 ) -> Segmentation:
     """Segment a scan into grains.
 
@@ -786,8 +1040,14 @@ def segment(
         :data:`MAX_ENTROPY`.
     remove_border : bool
         Remove the grains that touch a face of the volume.
-    mask : ndarray of bool, optional
-        Region of interest (e.g. a cylindrical sample mask); voxels outside are background.
+    mask : ndarray or "auto", optional
+        Specimen mask: grains are segmented only inside it, and only its voxels set the
+        threshold. An array of the volume's shape (bool, or labels: non-zero is inside), or
+        ``"auto"`` to find the specimen without the air around it and its container or membrane
+        (:func:`specimen_mask`, with `classes` and `mask_margin`).
+    mask_margin : int, optional
+        Voxels peeled off the mask's rim (a membrane, a wall); default found for ``"auto"``
+        (:func:`specimen_mask`) and 0 for a given mask.
     on_step : callable, optional
         ``on_step(name)`` after each step of the classical path and after the final relabelling
         ("finish"), e.g. to time them (benchmarks/bench_imaging.py).
@@ -801,6 +1061,16 @@ def segment(
         The grain channel of a probability map file with several (default 0, the first).
     probability_threshold : float
         Grain where the probability exceeds this value, in (0, 1) (default 0.5).
+    phase : int or (float, float), optional
+        The phase holding the grains, for scans of more than two phases (grains in a matrix, a
+        specimen in its container): a multi-Otsu class index of `classes` classes (0 = darkest)
+        or a grey range ``(lo, hi)``, in place of `threshold` (:func:`binarize`). Classical path.
+    classes : int
+        Multi-Otsu classes of `phase` and of the background split of ``mask="auto"`` (default 3).
+    grain_classes : (int, int), optional
+        For a classifier whose ``predict_proba`` returns more classes than background, interior
+        and boundary: the indices of the grains' interior and boundary classes; every other class
+        is background. Default: the classes are (background, interior, boundary).
 
     Returns
     -------
@@ -827,12 +1097,17 @@ def segment(
             source = str(probabilities)
             probabilities = read_probabilities(probabilities, channel)
         probabilities = check_probabilities(probabilities, shape, source)
-    if mask is not None:
-        mask = np.asarray(mask, dtype=bool)
-        if mask.shape != shape:
-            raise SegmentationError(f"mask shape {mask.shape} differs from the volume's {shape}")
     if min_size < 0 or hole_size < 0 or h <= 0:
         raise SegmentationError(f"min_size and hole_size must be >= 0 and h > 0; got {min_size}, {hole_size}, {h}")
+    if phase is not None:
+        if not (isinstance(threshold, str) and threshold.lower() == "iso50"):
+            raise SegmentationError(f"give threshold or phase, not both; got threshold {threshold!r}, phase {phase!r}")
+        if classifier is not None or probabilities is not None:
+            raise SegmentationError(
+                "phase chooses the grey values of the classical path; not with a classifier (see grain_classes) "
+                "or probabilities"
+            )
+    mask, mask_info = _specimen(grey, mask, mask_margin, classes)
     options = {
         "threshold": threshold,
         "smooth": smooth,
@@ -846,10 +1121,14 @@ def segment(
         "split_solidity": split_solidity,
         "remove_border": remove_border,
     }
+    if phase is not None:
+        options.update(phase=list(phase) if isinstance(phase, (tuple, list)) else phase, classes=classes)
+    if mask_info is not None:
+        options["mask"] = mask_info["source"]
     entropy = None
     if classifier is not None:
         vol = volume if isinstance(volume, Volume) else Volume(np.asarray(volume))
-        proba = _classifier_probabilities(vol, classifier, shape)
+        proba = _classifier_probabilities(vol, classifier, shape, grain_classes)
         entropy = classifier_entropy(proba)
 
     def classical(source, level, **grain_map):
@@ -868,6 +1147,8 @@ def segment(
             split_solidity,
             mask,
             on_step,
+            phase=phase,
+            classes=classes,
             **grain_map,
         )
 
@@ -911,6 +1192,11 @@ def segment(
             )
     if entropy is not None:
         info["classifier_entropy"] = entropy
+    if phase is not None and path == "classical":
+        reason += f"; grains are the phase {_phase_text(phase, classes, info['threshold'])}"
+    if mask_info is not None:
+        info["mask"] = mask_info
+        reason += f"; only within the {_mask_text(mask_info)}"
     labels, flags, removed = _finish(labels, remove_border)
     if on_step is not None:
         on_step("finish")

@@ -26,6 +26,11 @@ class SimulationError(LsdemError, RuntimeError):
     """A simulation cannot continue (unstable, non-finite state, bad checkpoint)."""
 
 
+class OutputError(LsdemError, OSError):
+    """An output file cannot be written (disk full, file too large, no permission, a folder in
+    the way); the message names the file, and an earlier file of that name is left intact."""
+
+
 class SurrogateError(LsdemError, ValueError):
     """A learned contact-surrogate file is missing, corrupt, of another layout, or made for
     another particle library."""

@@ -23,6 +23,7 @@ from imaging.features import TRUNCATE, FeatureConfig, feature_blocks
 from imaging.segment import classifier_entropy
 from lsdem.atomic import atomic_path
 from lsdem.errors import LsdemError
+from lsdem.values import integer
 
 CLASSES = ("background", "interior", "boundary")
 #: Annotation ids: 0 unlabelled, then 1 + class index.
@@ -187,14 +188,36 @@ class VoxelClassifier:
 
     @classmethod
     def load(cls, path) -> VoxelClassifier:
-        """Read a model written by :meth:`save`; ModelError names the file and the problem."""
+        """Read a model written by :meth:`save`.
+
+        Raises
+        ------
+        ModelError
+            One line naming the file and the problem: missing, another kind of file (HDF5, TIFF,
+            NumPy, text), corrupt or truncated, a bare state dict or another format version, weights
+            of another network layout, NaN or infinite weights or feature statistics (naming the
+            parameter).
+        """
         path = Path(path)
         if not path.is_file():
             raise ModelError(f"{path}: no such model file")
+        kind = _foreign_kind(path)
+        if kind is not None:
+            raise ModelError(f"{path}: {kind}, not a voxel classifier model (a .pt file of VoxelClassifier.save)")
         try:
             payload = torch.load(path, map_location="cpu", weights_only=True)
         except Exception as exc:  # torch raises several types for corrupt files
-            raise ModelError(f"{path}: not a readable model file (corrupt or foreign): {exc}") from exc
+            raise ModelError(f"{path}: not a readable model file (corrupt or foreign): {_first_line(exc)}") from exc
+        if (
+            isinstance(payload, dict)
+            and "format" not in payload
+            and payload
+            and all(isinstance(v, torch.Tensor) for v in payload.values())
+        ):
+            raise ModelError(
+                f"{path}: a bare state dict of {len(payload)} tensors, not a voxel classifier file: save the model "
+                "with VoxelClassifier.save, which keeps its features and statistics with the weights"
+            )
         if not isinstance(payload, dict) or payload.get("format") != FORMAT_NAME:
             raise ModelError(f"{path}: not a voxel classifier file")
         if payload.get("format_version") != FORMAT_VERSION:
@@ -209,16 +232,93 @@ class VoxelClassifier:
             config = FeatureConfig(**payload["config"])
         except (TypeError, LsdemError) as exc:
             raise ModelError(f"{path}: invalid feature configuration {payload['config']!r}: {exc}") from exc
-        mean = np.asarray(payload["feature_mean"], dtype=np.float32)
-        if mean.shape != (config.n_features,):
-            raise ModelError(f"{path}: {mean.shape[0]} feature statistics for {config.n_features} channels")
         meta = payload["meta"]
-        model = _mlp(config.n_features, int(meta.get("hidden", 64)), len(CLASSES))
+        if not isinstance(meta, dict):
+            raise ModelError(f"{path}: meta must be a dict; got {type(meta).__name__}")
+        stats = {}
+        for name in ("feature_mean", "feature_std"):
+            try:
+                stats[name] = np.asarray(payload[name], dtype=np.float32)
+            except (TypeError, ValueError) as exc:
+                raise ModelError(f"{path}: {name} must be {config.n_features} numbers: {exc}") from exc
+            if stats[name].shape != (config.n_features,):
+                raise ModelError(
+                    f"{path}: {stats[name].size} feature statistics ({name}) for {config.n_features} channels"
+                )
+            bad = np.flatnonzero(~np.isfinite(stats[name]))
+            if bad.size:
+                raise ModelError(f"{path}: {name} holds NaN or infinite values (channel {int(bad[0])})")
+        if np.any(stats["feature_std"] <= 0):
+            raise ModelError(f"{path}: feature_std must be positive; channel {int(np.argmin(stats['feature_std']))}")
+        hidden = integer(meta.get("hidden", 64), f"{path}: meta.hidden", minimum=1, error=ModelError)
+        model = _mlp(config.n_features, hidden, len(CLASSES))
+        weights = payload["state_dict"]
+        if not isinstance(weights, dict) or not all(isinstance(v, torch.Tensor) for v in weights.values()):
+            raise ModelError(f"{path}: state_dict must map parameter names to tensors")
+        layout = _layout_mismatch(model.state_dict(), weights)
+        if layout is not None:
+            raise ModelError(f"{path}: weights do not match the model layout: {layout}")
+        for name, tensor in weights.items():
+            if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+                n_bad = int((~torch.isfinite(tensor)).sum())
+                raise ModelError(f"{path}: parameter {name} holds {n_bad} NaN or infinite values")
+        model.load_state_dict(weights)
+        return cls(config, model, stats["feature_mean"], stats["feature_std"], meta)
+
+
+#: Leading bytes of files that are sometimes given in place of a model.
+_MAGIC = (
+    (b"\x89HDF\r\n\x1a\n", "an HDF5 file (a particle library or a scan?)"),
+    (b"II*\x00", "a TIFF image"),
+    (b"MM\x00*", "a TIFF image"),
+    (b"II+\x00", "a BigTIFF image"),
+    (b"\x93NUMPY", "a NumPy .npy array"),
+    (b"\x1f\x8b", "a gzip file"),
+)
+
+
+def _foreign_kind(path: Path) -> str | None:
+    """What kind of file `path` is when it is recognisably not a torch file, else None."""
+    with open(path, "rb") as f:
+        head = f.read(8)
+    for magic, kind in _MAGIC:
+        if head.startswith(magic):
+            return kind
+    if head.startswith(b"PK"):
+        import zipfile
+
         try:
-            model.load_state_dict(payload["state_dict"])
-        except RuntimeError as exc:
-            raise ModelError(f"{path}: weights do not match the model layout: {exc}") from exc
-        return cls(config, model, mean, np.asarray(payload["feature_std"], dtype=np.float32), meta)
+            with zipfile.ZipFile(path) as z:
+                names = z.namelist()
+        except zipfile.BadZipFile:
+            return None  # a damaged torch file, as torch will say
+        if names and all(n.endswith(".npy") for n in names):
+            return "a NumPy .npz archive"
+    return None
+
+
+def _first_line(exc: BaseException) -> str:
+    """The first line of an exception's message (torch's run over many)."""
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
+def _layout_mismatch(expected: dict, weights: dict) -> str | None:
+    """How a state dict differs from the network's (missing, unexpected, reshaped parameters), or None."""
+    missing = [k for k in expected if k not in weights]
+    unexpected = [k for k in weights if k not in expected]
+    reshaped = [
+        f"{k} is {tuple(weights[k].shape)} in the file, {tuple(v.shape)} here"
+        for k, v in expected.items()
+        if k in weights and tuple(weights[k].shape) != tuple(v.shape)
+    ]
+    parts = []
+    if missing:
+        parts.append(f"lacks {', '.join(missing)}")
+    if unexpected:
+        parts.append(f"has unknown {', '.join(unexpected)}")
+    parts += reshaped[:2] + ([f"{len(reshaped) - 2} more reshaped"] if len(reshaped) > 2 else [])
+    return "; ".join(parts) if parts else None
 
 
 def _check_annotations(annotations: np.ndarray, shape, what: str = "annotations") -> np.ndarray:

@@ -108,6 +108,38 @@ ClassifierBudget = Annotated[float, typer.Option(help="Seconds the classifier ma
 Threshold = Annotated[
     str | None, typer.Option(help="Classical threshold: iso50 (default), otsu, multiotsu or a grey value.")
 ]
+Phase = Annotated[
+    str | None,
+    typer.Option(
+        "--phase",
+        metavar="K|LO:HI",
+        help="The phase holding the grains, for scans of more than two phases (grains in a matrix, a specimen in "
+        "its container): K, a multi-Otsu class of --classes classes (0 = darkest; 2 of 3 = the brightest), or "
+        "LO:HI, a grey range. Classical path; not with --threshold.",
+    ),
+]
+Classes = Annotated[
+    int, typer.Option("--classes", metavar="N", min=2, help="Multi-Otsu classes of --phase and of --mask auto.")
+]
+MaskOption = Annotated[
+    str | None,
+    typer.Option(
+        "--mask",
+        metavar="auto|FILE",
+        help="Specimen mask: grains are segmented only inside it. auto: the largest region that is not background, "
+        "holes filled, its wall or membrane peeled; FILE: a binary or label volume of the scan's shape (non-zero is "
+        "inside).",
+    ),
+]
+MaskMargin = Annotated[
+    int | None,
+    typer.Option(
+        "--mask-margin",
+        metavar="N",
+        min=0,
+        help="Voxels peeled off the mask's rim (default: found for auto, 0 for a file).",
+    ),
+]
 GridSpacing = Annotated[
     float | None,
     typer.Option(
@@ -187,6 +219,19 @@ def _segmentation_mode(classical: bool, classifier: bool) -> str:
     return "classical" if classical else "classifier" if classifier else "auto"
 
 
+def _grain_phase(phase: str | None, threshold: str | None, classifier: bool, mask: str | None, margin: int | None):
+    """The parsed ``--phase`` and the mask argument, with the options they exclude refused."""
+    from .segmentation import parse_phase
+
+    if phase is not None and threshold is not None:
+        _fail("--phase and --threshold exclude each other")
+    if phase is not None and classifier:
+        _fail("--phase chooses the grey values of the classical path; not with --classifier")
+    if margin is not None and mask is None:
+        _fail("--mask-margin peels the rim of a mask; give --mask auto or --mask FILE too")
+    return parse_phase(phase), (None if mask is None else "auto" if mask == "auto" else Path(mask))
+
+
 # ------------------------------------------------------------------------------------------ segment
 @app.command()
 @guarded
@@ -212,6 +257,10 @@ def segment(
     channel: Annotated[
         int, typer.Option("--channel", metavar="N", min=0, help="Grain channel of the probability map (default 0).")
     ] = 0,
+    phase: Phase = None,
+    classes: Classes = 3,
+    mask: MaskOption = None,
+    mask_margin: MaskMargin = None,
     quiet: Quiet = False,
     verbose: Verbose = False,
 ):
@@ -226,17 +275,26 @@ def segment(
         lsdem segment scan.h5 -o labels.tif --model my_model.pt --crop 0:100,0:100,0:100
 
         lsdem segment scan.tif -o labels.h5 --probabilities scan_Probabilities.h5 --channel 1
+
+        lsdem segment concrete.tif -o labels.h5 --phase 2 --classes 3 --mask auto
+
+        lsdem segment sand_in_cell.tif -o labels.h5 --mask auto --mask-margin 8
     """
     from .scan import parse_crop
     from .segmentation import parse_threshold
     from .stages import segment_scan
 
     mode = _segmentation_mode(classical, classifier)
+    grain_phase, mask_arg = _grain_phase(phase, threshold, classifier, mask, mask_margin)
     if probabilities is not None:
         from .segmentation import segment_scan_with_probabilities
 
         given = [name for name, on in (("--classical", classical), ("--classifier", classifier)) if on]
-        given += [name for name, value in (("--model", model), ("--threshold", threshold)) if value is not None]
+        given += [
+            name
+            for name, value in (("--model", model), ("--threshold", threshold), ("--phase", phase))
+            if value is not None
+        ]
         if given:
             _fail(f"--probabilities and {given[0]} exclude each other")
         seg = segment_scan_with_probabilities(
@@ -247,6 +305,8 @@ def segment(
             voxel_size=voxel_size,
             crop=parse_crop(crop),
             reporter=_reporter(quiet, verbose),
+            mask=mask_arg,
+            mask_margin=mask_margin,
         )
         _out(f"{seg.n_grains} grains ({seg.path_used}) written to {output}", quiet)
         return
@@ -262,6 +322,10 @@ def segment(
         classifier_budget=classifier_budget,
         threshold=parse_threshold(threshold),
         reporter=_reporter(quiet, verbose),
+        phase=grain_phase,
+        classes=classes,
+        mask=mask_arg,
+        mask_margin=mask_margin,
     )
     _out(f"{seg.n_grains} grains ({seg.path_used}) written to {output}", quiet)
 
@@ -444,7 +508,13 @@ def pipeline(
     classifier_budget: ClassifierBudget = 30.0,
     threshold: Threshold = None,
     crop: Crop = None,
-    truth: Path | None = typer.Option(None, help="Ground-truth labels, to score the segmentation."),
+    truth: Path | None = typer.Option(
+        None, help="Ground-truth labels of the scan (or of its --crop region), to score the segmentation."
+    ),
+    phase: Phase = None,
+    classes: Classes = 3,
+    mask: MaskOption = None,
+    mask_margin: MaskMargin = None,
     grid_spacing: GridSpacing = None,
     nodes: Nodes = None,
     workers: Workers = None,
@@ -467,12 +537,15 @@ def pipeline(
         lsdem pipeline scan.tif -o runs/oedo --scene oedometer --truth truth_labels.h5
 
         lsdem pipeline scan.tif -o runs/triax --scene triaxial
+
+        lsdem pipeline sand_in_membrane.tif -o runs/cell --mask auto
     """
     from .pipeline import run_pipeline
     from .scan import parse_crop
     from .segmentation import parse_threshold
 
     mode = _segmentation_mode(classical, classifier)
+    grain_phase, mask_arg = _grain_phase(phase, threshold, classifier, mask, mask_margin)
     result = run_pipeline(
         scan,
         output,
@@ -489,6 +562,10 @@ def pipeline(
         restart=restart,
         reporter=_reporter(quiet, verbose),
         workers=workers,
+        phase=grain_phase,
+        classes=classes,
+        mask=mask_arg,
+        mask_margin=mask_margin,
     )
     _out(f"report: {result['report']}", quiet)
 

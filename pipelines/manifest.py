@@ -136,7 +136,7 @@ class Manifest:
     def _read(self) -> dict:
         try:
             data = json.loads(self.path.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
+        except (OSError, ValueError) as exc:  # truncated, not JSON, not text
             raise PipelineError(f"{self.path}: unreadable run manifest ({exc}); use --restart") from None
         if not isinstance(data, dict) or data.get("version") != MANIFEST_VERSION:
             raise PipelineError(f"{self.path}: not a run manifest of version {MANIFEST_VERSION}; use --restart")
@@ -229,9 +229,12 @@ def read_manifest(folder) -> dict:
             f"{path}: no run manifest (is {folder} a run folder written by `lsdem pipeline` or `lsdem simulate`?)"
         )
     try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:  # truncated, not JSON, not text
         raise PipelineError(f"{path}: unreadable run manifest ({exc})") from None
+    if not isinstance(data, dict):
+        raise PipelineError(f"{path}: not a run manifest (a JSON {type(data).__name__}, not an object)")
+    return data
 
 
 def _jsonable(value):

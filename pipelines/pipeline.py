@@ -25,15 +25,21 @@ import numpy as np
 
 import imaging
 import lsdem
+from imaging.extract import check_grid_memory
 
 from .console import Reporter
 from .manifest import Manifest, input_fingerprints, write_json
 from .resolution import ELEMENT_TEST_KINDS
-from .scan import load_scan
-from .scene_spec import load_scene_file, resolve_scene_argument
+from .scene_spec import load_scene_file, read_scene_table, resolve_scene_argument, spec_from_dict
+from .segmentation import read_inputs
 from .stages import extract_stage, report_voxel_size, segment_stage
 
 STAGES = ("segment", "extract", "simulate", "report")
+
+#: Edge (voxels) of the smallest grain whose grid is checked before the segmentation: if even its
+#: grid would not fit in memory, the voxel size (or grid spacing) is absurd.
+SMALLEST_GRAIN = 4
+SMALLEST_GRAIN_TEXT = f"a grain of {SMALLEST_GRAIN} voxels across"
 
 
 def _scene_kind(path) -> str | None:
@@ -82,6 +88,10 @@ def run_pipeline(
     restart: bool = False,
     reporter: Reporter | None = None,
     workers: int | None = None,
+    phase=None,
+    classes: int = 3,
+    mask=None,
+    mask_margin: int | None = None,
 ) -> dict:
     """Run every stage on one scan.
 
@@ -105,7 +115,8 @@ def run_pipeline(
         Classical-path threshold.
     crop : 3 (start, stop) pairs, optional
     truth : str or Path, optional
-        Ground-truth labels to score the segmentation against.
+        Ground-truth labels to score the segmentation against: of the scan's shape, or of the
+        cropped scan's (checked before any work).
     grid_spacing, n_nodes : optional
         Resolution of the shapes (default chosen from the grain size).
     restart : bool
@@ -113,6 +124,13 @@ def run_pipeline(
     reporter : Reporter, optional
     workers : int, optional
         Processes for the grain extraction.
+    phase, classes : optional
+        The grain phase of a scan of more than two phases (:func:`imaging.segment`); a phase
+        implies the classical path.
+    mask : str or Path or "auto", optional
+        Specimen mask file of the scan's shape, or "auto" to find it (:func:`imaging.segment`).
+    mask_margin : int, optional
+        Voxels peeled off the mask's rim (default found for "auto", 0 for a file).
 
     Returns
     -------
@@ -122,10 +140,12 @@ def run_pipeline(
     reporter = reporter or Reporter()
     out = Path(out_dir)
     scene_path = resolve_scene_argument(scene)
+    # the scene file checked before any work; its library is the one this run makes (a stand-in here)
+    spec_from_dict(read_scene_table(scene_path), scene_path, library=scene_path)
     options = {
         "scan": str(Path(scan).resolve()),
         "scene": str(scene_path.resolve()),
-        "inputs": input_fingerprints([scan, scene_path, truth, model]),
+        "inputs": input_fingerprints([scan, scene_path, truth, model, None if mask in (None, "auto") else mask]),
         "voxel_size": voxel_size,
         "segmentation": segmentation,
         "model": model,
@@ -135,7 +155,17 @@ def run_pipeline(
         "grid_spacing": grid_spacing,
         "n_nodes": n_nodes,
     }
-    volume, note = load_scan(scan, voxel_size, crop)
+    if phase is not None or mask is not None:  # options of older runs stay as they were
+        options.update(
+            phase=list(phase) if isinstance(phase, tuple) else phase,
+            classes=classes,
+            mask=None if mask is None else str(mask),
+            mask_margin=mask_margin,
+        )
+    inputs = read_inputs(scan, voxel_size, crop, mask=mask, truth=truth)
+    volume, note = inputs.volume, inputs.note
+    # an absurd voxel size (or grid spacing) is refused now, not after the segmentation
+    check_grid_memory(volume, [(slice(0, SMALLEST_GRAIN),) * 3], grid_spacing, grain=SMALLEST_GRAIN_TEXT)
     out.mkdir(parents=True, exist_ok=True)
     with Manifest(out, options, restart=restart) as manifest:
         if manifest.swept:
@@ -150,10 +180,20 @@ def run_pipeline(
             labels = imaging.read_labels(out / "labels.h5")
         else:
             t0 = time.perf_counter()
-            seg = segment_stage(volume, segmentation, model, classifier_budget, threshold, reporter)
+            seg = segment_stage(
+                volume,
+                segmentation,
+                model,
+                classifier_budget,
+                threshold,
+                reporter,
+                phase=phase,
+                classes=classes,
+                mask=inputs.mask,
+                mask_margin=mask_margin,
+            )
             labels = seg.labels
-            true_labels = imaging.read_labels(truth) if truth else None
-            summary = segmentation_summary(seg, volume, note, true_labels)
+            summary = segmentation_summary(seg, volume, note, inputs.truth)
             imaging.write_labels(out / "labels.h5", labels, spacing=volume.spacing)
             write_json(out / "segmentation.json", summary)
             manifest.record(

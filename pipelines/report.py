@@ -65,7 +65,14 @@ def _fmt(value) -> str:
 
 
 def _json(path: Path):
-    return json.loads(path.read_text()) if path.is_file() else None
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError) as exc:  # truncated, or not JSON
+        raise PipelineError(
+            f"{path}: unreadable record of the run ({exc}); run the command that wrote it again"
+        ) from None
 
 
 def _segmentation_section(run: Path, manifest: dict) -> str:

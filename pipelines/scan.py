@@ -40,9 +40,9 @@ def load_scan(path, voxel_size: float | None = None, crop=None):
         volume = volume.replace(
             spacing=DEFAULT_VOXEL_SIZE, meta={**volume.meta, "units": "m", "spacing_source": "assumed"}
         )
-        note = (
-            f"the file gives no voxel size and none was given (--voxel-size): assuming {DEFAULT_VOXEL_SIZE * 1e6:g} um"
-        )
+        refused = volume.meta.get("spacing_refused")
+        gives = "gives no voxel size" if refused is None else f"gives a voxel size that was refused ({refused})"
+        note = f"the file {gives} and none was given (--voxel-size): assuming {DEFAULT_VOXEL_SIZE * 1e6:g} um"
     elif source == "argument":
         note = f"voxel size {voxel_size * 1e6:g} um as given"
     else:

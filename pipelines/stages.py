@@ -14,7 +14,13 @@ from .console import Reporter
 from .errors import PipelineError
 from .resolution import choose_resolution
 from .scan import load_scan
-from .segmentation import CLASSIFIER_BUDGET_S, choose_segmentation, implausible_segmentation, run_segmentation
+from .segmentation import (
+    CLASSIFIER_BUDGET_S,
+    choose_segmentation,
+    implausible_segmentation,
+    read_inputs,
+    run_segmentation,
+)
 
 
 def report_voxel_size(reporter: Reporter, volume, note: str) -> None:
@@ -29,6 +35,11 @@ def segment_stage(
     budget_s: float = CLASSIFIER_BUDGET_S,
     threshold="iso50",
     reporter: Reporter | None = None,
+    *,
+    phase=None,
+    classes: int = 3,
+    mask=None,
+    mask_margin: int | None = None,
 ):
     """Choose the segmentation path (:func:`pipelines.segmentation.choose_segmentation`), report
     it, segment, and report the path again where the segmentation took the other one.
@@ -42,6 +53,9 @@ def segment_stage(
     threshold : str or float
         Classical-path threshold (:func:`imaging.segment.binarize`).
     reporter : Reporter, optional
+    phase, classes, mask, mask_margin
+        The grain phase and the specimen mask (an array or "auto"), as :func:`imaging.segment`;
+        a phase implies the classical path.
 
     Returns
     -------
@@ -50,13 +64,24 @@ def segment_stage(
     """
     reporter = reporter or Reporter(quiet=True)
     with reporter.progress("choosing the segmentation path"):
-        choice = choose_segmentation(volume, mode, model, budget_s)
+        choice = choose_segmentation(volume, mode, model, budget_s, phase=phase)
     planned = "classifier" if choice.classifier is not None else "classical"
     reporter.choice("segmentation", planned, choice.reason)
     with reporter.progress("segmenting"):
-        seg = run_segmentation(volume, choice, threshold)
+        seg = run_segmentation(
+            volume, choice, threshold, phase=phase, classes=classes, mask=mask, mask_margin=mask_margin
+        )
     if seg.path_used != planned:  # confident on the probe, not on the whole scan
         reporter.choice("segmentation", seg.path_used, seg.info["choice"]["reason"])
+    if "mask" in seg.info:
+        m = seg.info["mask"]
+        where = "found in the scan (--mask auto)" if m["source"] == "auto" else "given (--mask)"
+        reporter.choice(
+            "specimen mask",
+            f"{m['voxels']} voxels",
+            f"{where}, rim of {m['margin']} voxels peeled"
+            + (" (a wall or membrane)" if m["source"] == "auto" and m["margin"] else ""),
+        )
     doubt = implausible_segmentation(seg.labels)
     if doubt is not None:
         seg.info["implausible"] = doubt
@@ -115,6 +140,10 @@ def segment_scan(
     classifier_budget: float = CLASSIFIER_BUDGET_S,
     threshold="iso50",
     reporter: Reporter | None = None,
+    phase=None,
+    classes: int = 3,
+    mask=None,
+    mask_margin: int | None = None,
 ):
     """``lsdem segment``: read a scan, :func:`segment_stage` it, write the labels.
 
@@ -128,6 +157,10 @@ def segment_scan(
         As :func:`pipelines.scan.load_scan`.
     segmentation, model, classifier_budget, threshold, reporter
         As :func:`segment_stage` (``mode``, ``model``, ``budget_s``, ``threshold``).
+    phase, classes, mask_margin
+        As :func:`segment_stage`.
+    mask : str or Path or "auto", optional
+        Specimen mask file of the scan's shape, or "auto" (:func:`pipelines.segmentation.read_inputs`).
 
     Returns
     -------
@@ -135,9 +168,21 @@ def segment_scan(
     """
     reporter = reporter or Reporter(quiet=True)
     imaging.io.check_writable(output)  # before the segmentation, not after it
-    volume, note = load_scan(scan, voxel_size, crop)
-    report_voxel_size(reporter, volume, note)
-    seg = segment_stage(volume, segmentation, model, classifier_budget, threshold, reporter)
+    inputs = read_inputs(scan, voxel_size, crop, mask=mask)
+    volume = inputs.volume
+    report_voxel_size(reporter, volume, inputs.note)
+    seg = segment_stage(
+        volume,
+        segmentation,
+        model,
+        classifier_budget,
+        threshold,
+        reporter,
+        phase=phase,
+        classes=classes,
+        mask=inputs.mask,
+        mask_margin=mask_margin,
+    )
     imaging.write_labels(output, seg.labels, spacing=volume.spacing)
     return seg
 

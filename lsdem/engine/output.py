@@ -31,7 +31,7 @@ import h5py
 import numpy as np
 
 from .. import __version__
-from ..atomic import atomic_path
+from ..atomic import atomic_hdf5, atomic_path
 from ..errors import SimulationError
 from . import contact as C
 
@@ -124,9 +124,8 @@ class TrajectoryWriter:
 
     def __init__(self, path, fields, sim):
         self.path = Path(path)
-        self._ctx = atomic_path(self.path)
-        self._tmp = self._ctx.__enter__()
-        self.file = h5py.File(self._tmp, "w")
+        self._ctx = atomic_hdf5(self.path, stream=True)
+        self.file = self._ctx.__enter__()
         n = sim.state.n
         self.contacts = "contacts" in fields
         self.fields = tuple(name for name in fields if name != "contacts")
@@ -217,9 +216,22 @@ def contact_branches(sim, contacts) -> np.ndarray:
     return branch
 
 
+def _open_to_read(path, what: str):
+    """``h5py.File(path, "r")``, or SimulationError naming the file: no such file, or not HDF5."""
+    path = Path(path)
+    if not path.is_file():
+        raise SimulationError(f"{path}: no such {what} file")
+    try:
+        return h5py.File(path, "r")
+    except OSError as exc:  # HDF5's text runs over several lines: its first says what is wrong
+        raise SimulationError(
+            f"{path}: not a readable HDF5 file (truncated or foreign): {str(exc).splitlines()[0]}"
+        ) from None
+
+
 def read_trajectory(path) -> dict:
     """All datasets of a trajectory file as arrays (``energy`` as a dict of arrays)."""
-    with h5py.File(path, "r") as f:
+    with _open_to_read(path, "trajectory") as f:
         out = {k: f[k][()] for k in f if isinstance(f[k], h5py.Dataset)}
         out["energy"] = {k: f["energy"][k][()] for k in f["energy"]} if "energy" in f else {}
         if "contacts" in f:
@@ -240,7 +252,11 @@ class Recorder:
             interval = out.interval if out.interval is not None else max(duration / 100.0, sim.dt)
             self.interval_steps = max(1, int(round(interval / sim.dt)))
             self.writer = TrajectoryWriter(out.path, out.fields, sim)
-            self.writer.write(sim)
+            try:  # Simulation.run aborts the writer only once the recorder exists
+                self.writer.write(sim)
+            except BaseException:
+                self.writer.abort()
+                raise
         self.ckpt_steps = None
         if out.checkpoint_path is not None and out.checkpoint_interval is not None:
             self.ckpt_steps = max(1, int(round(out.checkpoint_interval / sim.dt)))
@@ -299,7 +315,7 @@ def save_checkpoint(sim, path):
     """Write :meth:`Simulation.checkpoint_arrays` to an HDF5 file (scalars as attributes)."""
     path = Path(path)
     data = sim.checkpoint_arrays()
-    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
+    with atomic_hdf5(path) as f:
         f.attrs["version"] = CHECKPOINT_VERSION
         for name, value in data.items():
             if np.ndim(value) == 0:
@@ -313,11 +329,7 @@ def save_checkpoint(sim, path):
 def load_checkpoint(path) -> dict:
     """Read a checkpoint written by :func:`save_checkpoint`: the dict for :meth:`Simulation.restore`."""
     path = Path(path)
-    try:
-        f = h5py.File(path, "r")
-    except OSError as exc:
-        raise SimulationError(f"{path}: cannot read checkpoint: {exc}") from None
-    with f:
+    with _open_to_read(path, "checkpoint") as f:
         fmt = f.attrs.get("format", CHECKPOINT_FORMAT)  # files written before the attribute have none
         if fmt != CHECKPOINT_FORMAT:
             raise SimulationError(f"{path}: not a checkpoint (format attribute {fmt!r})")

@@ -587,7 +587,7 @@ class Scene:
         path = Path(path)
         try:
             data = tomllib.loads(path.read_text())
-        except OSError as exc:
+        except (OSError, UnicodeDecodeError) as exc:
             raise SceneError(f"{path}: cannot read scene file: {exc}") from None
         except tomllib.TOMLDecodeError as exc:
             raise SceneError(f"{path}: invalid TOML: {exc}") from None

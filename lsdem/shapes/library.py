@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..atomic import atomic_path
 from ..errors import ShapeError
 from .levelset import LevelSet
 from .packed import PackedLibrary, pack
@@ -141,9 +142,8 @@ class ParticleLibrary:
         paths = []
         for i, shape in enumerate(self.shapes):
             path = folder / f"shape_{i:04d}.{file_type}"
-            tmp = path.with_name(path.name + ".tmp")
-            shape.surface_mesh(frame).export(tmp, file_type=file_type)
-            tmp.replace(path)
+            with atomic_path(path) as tmp:
+                shape.surface_mesh(frame).export(tmp, file_type=file_type)
             paths.append(path)
         return paths
 

@@ -9,7 +9,7 @@ import h5py
 import numpy as np
 
 from .. import __version__
-from ..atomic import atomic_path
+from ..atomic import atomic_hdf5, check_writable
 from ..errors import LibraryFormatError, LsdemError
 from .levelset import LevelSet
 from .pose import Pose
@@ -71,12 +71,13 @@ MIGRATIONS: dict = {}
 
 
 def check_library_path(path) -> Path:
-    """``path`` as a library file name, or LibraryFormatError: check it before the work that
-    produces the library."""
+    """``path`` as a library file name, or LibraryFormatError (OutputError where it cannot be
+    written there, :func:`lsdem.atomic.check_writable`): check it before the work that produces
+    the library."""
     path = Path(path)
     if path.suffix.lower() not in (".h5", ".hdf5"):
         raise LibraryFormatError(f"{path}: a library file must end in .h5 or .hdf5")
-    return path
+    return check_writable(path)
 
 
 def save_library(library, path) -> Path:
@@ -85,7 +86,7 @@ def save_library(library, path) -> Path:
     path = check_library_path(path)
     packed = library.packed
     shapes = library.shapes
-    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
+    with atomic_hdf5(path, size_hint=packed.phi.nbytes) as f:  # the grids are most of the file
         f.attrs["format"] = FORMAT_NAME
         f.attrs["schema_version"] = SCHEMA_VERSION
         f.attrs["lsdem_version"] = __version__
