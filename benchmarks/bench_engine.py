@@ -29,6 +29,8 @@ Sections (markdown tables on stdout):
 - ``optional``: the cost of friction, rolling resistance and walls when unused: the frictionless
   scene (blocks skipped by flag) against the same scene with the friction or rolling block run
   with zero coefficients, and against the same grains without walls;
+- ``memory``: bytes of a shape template (grid, nodes), of a grain's state and of a candidate
+  pair's buffers and cluster bounds;
 - ``profile``: where a step's time goes (integration, neighbour test and rebuild, kinematics,
   contact loop split into culled and touching pairs, reduction, ledger, checks).
 """
@@ -63,13 +65,24 @@ SAFETY = 0.05
 
 def library(kind: str, n_shapes: int = 8, seed: int = 7):
     """Packed library of ``kind`` ("sphere" or "ct"), volume-equivalent diameter 1, h = 1/20."""
+    return pack(shapes(kind, n_shapes, seed))
+
+
+def shapes(kind: str, n_shapes: int = 8, seed: int = 7) -> list:
+    """The shapes of :func:`library`."""
     if kind == "sphere":
-        return pack([Shape.from_level_set(LevelSet.sphere(0.5, 0.05), 1000, seed=1)])
+        return [Shape.from_level_set(LevelSet.sphere(0.5, 0.05), 1000, seed=1)]
+    return [Shape.from_level_set(ls, 1000, seed=k) for k, (_, _, ls) in enumerate(ct_draws(n_shapes, seed))]
+
+
+def ct_draws(n_shapes: int = 8, seed: int = 7) -> list:
+    """``(semi_axes, (e1, e2), level_set)`` of each CT-like superellipsoid (exponents as in
+    :meth:`lsdem.LevelSet.superellipsoid`)."""
     from scipy.special import beta
 
     rng = np.random.default_rng(seed)
-    shapes = []
-    while len(shapes) < n_shapes:
+    out = []
+    while len(out) < n_shapes:
         aspect = np.sort(rng.uniform(1.0, 2.0, 2))[::-1]
         semi = np.array([aspect[0], aspect[1], 1.0])
         e1, e2 = rng.uniform(0.6, 1.4, 2)
@@ -80,8 +93,8 @@ def library(kind: str, n_shapes: int = 8, seed: int = 7):
             ls = LevelSet.superellipsoid(semi, (e1, e2), 0.05)
         except Exception:  # a near-box draw the grid builder cannot pad; draw again
             continue
-        shapes.append(Shape.from_level_set(ls, 1000, seed=len(shapes)))
-    return pack(shapes)
+        out.append((semi, (e1, e2), ls))
+    return out
 
 
 def material(friction=0.5, rolling=0.0, name="g"):
@@ -350,6 +363,33 @@ def section_profile(args):
         print(f"| total | {total / steps * 1e6:.0f} | 100% |")
 
 
+def section_memory(args):
+    """Bytes per shape template, per grain and per candidate pair of the settled beds."""
+    print("\n### Memory (bytes; the settled N = 1000 beds)\n")
+    print(
+        "| grains | template: grid | template: nodes + areas + clusters | per grain: state | per pair: buffers | per pair: cluster bounds | pairs per grain |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    for kind in args.kinds:
+        sim = simulation(kind, args.sizes[0], parallel=False)
+        sim.step(3)
+        pk, g, n = sim.packed, sim.geometry, sim.state.n
+        grid = pk.phi.nbytes / pk.n_shapes
+        node_arrays = (pk.nodes, pk.node_areas, g.cluster_nodes, g.cluster_xyz, g.cluster_area)
+        nodes = sum(a.nbytes for a in node_arrays) / pk.n_shapes
+        state = sum(v.nbytes for v in vars(sim.state).values() if isinstance(v, np.ndarray)) / n
+        n_pairs = len(sim.pair_i)
+        buffers = sum(
+            v.nbytes for v in vars(sim.pairs).values() if isinstance(v, np.ndarray) and v.ndim and len(v) == n_pairs
+        )
+        co = sim.coherence
+        bounds = co.cluster_bound.nbytes + co.cluster_start.nbytes + co.cluster_grown.nbytes
+        print(
+            f"| {kind} | {grid:.0f} ({'x'.join(map(str, pk.grid_dims[0].tolist()))} float32) | {nodes:.0f} | {state:.0f} "
+            f"| {buffers / n_pairs:.0f} | {bounds / n_pairs:.0f} | {n_pairs / n:.1f} |"
+        )
+
+
 def _loop_subset(sim, sel, repeats=5):
     """Seconds of one contact-loop call on the pairs ``sel`` only (the others skipped)."""
     saved = sim.pairs.pair_skip
@@ -366,13 +406,33 @@ def _loop_subset(sim, sel, repeats=5):
         sim.pairs.pair_skip = saved
 
 
-def export_yade(path, n):
-    """Write the settled sphere packing, the box and the time step for benchmarks/bench_yade.py."""
-    sim = simulation("sphere", n)
+def export_yade(path, n, kind="sphere"):
+    """Write a settled packing, the box and the time step for benchmarks/bench_yade.py: the sphere
+    bed, or (``kind = "ct"``) the CT-like bed with each grain's superellipsoid (semi-axes and
+    exponents in its principal frame) and orientation."""
+    sim = simulation(kind, n)
     pk = sim.packed
     upper = box_of(pk, n) + [0, 0, 2 * box_of(pk, n)[2]]
+    extra = {}
+    if kind == "ct":
+        from scipy.spatial.transform import Rotation
+
+        draws = ct_draws()
+        # YADE builds each grain in the superellipsoid's own axes, lsdem in its principal frame
+        # (x_construction = pose.rotation @ x_body): YADE's orientation is q_body * pose^T
+        frames = Rotation.from_matrix(np.array([s.pose.rotation.T for s in shapes("ct")]))
+        q = sim.state.quaternion
+        body = Rotation.from_quat(np.column_stack([q[:, 1:], q[:, :1]]))  # scipy: x, y, z, w
+        yade_q = (body * frames[sim.state.shape_id]).as_quat()
+        extra = {
+            "semi_axes": np.array([d[0] for d in draws]),
+            "exponents": np.array([d[1] for d in draws]),
+            "shape_id": sim.state.shape_id,
+            "quaternion": np.column_stack([yade_q[:, 3:], yade_q[:, :3]]),  # w, x, y, z
+        }
     np.savez(
         path,
+        kind=kind,
         position=sim.state.position,
         radius=0.5,
         spacing=0.05,
@@ -383,8 +443,9 @@ def export_yade(path, n):
         dt=sim.dt,
         lower=np.zeros(3),
         upper=upper,
+        **extra,
     )
-    print(f"wrote {path}: {sim.state.n} spheres, dt = {sim.dt:.4g} s")
+    print(f"wrote {path}: {sim.state.n} {kind} grains, dt = {sim.dt:.4g} s")
 
 
 def main():
@@ -396,12 +457,12 @@ def main():
         "--sections",
         nargs="+",
         default=["target", "optional", "profile"],
-        choices=["target", "scaling", "optional", "profile"],
+        choices=["target", "scaling", "optional", "profile", "memory"],
     )
     ap.add_argument("--export-yade", metavar="NPZ")
     args = ap.parse_args()
     if args.export_yade:
-        export_yade(args.export_yade, args.sizes[0])
+        export_yade(args.export_yade, args.sizes[0], args.kinds[-1])
         return
     up = subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
     print(

@@ -34,6 +34,7 @@ import numpy
 # yade's start-up puts these names in the script's namespace; import them explicitly so the
 # script also reads as plain Python
 from yade import O, timing  # noqa: F401
+from yade.minieigenHP import Quaternion, Vector2, Vector3
 from yade.utils import levelSetBody, wall
 from yade.wrapper import (
     Bo1_LevelSet_Aabb,
@@ -72,21 +73,47 @@ def main(path, steps=50, warm=20):
     ]
     t0 = time.time()
     r, h, nn = float(d["radius"]), float(d["spacing"]), int(d["n_nodes"])
-    proto = levelSetBody("sphere", radius=r, spacing=h, nSurfNodes=nn, nodesPath=2)
-    grid, field = proto.shape.lsGrid, proto.shape.distField
-    for x in d["position"]:
+    kind = str(d["kind"]) if "kind" in d.files else "sphere"
+    if kind == "sphere":
+        protos = [levelSetBody("sphere", radius=r, spacing=h, nSurfNodes=nn, nodesPath=2)]
+        shape_id = numpy.zeros(len(d["position"]), dtype=int)
+        quats = numpy.tile([1.0, 0.0, 0.0, 0.0], (len(shape_id), 1))
+    else:
+        # lsdem's exponents (e1, e2) are YADE's (epsilon_n, epsilon_e)
+        protos = [
+            levelSetBody(
+                "superellipsoid",
+                extents=Vector3(*map(float, semi)),
+                epsilons=Vector2(float(e[1]), float(e[0])),
+                spacing=h,
+                nSurfNodes=nn,
+                nodesPath=2,
+            )
+            for semi, e in zip(d["semi_axes"], d["exponents"])
+        ]
+        shape_id, quats = d["shape_id"], d["quaternion"]
+    fields = [(p.shape.lsGrid, p.shape.distField) for p in protos]
+    for x, s, q in zip(d["position"], shape_id, quats):
+        grid, field = fields[int(s)]
         O.bodies.append(
             levelSetBody(
-                center=tuple(float(v) for v in x), grid=grid, distField=field, nSurfNodes=nn, nodesPath=2, dynamic=True
+                center=tuple(float(v) for v in x),
+                grid=grid,
+                distField=field,
+                nSurfNodes=nn,
+                nodesPath=2,
+                orientation=Quaternion(*map(float, q)),  # w, x, y, z
+                dynamic=True,
             )
         )
+    proto = protos[0]
     n = len(O.bodies)
     lo, hi = d["lower"], d["upper"]
     for axis in range(3):
         O.bodies.append(wall(float(lo[axis]), axis))
         O.bodies.append(wall(float(hi[axis]), axis))
     print(
-        f"built {n} LevelSet spheres ({len(proto.shape.surfNodes)} nodes, grid "
+        f"built {n} LevelSet {kind} bodies ({len(proto.shape.surfNodes)} nodes, grid "
         f"{tuple(proto.shape.lsGrid.nGP)}) in {time.time() - t0:.1f} s"
     )
     O.dt = float(d["dt"])
@@ -99,7 +126,7 @@ def main(path, steps=50, warm=20):
         best = min(best, (time.time() - t) / steps)
     inter = sum(1 for i in O.interactions if i.isReal)
     print(
-        f"YADE {n} LevelSet spheres: {best * 1e3:.3f} ms/step, {best / n * 1e6:.2f} us/grain-step, "
+        f"YADE {n} LevelSet {kind} bodies: {best * 1e3:.3f} ms/step, {best / n * 1e6:.2f} us/grain-step, "
         f"{inter} real interactions ({2 * inter / n:.2f} per grain), threads "
         f"{os.environ.get('OMP_NUM_THREADS', 'yade -j')}"
     )

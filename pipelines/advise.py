@@ -16,6 +16,16 @@ from lsdem.errors import LsdemError
 
 from .resolution_study import QUANTITIES, Row, library_grains, sweep
 
+#: What ``lsdem advise`` says of the learned contact gate (``options.surrogate``), from the
+#: measurements in BENCHMARKS.md ("Speed of real grains").
+SURROGATE_ADVICE = (
+    "contact surrogate (options.surrogate): not worth using. The pairs it may skip are separated ones; "
+    "the exact loop dismisses those for 1.2-1.4 us each with 1000-3000 nodes per grain (coherence and "
+    "node-cluster bounds, CT-like grains), less than the surrogate's 2.0 us, and pairs near contact are "
+    "checked exactly either way. It could pay only where such pairs cost several times more to check "
+    "(grains without node clusters, or far more nodes near each other)."
+)
+
 
 def pareto_front(cost, error) -> np.ndarray:
     """Indices of the points no other point beats in both cost and error, by increasing cost."""

@@ -650,7 +650,15 @@ def advise(
 
         lsdem advise library.h5 --grains 5 --target-error 0.1 --plot advice.png
     """
-    from .advise import QUANTITIES, blocking, format_table, plot_error_vs_time, save_table, worst_error
+    from .advise import (
+        QUANTITIES,
+        SURROGATE_ADVICE,
+        blocking,
+        format_table,
+        plot_error_vs_time,
+        save_table,
+        worst_error,
+    )
     from .advise import advise as run_advise
 
     rep = _reporter(quiet, False)
@@ -686,6 +694,7 @@ def advise(
             f"{best.us_per_tc:.0f} us per grain per t_c"
         )
     _advise_element_tests(result, best)
+    typer.echo(SURROGATE_ADVICE)
     if plot is not None:
         plot_error_vs_time(result["rows"], plot, title=f"{library.name}: error against run time", suggestion=best)
         typer.echo(f"plot: {plot}")
