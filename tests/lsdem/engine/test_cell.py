@@ -257,6 +257,7 @@ def test_coherence_skips_change_no_force_in_a_deforming_cell():
         sim.step(2500)
         runs.append(sim)
     assert runs[0].coherence.skipped > 0
+    assert runs[0].coherence.skipped_cluster_fraction(runs[0].margin) > 0.2  # inside the checked pairs too
     np.testing.assert_array_equal(runs[0].state.position, runs[1].state.position)
 
 
