@@ -796,13 +796,16 @@ WRITABLE = ".npy, .tif, .tiff, .h5 or .hdf5"
 
 
 def check_writable(path) -> Path:
-    """``path`` if a volume or label file can be written under its name, else ScanFormatError:
-    check it before the work that produces the file."""
+    """``path`` if a volume or label file can be written under its name, else ScanFormatError
+    (a suffix no writer takes) or :class:`lsdem.errors.OutputError` (a folder that cannot be
+    made or written, a folder in the way): check it before the work that produces the file."""
+    from lsdem.atomic import check_writable as check_folder
+
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix != ".npy" and suffix not in _TIFF and suffix not in (".h5", ".hdf5"):
         raise ScanFormatError(f"{path}: cannot write {suffix!r}; use {WRITABLE}")
-    return path
+    return check_folder(path)
 
 
 def _write(path, data, spacing, units, origin, h5_name, compress, labels=False):

@@ -650,6 +650,8 @@ def advise(
 
         lsdem advise library.h5 --grains 5 --target-error 0.1 --plot advice.png
     """
+    from lsdem.atomic import check_writable
+
     from .advise import (
         QUANTITIES,
         SURROGATE_ADVICE,
@@ -661,6 +663,9 @@ def advise(
     )
     from .advise import advise as run_advise
 
+    for output in (plot, as_json):
+        if output is not None:
+            check_writable(output)  # before minutes of measurement, not after them
     rep = _reporter(quiet, False)
     with rep.progress("measuring candidate resolutions"):
         result = run_advise(library, grains=grains, target=target_error, seed=seed)

@@ -276,7 +276,10 @@ def check_scene(path, library=None) -> dict:
     from lsdem.engine.preflight import preflight
 
     scene, packed = scene_for_check(path, library)
-    findings = preflight(scene, packed)
+    try:
+        findings = preflight(scene, packed)
+    except lsdem.SceneError as exc:  # the file, not only the field (an empty scene, say)
+        raise PipelineError(f"{path}: {exc}") from None
     expected = None
     if scene.time_step.dt is None:
         cells, nodes = library_resolution(packed, scene.particles.shape_id)

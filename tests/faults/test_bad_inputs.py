@@ -299,6 +299,9 @@ COMMAND_OUTPUTS = [
     ("simulate", ["simulate", "{scene}", "--library", "{ref}/library.h5", "-o", "OUT/sim", "-q"]),
     ("pipeline", ["pipeline", str(TINY_SCAN), "-o", "OUT/run", "--classical", "--crop", CROP, "-q"]),
     ("scene init", ["scene", "init", "deposit", "-o", "OUT/deposit.toml"]),
+    # checked before the measurement: without that these would run for minutes
+    ("advise --json", ["advise", "{ref}/library.h5", "--json", "OUT/advice.json", "-q"]),
+    ("advise --plot", ["advise", "{ref}/library.h5", "--plot", "OUT/advice.png", "-q"]),
 ]
 
 
@@ -345,3 +348,10 @@ def test_a_command_whose_output_is_a_folder_fails_in_one_line_naming_it(case, re
     line = one_line_error(runner.invoke(app, argv))
     assert str(target) in line, line
     assert target.is_dir() and list(target.iterdir()) == []
+
+
+def test_check_of_a_scene_without_particles_names_the_file(reference_run, tmp_path):
+    empty = tmp_path / "empty.toml"
+    empty.write_text("")
+    line = one_line_error(runner.invoke(app, ["check", str(empty), "--library", str(reference_run / "library.h5")]))
+    assert str(empty) in line and "particles" in line, line
