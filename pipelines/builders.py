@@ -163,7 +163,7 @@ def deposit_layout(library, spec, sc: Scales) -> Layout:
     seed = int(dep["seed"])
     if dep["count"] == "auto":
         ids = np.arange(len(library))
-        count_note = f"every library grain once ({len(ids)})"
+        count_note = f"every library grain once ({len(ids)} grains)"
     else:
         count = integer(dep["count"], f"{spec.source}: deposit.count", minimum=1, error=PipelineError)
         ids = np.random.default_rng(seed).choice(len(library), size=count)
@@ -244,7 +244,7 @@ def replay_layout(library, spec, sc: Scales) -> Layout:
         2.0 * sc.d50,
         layers,
         {
-            "count": f"every scanned grain at its scan pose ({len(library)})",
+            "count": f"every scanned grain at its scan pose ({len(library)} grains)",
             "box": "encloses the grains' bounding spheres (1.5 times as high)",
         },
     )

@@ -47,13 +47,52 @@ class _Html(str):
     """A table cell already written as HTML (links, code), not escaped again."""
 
 
-def _table(rows, header=None) -> str:
+#: The mark of a dimensionless value (a ratio, a fraction, a count of nothing in particular).
+DIMENSIONLESS = "(-)"
+
+
+def quantity(value, unit: str, spec: str = ".4g") -> str:
+    """``value`` written with its unit: ``quantity(2e-5, "m") == "2e-05 m"``.
+
+    Parameters
+    ----------
+    value : float or int
+        The number; NaN (not measured) is written ``n/a``.
+    unit : str
+        SI unit (``m``, ``s``, ``Pa``, ``N/m``, ``J``, ``%``, ``deg``, ...), a counted noun
+        (``grains``, ``nodes``), or ``"-"`` for a dimensionless value, written ``(-)``.
+    spec : str
+        Format specification of the number.
+
+    Returns
+    -------
+    str
+    """
+    if value is None or (isinstance(value, float) and not np.isfinite(value)):
+        return "n/a"
+    unit = DIMENSIONLESS if unit == "-" else unit
+    return f"{value:{spec}} {unit}"
+
+
+def count(n: int, noun: str) -> str:
+    """``n`` things: ``count(1, "grain") == "1 grain"``, ``count(14, "grain") == "14 grains"``."""
+    return f"{int(n)} {noun if int(n) == 1 else noun + 's'}"
+
+
+def percent(fraction, spec: str = ".3g") -> str:
+    """A fraction written in per cent: ``percent(0.0156) == "1.56 %"``."""
+    return quantity(100 * fraction, "%", spec)
+
+
+def _table(rows, header=None, row_headers: bool = False) -> str:
+    """An HTML table; with ``row_headers`` the first cell of each row is its label (``<th>``)."""
     out = ["<table>"]
     if header:
         out.append("<tr>" + "".join(f"<th>{html.escape(str(h))}</th>" for h in header) + "</tr>")
     for row in rows:
-        cells = (c if isinstance(c, _Html) else html.escape(_fmt(c)) for c in row)
-        out.append("<tr>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
+        cells = [c if isinstance(c, _Html) else html.escape(_fmt(c)) for c in row]
+        tags = ["th" if row_headers and k == 0 else "td" for k in range(len(cells))]
+        out.append("<tr>" + "".join(f"<{t}>{c}</{t}>" for t, c in zip(tags, cells)) + "</tr>")
     out.append("</table>")
     return "".join(out)
 
@@ -82,13 +121,13 @@ def _segmentation_section(run: Path, manifest: dict) -> str:
     parts = [
         _table(
             [
-                ("path used", seg["path_used"]),
-                ("why", seg["reason"]),
-                ("grains", seg["n_grains"]),
-                ("grains cut by the border", seg["n_border"]),
-                ("voxel size (m)", seg["voxel_size"][0]),
-                ("voxel size source", seg["voxel_size_note"]),
-            ]
+                ("path used", seg["path_used"], seg["reason"]),
+                ("grains", count(seg["n_grains"], "grain"), ""),
+                ("grains cut by the border", count(seg["n_border"], "grain"), ""),
+                ("voxel size", _voxel_size(seg["voxel_size"]), seg["voxel_size_note"]),
+            ],
+            ["measure", "value", "why"],
+            row_headers=True,
         )
     ]
     doubt = seg.get("info", {}).get("implausible")
@@ -113,25 +152,45 @@ def _segmentation_section(run: Path, manifest: dict) -> str:
             parts.append(_img(plots.segmentation_slices(grey, labels, truth), "segmentation slices"))
     metrics = seg.get("metrics")
     if metrics:
-        rows = [("grains (segmented / true)", f"{metrics['n_pred']} / {metrics['n_truth']}")]
-        for key in ("precision", "recall", "f1"):
-            rows.append((f"{key} at IoU 0.5 / 0.75 / 0.9", " / ".join(f"{v:.3f}" for v in metrics[key].values())))
-        for key in (
-            "adapted_rand_error",
-            "oversegmented_fraction",
-            "undersegmented_fraction",
-            "volume_rel_error_median",
-            "size_area_metric",
-        ):
-            if key in metrics:
-                rows.append((key.replace("_", " "), metrics[key]))
-        for key in ("d10", "d50", "d60"):
-            if key in metrics:
-                rows.append((f"{key.upper()} relative error", metrics[key]["rel_error"]))
-        parts.append("<h3>Against ground truth</h3>" + _table(rows))
+        parts.append("<h3>Against ground truth</h3>" + _metrics_tables(metrics))
     else:
         parts.append("<p class='note'>No ground truth given (--truth): no segmentation metrics.</p>")
     return "".join(parts)
+
+
+def _voxel_size(spacing) -> str:
+    """The voxel size (m), one figure when the voxels are cubes, else z / y / x."""
+    if len(set(spacing)) == 1:
+        return quantity(spacing[0], "m")
+    return " / ".join(quantity(v, "m") for v in spacing) + " (z / y / x)"
+
+
+def _metrics_tables(metrics: dict) -> str:
+    """The segmentation against ground truth: detection at each IoU threshold, then the rest."""
+    detection = [
+        (f"{float(t):g}", *(f"{metrics[k][t]:.3f}" for k in ("precision", "recall", "f1")))
+        for t in metrics["precision"]
+    ]
+    rows = [
+        ("grains (segmented / true)", f"{count(metrics['n_pred'], 'grain')} / {count(metrics['n_truth'], 'grain')}")
+    ]
+    labels = {
+        "adapted_rand_error": ("adapted Rand error", "-"),
+        "oversegmented_fraction": ("true grains split (fraction of the true grains)", "-"),
+        "undersegmented_fraction": ("true grains merged (fraction of the true grains)", "-"),
+        "volume_rel_error_median": ("grain volume error (median of |V / V_true - 1|)", "%"),
+        "size_area_metric": ("size distribution distance (area between the CDFs of D)", "m"),
+    }
+    for key, (label, unit) in labels.items():
+        if key in metrics:
+            value = metrics[key]
+            rows.append((label, percent(value) if unit == "%" else quantity(value, unit)))
+    for key in ("d10", "d50", "d60"):
+        if key in metrics:
+            rows.append((f"{key.upper()} relative error", percent(metrics[key]["rel_error"])))
+    return _table(detection, ["IoU threshold (-)", "precision (-)", "recall (-)", "F1 (-)"]) + _table(
+        rows, ["measure", "value"], row_headers=True
+    )
 
 
 def _library_section(library) -> str:
@@ -139,18 +198,19 @@ def _library_section(library) -> str:
         return "<p class='note'>No particle library found.</p>"
     stats = library.stats()
     sd = stats["size_distribution"]
+    d = " / ".join(quantity(sd[k] * 1e3, "mm") for k in ("D10", "D50", "D60"))
     rows = [
-        ("grains", stats["count"]),
-        ("D10 / D50 / D60 (mm)", f"{sd['D10'] * 1e3:.4g} / {sd['D50'] * 1e3:.4g} / {sd['D60'] * 1e3:.4g}"),
-        ("Cu = D60/D10", sd["Cu"]),
-        ("Cc = D30^2/(D10 D60)", sd["Cc"]),
-        ("shape polydispersity (RMS cv of the shape descriptors)", stats["shape_polydispersity"]),
-        ("size polydispersity (cv of D)", stats["size_polydispersity"]),
-        ("Zingg classes", ", ".join(f"{k}: {v}" for k, v in stats["zingg_counts"].items())),
+        ("grains", count(stats["count"], "grain")),
+        ("D10 / D50 / D60", d),
+        ("Cu = D60/D10", quantity(sd["Cu"], "-")),
+        ("Cc = D30^2/(D10 D60)", quantity(sd["Cc"], "-")),
+        ("shape polydispersity (RMS cv of the shape descriptors)", quantity(stats["shape_polydispersity"], "-")),
+        ("size polydispersity (cv of D)", quantity(stats["size_polydispersity"], "-")),
+        ("Zingg classes", ", ".join(f"{k}: {count(v, 'grain')}" for k, v in stats["zingg_counts"].items())),
     ]
     return "".join(
         [
-            _table(rows),
+            _table(rows, ["measure", "value"], row_headers=True),
             _img(analysis_plots.size_distribution(library), "size distribution"),
             _img(analysis_plots.descriptor_histograms(library), "descriptor histograms"),
             _img(analysis_plots.zingg_diagram(library), "Zingg diagram"),
@@ -178,6 +238,80 @@ def _final_meshes(library, state) -> list:
     return out
 
 
+#: The unit of each value the simulation stage records under ``chosen`` (and in its nested
+#: tables), by key; ``kn`` and ``relax_kn`` take the unit of their normal law.
+CHOSEN_UNITS = {
+    "d50": "m",
+    "settle_max_time": "s",
+    "relax_max_time": "s",
+    "frame_interval": "s",
+    "settle_threshold_J": "J",
+    "count": "grains",
+    "cell_width": "m",
+    "box_width": "m",
+    "initial_fraction": "-",
+    "solid_volume": "m^3",
+    "plate_start": "m",
+    "bed_height": "m",
+    "plate_speed": "m/s",
+    "area": "m^2",
+    "pressure": "Pa",
+    "friction": "-",
+    "rolling_friction": "-",
+    "max_rate": "1/s",
+    "rate": "1/s",
+    "max_time": "s",
+    "duration": "s",
+    "inertial_number": "-",
+}
+_CHOSEN_LABELS = {"d50": "D50", "settle_threshold_J": "settle threshold", "kn": "kn (normal stiffness)"}
+#: Entries of the nested tables that explain a choice rather than state it: shown under "why".
+_EXPLANATIONS = ("servo",)
+
+
+def _stiffness_unit(summary: dict, law: str | None = None) -> str:
+    """The unit of ``kn`` under ``law`` (default: the scene material's normal law)."""
+    from lsdem.engine.laws import normal
+
+    law = law or summary.get("scene", {}).get("material", {}).get("normal_law", "linear")
+    found = normal.normal_laws().get(law)
+    return found.stiffness_units if found is not None else f"(units of the {law} law)"
+
+
+def _chosen_value(key: str, value) -> str:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return str(value)
+    unit = CHOSEN_UNITS.get(key)
+    if unit == "grains":
+        return count(value, "grain")
+    if unit is None:  # a key this table does not know yet: the number as recorded
+        return _fmt(value)
+    return quantity(value, unit)
+
+
+def _chosen_rows(summary: dict) -> list:
+    """``(choice, value, why)`` of what the simulation stage chose (``simulation.json["chosen"]``);
+    the element-test summaries are tabulated with their test."""
+    rows = []
+    for key, value in summary.get("chosen", {}).items():
+        label = _CHOSEN_LABELS.get(key, key.replace("_", " "))
+        if key.endswith("_summary"):
+            continue
+        if isinstance(value, dict) and "value" in value:  # a stiffness with the reason for it
+            unit = _stiffness_unit(summary, value.get("law")) if key in ("kn", "relax_kn") else ""
+            law = f" ({value['law']} law)" if "law" in value else ""
+            rows.append((label, quantity(value["value"], unit) + law, value.get("why", "")))
+        elif isinstance(value, dict):
+            said = "; ".join(
+                f"{k.replace('_', ' ')}: {_chosen_value(k, v)}" for k, v in value.items() if k not in _EXPLANATIONS
+            )
+            why = "; ".join(str(value[k]) for k in _EXPLANATIONS if k in value)
+            rows.append((label, said, why))
+        else:
+            rows.append((label, _chosen_value(key, value), ""))
+    return rows
+
+
 def _simulation_section(run: Path, manifest: dict, library) -> tuple[str, dict | None]:
     sim_dir = run / "sim" if (run / "sim" / "simulation.json").is_file() else run
     summary = _json(sim_dir / "simulation.json")
@@ -185,21 +319,16 @@ def _simulation_section(run: Path, manifest: dict, library) -> tuple[str, dict |
         return "<p class='note'>No simulation in this run yet.</p>", None
     series = _json(sim_dir / "series.json") or {}
     rows = [
-        ("scene", f"{summary['kind']} ({summary['scene']['source']})"),
-        ("grains", summary["n_particles"]),
+        ("scene", f"{summary['kind']} ({summary['scene']['source']})", ""),
+        ("grains", count(summary["n_particles"], "grain"), ""),
         (
             "energy balance error",
-            f"{100 * summary['energy_relative_error']:.3f} % of the energy scale "
-            f"({summary['energy_balance_error_J']:.3g} J, {summary['energy_phase']} phase)",
+            f"{percent(summary['energy_relative_error'])} of the energy scale "
+            f"({quantity(summary['energy_balance_error_J'], 'J', '.3g')}, {summary['energy_phase']} phase)",
+            "",
         ),
     ]
-    for key, value in summary.get("chosen", {}).items():
-        if isinstance(value, dict) and "value" in value:
-            rows.append((key, f"{value['value']:.4g} ({value['why']})"))
-        elif isinstance(value, (int, float)):
-            rows.append((key.replace("_", " "), value))
-        elif isinstance(value, dict):
-            rows.append((key, "; ".join(f"{k}: {_fmt(v)}" for k, v in value.items())))
+    rows += _chosen_rows(summary)
     phase_rows = [
         (
             p["name"],
@@ -209,12 +338,12 @@ def _simulation_section(run: Path, manifest: dict, library) -> tuple[str, dict |
             p["wall_s"],
             p["final"].get("packing_fraction", float("nan")),
             p["final"].get("coordination", float("nan")),
-            f"{100 * p['final']['relative_error']:.3f} % ({p['final']['balance_error']:.3g} J)",
+            f"{percent(p['final']['relative_error'])} ({quantity(p['final']['balance_error'], 'J', '.3g')})",
         )
         for p in summary["phases"]
     ]
     parts = [
-        _table(rows),
+        _table(rows, ["measure", "value", "why"], row_headers=True),
         "<h3>Phases</h3>",
         _table(
             phase_rows,
@@ -222,10 +351,10 @@ def _simulation_section(run: Path, manifest: dict, library) -> tuple[str, dict |
                 "phase",
                 "ended by",
                 "simulated time (s)",
-                "steps",
+                "time steps (-)",
                 "wall time (s)",
-                "packing fraction",
-                "mean coordination",
+                "packing fraction (-)",
+                "mean coordination (-)",
                 "energy balance error",
             ],
         ),
@@ -268,7 +397,7 @@ def _simulation_section(run: Path, manifest: dict, library) -> tuple[str, dict |
         parts.append(
             "<h3>Run time per stage</h3>"
             + _img(plots.stage_times(stages), "stage times")
-            + _table([(k, f"{v:.1f} s") for k, v in stages.items()], ["stage", "wall time"])
+            + _table([(k, quantity(v, "s", ".1f")) for k, v in stages.items()], ["stage", "wall time"])
         )
     files = [(f"trajectory ({p['name']})", sim_dir / p["trajectory"]) for p in summary["phases"]]
     pvd = summary.get("outputs", {}).get("paraview", {})
@@ -333,7 +462,7 @@ def _provenance_section(run: Path, manifest: dict, summary) -> str:
             seeds.update({f"{name}.{k}": v for k, v in section.items() if "seed" in k})
     rows.append(("seeds", ", ".join(f"{k} = {v}" for k, v in seeds.items()) or "none in the scene"))
     refs = "".join(f"<li>{html.escape(r)}</li>" for r in REFERENCES)
-    return _table(rows) + f"<p class='note'>Methods and equations cited from:</p><ul>{refs}</ul>"
+    return _table(rows, row_headers=True) + f"<p class='note'>Methods and equations cited from:</p><ul>{refs}</ul>"
 
 
 def _element_test_section(test: str, s: dict) -> str:
@@ -356,20 +485,23 @@ def _element_test_section(test: str, s: dict) -> str:
     )
     if summary:
         rows = [
-            ("peak stress ratio", f"{summary['peak_ratio']:.3f} at strain {100 * summary['peak_strain']:.2f} %"),
-            ("peak friction angle", f"{summary['peak_friction_angle']:.1f} deg"),
-            ("critical-state stress ratio", f"{summary['critical_ratio']:.3f}"),
-            ("critical-state friction angle", f"{summary['critical_friction_angle']:.1f} deg"),
-            ("dilatancy angle at peak", f"{summary['dilatancy_angle_at_peak']:.1f} deg"),
+            (
+                "peak stress ratio",
+                f"{quantity(summary['peak_ratio'], '-', '.3f')} at strain {percent(summary['peak_strain'], '.2f')}",
+            ),
+            ("peak friction angle", quantity(summary["peak_friction_angle"], "deg", ".1f")),
+            ("critical-state stress ratio", quantity(summary["critical_ratio"], "-", ".3f")),
+            ("critical-state friction angle", quantity(summary["critical_friction_angle"], "deg", ".1f")),
+            ("dilatancy angle at peak", quantity(summary["dilatancy_angle_at_peak"], "deg", ".1f")),
             (
                 "critical state reached",
-                f"{'yes' if summary['steady'] else 'no'} (drift of the ratio {100 * summary['ratio_drift']:.1f} %, "
-                f"of the volumetric strain {100 * summary['volumetric_drift']:.2f} % over the last window)",
+                f"{'yes' if summary['steady'] else 'no'} (drift of the ratio {percent(summary['ratio_drift'], '.1f')}, "
+                f"of the volumetric strain {percent(summary['volumetric_drift'], '.2f')} over the last window)",
             ),
-            ("inertial number (median)", f"{np.nanmedian(s['inertial_number'][1:]):.2g}"),
-            ("servo error (largest, median over frames)", f"{100 * np.nanmedian(s['servo_error'][1:]):.1f} %"),
+            ("inertial number (median)", quantity(float(np.nanmedian(s["inertial_number"][1:])), "-", ".2g")),
+            ("servo error (largest, median over frames)", percent(float(np.nanmedian(s["servo_error"][1:])), ".1f")),
         ]
-        html_ += _table(rows, ["measure", "value"])
+        html_ += _table(rows, ["measure", "value"], row_headers=True)
         method = summary.get("method", {})
         html_ += (
             "<p class='note'>" + "; ".join(f"{html.escape(k)}: {html.escape(v)}" for k, v in method.items()) + "</p>"
@@ -390,23 +522,24 @@ def _resolution_section(run: Path, library, summary) -> str:
     if res is None:
         return "<p class='note'>No resolution recorded.</p>"
     rows = [
-        ("grid spacing (m)", res["grid_spacing"], res["reasons"]["grid_spacing"]),
-        ("surface nodes per grain", res["n_nodes"], res["reasons"]["n_nodes"]),
-        ("cells across D50", res["cells_per_d50"], ""),
+        ("grid spacing", quantity(res["grid_spacing"], "m"), res["reasons"]["grid_spacing"]),
+        ("surface nodes per grain", count(res["n_nodes"], "node"), res["reasons"]["n_nodes"]),
+        ("cells across D50", quantity(res["cells_per_d50"], "cells"), ""),
     ]
     dt_over_tc = None
     if summary is not None:
         dt_over_tc = summary["dt_over_tc"]
         rows.append(
             (
-                "time step (s)",
-                summary["dt"],
-                f"t_c / {1 / dt_over_tc:.0f}, t_c = {summary['t_c']:.3g} s (eq. 6 of the reference report)",
+                "time step",
+                quantity(summary["dt"], "s"),
+                f"{1 / dt_over_tc:.0f} steps per collision time t_c = {summary['t_c']:.3g} s "
+                "(eq. 6 of the reference report)",
             )
         )
     errs = known_errors(res, dt_over_tc)
     return (
-        _table(rows, ["choice", "value", "why"])
+        _table(rows, ["choice", "value", "why"], row_headers=True)
         + "<h3>What each choice is known to cost</h3>"
         + "<p class='note'>Known now: the accuracy figures measured by the tests (docs/shapes.md) and the engine's "
         "time-step rule. Not yet known: the error of contact forces and bulk results against node count and "
@@ -414,6 +547,7 @@ def _resolution_section(run: Path, library, summary) -> str:
         + _table(
             [(e["quantity"], e["choice"], e["known_error"], e["source"]) for e in errs],
             ["quantity", "choice", "known error", "source"],
+            row_headers=True,
         )
     )
 

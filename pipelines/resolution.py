@@ -135,14 +135,14 @@ def known_errors(resolution: dict, dt_over_tc: float | None = None) -> list[dict
         {
             "quantity": "level set from a partial-volume mask",
             "choice": f"grid spacing h = {resolution['grid_spacing']:.3g} m",
-            "known_error": "0.05-0.06 voxel RMS distance error (0.06-0.10 voxel with 1.5x anisotropic voxels); "
-            "0.1-0.15 voxel from a binary mask",
+            "known_error": "0.05-0.06 voxel RMS distance error (0.06-0.10 voxel with voxels 1.5x longer along one "
+            "axis); 0.1-0.15 voxel from a binary mask",
             "source": "docs/shapes.md section 1",
         },
         {
             "quantity": "volume and inertia",
             "choice": f"D50 = {cells:.1f} cells",
-            "known_error": "volume within 1e-4 and moments within 3e-4 for smooth grains 10-12 h in radius; "
+            "known_error": "volume within 0.01 % and moments within 0.03 % for smooth grains 10-12 h in radius; "
             "0.1-0.2 % when resampled into the principal frame; sharp edges lose area to first order in h",
             "source": "docs/shapes.md section 2",
         },
@@ -164,7 +164,7 @@ def known_errors(resolution: dict, dt_over_tc: float | None = None) -> list[dict
         rows.append(
             {
                 "quantity": "contact force, torque, restitution (accuracy model)",
-                "choice": f"D/h = {cells:.3g}, {resolution['n_nodes']} nodes, dt = t_c/{model.steps_per_tc:.3g}",
+                "choice": f"D/h = {cells:.3g} cells, {resolution['n_nodes']} nodes, {model.steps_per_tc:.3g} steps per t_c",
                 "known_error": f"normal force {100 * e['force_pair']:.2g} % (pair), {100 * e['force_plane']:.2g} % "
                 f"(plane); torque {100 * e['torque_pair']:.2g} %; restitution "
                 f"{100 * e['restitution']:.2g} %, against the finest resolution studied"
@@ -176,9 +176,9 @@ def known_errors(resolution: dict, dt_over_tc: float | None = None) -> list[dict
         rows.append(
             {
                 "quantity": "time step",
-                "choice": f"dt = t_c / {1.0 / dt_over_tc:.0f}",
-                "known_error": "energy balance error of a settling run 12 % at t_c/10, 1.6 % at t_c/25, "
-                "0.5 % at t_c/50 and finer; the restitution error depends on the nodes more "
+                "choice": f"{1.0 / dt_over_tc:.0f} steps per collision time t_c",
+                "known_error": "energy balance error of a settling run 12 % at 10 steps per t_c, 1.6 % at 25 steps, "
+                "0.5 % at 50 steps and more; the restitution error depends on the nodes more "
                 "than on the step; the energy balance error of this run is reported with the "
                 "simulation",
                 "source": "docs/resolution.md, lsdem.engine.simulation (time-step check)",
