@@ -8,10 +8,10 @@ scan or the labels in memory:
    pore space, from which the two medians of :func:`imaging.extract.grey_levels` follow exactly
    (integer scans of up to 16 bits: one pass; other scans: two more passes narrow a histogram to
    the values of the median ranks);
-2. every grain is a task that reads its crop (bounding box plus :data:`imaging.extract.CROP_MARGIN`)
+2. every grain is a task that reads its crop (:func:`imaging.extract.grain_crop`)
    of the labels and the grey values from the stores, builds its partial-volume mask as
    ``extract_library`` does and hands it to the same per-grain function
-   (``imaging.extract._build``: level set, shape, nodes), on dask's threads or a
+   (:func:`imaging.extract.grain_job`, :func:`imaging.extract.build_grain`: level set, shape, nodes), on dask's threads or a
    ``dask.distributed`` cluster.
 
 The library equals the in-memory one (same grains, order, columns and provenance; shapes to
@@ -30,7 +30,7 @@ from lsdem.errors import ShapeError
 
 from .chunked import BlockGrid, _open_zarr, compute, scheduler, store_attrs
 from .errors import ScanFormatError
-from .extract import CROP_MARGIN, _build, _GrainJob, _partial_volume_mask
+from .extract import build_grain, grain_crop, grain_job
 
 __all__ = ["extract_library_chunked"]
 
@@ -148,16 +148,12 @@ def _grey_levels(tables, labels, grey, grid, blocks, dtype, histogram, run):
 def _grain_task(labels, grey, label, box, cut, shape, levels, origin, spacing, build_args):
     """One grain: its crop read from the stores, its mask and crop origin as
     :func:`imaging.extract_library` makes them, then the per-grain build."""
-    lo = [max(s.start - CROP_MARGIN, 0) for s in box]
-    hi = [min(s.stop + CROP_MARGIN, n) for s, n in zip(box, shape)]
-    sl = tuple(slice(a, b) for a, b in zip(lo, hi))
-    crop = np.asarray(_open_zarr(labels)[sl])
-    data = np.asarray(_open_zarr(grey)[sl]) if levels else None
-    mask = _partial_volume_mask(crop, data, label, levels)
-    pad = [(CROP_MARGIN - (s.start - a), CROP_MARGIN - (b - s.stop)) for s, a, b in zip(box, lo, hi)]
-    mask = np.pad(mask, pad)
-    crop_origin = origin + (np.array(lo) - np.array([p[0] for p in pad])) * spacing
-    return _build(_GrainJob(label, mask, crop_origin, cut), spacing, *build_args)
+    crop = grain_crop(box, shape)
+    labels_crop = np.asarray(_open_zarr(labels)[crop])
+    grey_crop = np.asarray(_open_zarr(grey)[crop]) if levels else None
+    return build_grain(
+        grain_job(label, box, cut, crop, labels_crop, grey_crop, levels, origin, spacing), spacing, *build_args
+    )
 
 
 def extract_library_chunked(

@@ -63,6 +63,8 @@ interest (`mask`) and the preprocessing functions are not (yet).
 from __future__ import annotations
 
 import hashlib
+import os
+import pickle
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -77,14 +79,18 @@ from .chunked import BlockGrid, _open_zarr, compute, create, mark_complete, sche
 from .errors import ScanFormatError, SegmentationError
 from .segment import (
     Segmentation,
-    _above,
-    _adjacency,
-    _class_peak,
-    _clean,
-    _in_levels,
-    _interface_ratio,
+    above,
+    absorb_table,
+    clean_mask,
+    depth_in_levels,
+    final_ids,
     groove,
+    merge_candidates,
+    merge_round,
+    sample_step,
     solidity,
+    split_region,
+    threshold_value,
 )
 
 __all__ = ["ChunkedSegmentation", "segment_chunked", "DEFAULT_HALO"]
@@ -92,9 +98,6 @@ __all__ = ["ChunkedSegmentation", "segment_chunked", "DEFAULT_HALO"]
 #: Default halo, voxels: grains up to about 30 voxels in inscribed radius and 30 voxels from
 #: their marker to their farthest voxel.
 DEFAULT_HALO = 32
-
-#: Size of the threshold's sample, as :func:`imaging.segment.binarize` takes it.
-_SAMPLE = 2_000_000
 
 #: Working stores, in the work folder.
 _WORK = ("scan", "smooth", "mask", "levels", "markers", "watershed")
@@ -185,28 +188,6 @@ def _plane(a: np.ndarray, axis: int, index: int) -> np.ndarray:
     return np.take(a, index, axis=axis)
 
 
-def _threshold_of_sample(sample: np.ndarray, threshold) -> float:
-    """The threshold :func:`imaging.segment.binarize` computes from its sample of the grey values."""
-    from skimage.filters import threshold_multiotsu, threshold_otsu
-
-    if sample.dtype.kind != "f" or sample.dtype.itemsize < 4:
-        sample = sample.astype(np.float32)
-    if isinstance(threshold, str):
-        method = threshold.lower()
-        if method == "otsu":
-            return float(threshold_otsu(sample))
-        if method == "iso50":
-            t0 = float(threshold_otsu(sample))
-            return 0.5 * (_class_peak(sample[sample <= t0]) + _class_peak(sample[sample > t0]))
-        if method == "multiotsu":
-            return float(threshold_multiotsu(sample, classes=3)[-1])
-        raise SegmentationError(f"unknown threshold method {threshold!r}; use iso50, otsu, multiotsu or a number")
-    t = float(threshold)
-    if not np.isfinite(t):
-        raise SegmentationError(f"threshold must be finite; got {threshold!r}")
-    return t
-
-
 def _flat_index(chunk, shape) -> np.ndarray:
     """Raster (flat) index, int64, of every voxel of a chunk of a volume of `shape`."""
     z, y, x = (np.arange(s.start, s.stop, dtype=np.int64) for s in chunk)
@@ -248,9 +229,9 @@ def _prepare_task(scan, smoothed, grid, index, sigma, k):
 def _mask_task(grey, mask, grid, index, halo, t, min_size, hole_size):
     """Grain mask of the chunk: grey > t, specks and holes removed as in the whole scan."""
     box = grid.box(index, halo)
-    binary = _above(_read(grey, box.outer), t)
+    binary = above(_read(grey, box.outer), t)
     n_above = int(np.count_nonzero(binary[box.inner]))
-    _clean(binary, min_size, hole_size)
+    clean_mask(binary, min_size, hole_size)
     inner = binary[box.inner]
     _open(mask, "r+")[box.chunk] = inner
     return n_above, int(np.count_nonzero(inner))
@@ -309,16 +290,7 @@ def _markers_task(levels, markers, grid, index, halo, h_levels):
     after checking that the component deciding each of them lies inside the box."""
     box = grid.box(index, halo)
     lv = _read(levels, box.outer)
-    hl = np.uint16(h_levels)
-    rec = np.empty_like(lv)
-    flood._shift_down(lv.reshape(-1), hl, rec.reshape(-1))
-    flood._reconstruct(rec, lv)
-    tops = np.empty(lv.shape, dtype=bool)
-    flood._residue_at_least(lv.reshape(-1), rec.reshape(-1), hl, tops.reshape(-1))
-    seeds = np.zeros(lv.shape, dtype=np.uint32)
-    ndimage.label(tops, structure=np.ones((3, 3, 3)), output=seeds)
-    flood._spread(seeds, rec, lv)
-    flood._keep_where(seeds.reshape(-1), tops.reshape(-1))
+    seeds, tops, rec = flood.h_maxima_seeds(lv, h_levels)
     inner = seeds[box.inner]
     ids = np.unique(inner)
     ids = ids[ids > 0]
@@ -336,7 +308,7 @@ def _markers_task(levels, markers, grid, index, halo, h_levels):
                     sl = [slice(None)] * 3
                     sl[axis] = at
                     reach[tuple(sl)] = lv[tuple(sl)]
-        flood._reconstruct(reach, lv)
+        flood.reconstruct(reach, lv)
         mine = np.zeros(int(seeds.max()) + 1, dtype=bool)
         mine[ids] = True
         bad = mine[seeds] & tops & (reach >= np.maximum(rec, 1))
@@ -441,18 +413,11 @@ def _split_task(labels, levels, box, members, quantum, spacing, max_solidity, h,
     if solidity(region, spacing) >= max_solidity:
         return None
     lv = np.where(region, _read(levels, box), 0).astype(np.uint16)
-    for h_try in (h / 2.0, h / 4.0):
-        markers, n = flood.h_maxima_markers(lv, _in_levels(h_try, quantum))
-        if n < 2:
-            continue
-        pieces = flood.watershed(lv, markers)
-        if np.any(np.bincount(pieces.ravel())[1:] <= min_size):
-            continue
-        pa, pb, _ = _adjacency(pieces)
-        if all(groove(pieces == x, pieces == y, spacing) >= min_groove for x, y in zip(pa, pb)):
-            part = np.where(region, np.maximum(pieces, 1), 0)
-            return pieces, n, _touches_border(part, box, shape, n)
-    return None, 0, None
+    pieces, n = split_region(lv, quantum, spacing, h, min_size, min_groove)
+    if pieces is None:
+        return None, 0, None
+    part = np.where(region, np.maximum(pieces, 1), 0)
+    return pieces, n, _touches_border(part, box, shape, n)
 
 
 def _touches_border(part, box, shape, n) -> np.ndarray:
@@ -526,34 +491,97 @@ def _box_of(lo, hi, ids) -> tuple:
     return tuple(slice(int(lo[ids, k].min()), int(hi[ids, k].max())) for k in range(3))
 
 
-def _absorb(tables: _Tables, min_size: int):
-    """:func:`imaging.segment._absorb_small` on the tables: the id table and the count."""
-    sizes = tables.sizes
-    small = np.flatnonzero(sizes <= min_size)
-    small = small[small > 0]
-    table = np.arange(sizes.size, dtype=np.int64)
-    if small.size == 0:
-        return table, 0
-    target = np.zeros(sizes.size, dtype=np.int64)
-    best = np.zeros(sizes.size)
-    for x, y, n in zip(tables.a, tables.b, tables.area):
-        for s, o in ((x, y), (y, x)):
-            if sizes[s] <= min_size and sizes[o] > min_size and n > best[s]:
-                best[s], target[s] = n, o
-    table[small] = target[small]
-    return table, int(small.size)
-
-
 # ---------------------------------------------------------------------------------------------
 # The driver
 
 
 def _input_store(scan, work: Path, chunks):
-    """Path of a complete chunked grey store for `scan` (written into `work` unless it is one)."""
+    """Path of a complete chunked grey store for `scan` (written into `work` unless it is one,
+    or unless an earlier run wrote it there from the same data) and the identity of its data."""
     if isinstance(scan, (str, Path)) and Path(scan).is_dir() and (Path(scan) / "zarr.json").exists():
         store_attrs(scan)  # complete and of our format, or ScanFormatError
-        return str(scan)
-    return to_zarr(scan, work / "scan", chunks if chunks is not None else 128)
+        path = Path(scan)
+        return str(scan), f"store {path.resolve()} {(path / 'zarr.json').stat().st_mtime_ns}"
+    if isinstance(scan, (str, Path)):
+        st = Path(scan).stat() if Path(scan).exists() else None
+        identity = f"file {Path(scan).resolve()} {st.st_size if st else 0} {st.st_mtime_ns if st else 0}"
+    else:
+        data = scan.data if hasattr(scan, "data") and hasattr(scan, "spacing") else scan
+        digest = hashlib.blake2b(digest_size=16)
+        digest.update(str((np.shape(data), str(np.asarray(data).dtype))).encode())
+        digest.update(np.ascontiguousarray(data).tobytes())
+        if hasattr(scan, "spacing"):
+            digest.update(np.asarray(scan.spacing, dtype=np.float64).tobytes())
+        identity = f"data {digest.hexdigest()}"
+    identity += f" chunks {chunks!r}"
+    store = work / "scan"
+    try:
+        if store_attrs(store)["provenance"].get("identity") == identity:
+            return str(store), identity
+    except ScanFormatError:
+        pass
+    return to_zarr(scan, store, chunks if chunks is not None else 128, provenance={"identity": identity}), identity
+
+
+def _key(*parts) -> str:
+    """A short digest of the inputs of a step (the data and the options it depends on)."""
+    return hashlib.blake2b(repr(parts).encode(), digest_size=8).hexdigest()
+
+
+def _marked(func, mark, *args):
+    """`func(*args)` (a block task, which writes its block), then its summary saved at `mark`
+    (after the block's data: a mark means the block is on disk). Errors are not marked."""
+    result = func(*args)
+    if not (isinstance(result, dict) and "error" in result):
+        mark = Path(mark)
+        tmp = mark.with_name(f".{mark.name}.tmp")
+        with open(tmp, "wb") as fh:
+            pickle.dump(result, fh, protocol=pickle.HIGHEST_PROTOCOL)
+        os.replace(tmp, mark)
+    return result
+
+
+class _Resume:
+    """The blocks done by earlier runs: one summary file per block and step under
+    ``<work>/done/<step>-<key>/``, the key a digest of the step's inputs."""
+
+    def __init__(self, work: Path):
+        self.root = work / "done"
+        self.resumed = 0
+        self.computed = 0
+
+    def store(self, path, key, shape, dtype, chunks, **kw):
+        """The working store of a step: reused when an earlier run made it for the same key, else
+        created afresh (and the step's marks dropped)."""
+        try:
+            array = _open_zarr(path, "r+", require_complete=False)
+            if array.attrs.get("run_key") == key:
+                return array
+        except ScanFormatError:
+            pass
+        array = create(path, shape, dtype, chunks, **kw)
+        array.attrs["run_key"] = key
+        for folder in self.root.glob(f"*-{key}"):
+            shutil.rmtree(folder, ignore_errors=True)
+        return array
+
+    def run(self, run, step, key, func, blocks, args_of):
+        """Results of ``func(*args_of(block))`` for every block, those marked done read back."""
+        folder = self.root / f"{step}-{key}"
+        folder.mkdir(parents=True, exist_ok=True)
+        results, todo = {}, []
+        for b in blocks:
+            mark = folder / ("_".join(map(str, b)) + ".pkl")
+            if mark.exists():
+                with open(mark, "rb") as fh:
+                    results[b] = pickle.load(fh)
+                self.resumed += 1
+            else:
+                todo.append((b, mark))
+        for (b, _), r in zip(todo, run([task(_marked)(func, str(m), *args_of(b)) for b, m in todo])):
+            results[b] = r
+        self.computed += len(todo)
+        return [results[b] for b in blocks]
 
 
 def task(func):
@@ -648,19 +676,17 @@ def segment_chunked(
         raise SegmentationError(f"unknown threshold method {threshold!r}; use iso50, otsu, multiotsu or a number")
     out = Path(out)
     work = Path(work) if work is not None else out.with_name(out.name + ".work")
-    made = not work.exists()
     work.mkdir(parents=True, exist_ok=True)
-    try:
-        result = _segment(
-            scan, out, work, halo, threshold, smooth, h, min_size, hole_size, merge, interface_ratio, max_groove,
-            split, split_solidity, remove_border, chunks, client, n_workers, check_faces, step,
-        )  # fmt: skip
-    finally:
-        if not keep_work:
-            for name in _WORK:  # only what this function wrote
-                shutil.rmtree(work / name, ignore_errors=True)
-            if made and not any(work.iterdir()):
-                work.rmdir()
+    # a run that fails keeps its work folder: a rerun resumes from the blocks it finished
+    result = _segment(
+        scan, out, work, halo, threshold, smooth, h, min_size, hole_size, merge, interface_ratio, max_groove,
+        split, split_solidity, remove_border, chunks, client, n_workers, check_faces, step,
+    )  # fmt: skip
+    if not keep_work:
+        for name in (*_WORK, "done"):  # only what this function wrote
+            shutil.rmtree(work / name, ignore_errors=True)
+        if not any(work.iterdir()):
+            work.rmdir()
     return result
 
 
@@ -668,7 +694,8 @@ def _segment(
     scan, out, work, halo, threshold, smooth, h, min_size, hole_size, merge, interface_ratio, max_groove,
     split, split_solidity, remove_border, chunks, client, n_workers, check_faces, step,
 ):  # fmt: skip
-    src = _input_store(scan, work, chunks)
+    src, identity = _input_store(scan, work, chunks)
+    resume = _Resume(work)
     attrs = store_attrs(src)
     shape, chunk_shape = attrs["shape"], attrs["chunks"]
     if np.dtype(attrs["dtype"]).kind not in "uif":
@@ -677,7 +704,7 @@ def _segment(
     grid = BlockGrid(shape, chunk_shape)
     blocks = list(grid.indices())
     n_voxels = int(np.prod(shape))
-    k = n_voxels // _SAMPLE if n_voxels > _SAMPLE else 1
+    k = sample_step(n_voxels)
     sigma = smooth / spacing if smooth > 0 else None
     geometry = {"spacing": attrs["spacing"], "origin": attrs["origin"], "units": attrs["units"]}
 
@@ -685,12 +712,19 @@ def _segment(
         mark_complete(_open(path, "r+"))
 
     paths = {name: str(work / name) for name in _WORK}
+    # the key of each step: a digest of the data and of the options it depends on
+    keys = {"prepare": _key(identity, chunk_shape, smooth)}
+    keys["threshold"] = _key(keys["prepare"], threshold, min_size, hole_size)
+    keys["distance"] = _key(keys["threshold"], halo)
+    keys["markers"] = _key(keys["distance"], h)
+    keys["finish"] = _key(keys["markers"], merge, interface_ratio, max_groove, split, split_solidity, remove_border)
     # the result store first, incomplete: a run that stops early leaves no stale labels behind
-    result_array = create(
-        out, shape, np.uint32, chunk_shape, kind="labels", **geometry,
+    result_array = resume.store(
+        out, keys["finish"], shape, np.uint32, chunk_shape, kind="labels", **geometry,
         provenance={"source": attrs["provenance"].get("source", ""), "scan_store": src,
                     "written_by": "imaging.chunked_segment.segment_chunked"},
     )  # fmt: skip
+    result_array.attrs["complete"] = False
     with scheduler(client, n_workers=n_workers) as c:
 
         def run(tasks):
@@ -698,8 +732,10 @@ def _segment(
 
         # 1. statistics, smoothing, the threshold's sample
         if sigma is not None:
-            create(paths["smooth"], shape, np.float32, chunk_shape, kind="smooth", **geometry)
-        res = run([task(_prepare_task)(src, paths["smooth"], grid, b, sigma, k) for b in blocks])
+            resume.store(paths["smooth"], keys["prepare"], shape, np.float32, chunk_shape, kind="smooth", **geometry)
+        res = resume.run(
+            run, "prepare", keys["prepare"], _prepare_task, blocks, lambda b: (src, paths["smooth"], grid, b, sigma, k)
+        )
         where = f" ({attrs['provenance'].get('source') or src})"
         n_bad = sum(r["nonfinite"] for r in res)
         if n_bad:
@@ -711,15 +747,18 @@ def _segment(
         if sigma is not None:
             finish(paths["smooth"])
             grey = paths["smooth"]
-        t = _threshold_of_sample(np.concatenate([r["sample"] for r in res]), threshold)
+        t = threshold_value(np.concatenate([r["sample"] for r in res]), threshold)
         grey_min, grey_max = min(r["grey_min"] for r in res), max(r["grey_max"] for r in res)
         del res
         step("prepare")
 
         # 2. grain mask: threshold, specks, holes
         clean_halo = int(min_size) + int(hole_size)
-        create(paths["mask"], shape, bool, chunk_shape, kind="mask", **geometry)
-        res = run([task(_mask_task)(grey, paths["mask"], grid, b, clean_halo, t, min_size, hole_size) for b in blocks])
+        resume.store(paths["mask"], keys["threshold"], shape, bool, chunk_shape, kind="mask", **geometry)
+        res = resume.run(
+            run, "threshold", keys["threshold"], _mask_task, blocks,
+            lambda b: (grey, paths["mask"], grid, b, clean_halo, t, min_size, hole_size),
+        )  # fmt: skip
         n_above = sum(r[0] for r in res)
         if n_above == 0:
             raise SegmentationError(f"no grain found: no voxel above the threshold {t:g} (max {grey_max:g})")
@@ -737,15 +776,13 @@ def _segment(
         # 3. distance transform, smoothed, checked, as levels of the finest quantum (of a coarser one,
         # in a second pass, where a grain is more than 256 voxels thick)
         radius = _radius(1.0 / spacing)
-        create(paths["levels"], shape, np.uint16, chunk_shape, kind="levels", **geometry)
+        resume.store(paths["levels"], keys["distance"], shape, np.uint16, chunk_shape, kind="levels", **geometry)
         quantum = flood.quantum_for(0.0)
         for _ in range(2):
-            res = run(
-                [
-                    task(_distance_task)(paths["mask"], paths["levels"], grid, b, halo, radius, spacing, quantum)
-                    for b in blocks
-                ]
-            )
+            res = resume.run(
+                run, f"distance{quantum:g}", keys["distance"], _distance_task, blocks,
+                lambda b, q=quantum: (paths["mask"], paths["levels"], grid, b, halo, radius, spacing, q),
+            )  # fmt: skip
             bad = _errors(res)
             if bad:
                 index, at, worst = max(bad, key=lambda e: e[2])
@@ -765,11 +802,14 @@ def _segment(
         step("distance")
 
         # 4. markers: the h-maxima, each identified by its first voxel
-        h_levels = _in_levels(h, quantum)
+        h_levels = depth_in_levels(h, quantum)
         if h_levels > level_max - level_min:
             raise SegmentationError("no grain left after removing the grains cut by the border")
-        create(paths["markers"], shape, np.uint64, chunk_shape, kind="markers", **geometry)
-        res = run([task(_markers_task)(paths["levels"], paths["markers"], grid, b, halo, h_levels) for b in blocks])
+        resume.store(paths["markers"], keys["markers"], shape, np.uint64, chunk_shape, kind="markers", **geometry)
+        res = resume.run(
+            run, "markers", keys["markers"], _markers_task, blocks,
+            lambda b: (paths["levels"], paths["markers"], grid, b, halo, h_levels),
+        )  # fmt: skip
         bad = _errors(res)
         if bad:
             index, at = bad[0]
@@ -778,20 +818,18 @@ def _segment(
                 f"{at} (chunk {index}) reaches the edge of its box (a flat or elongated grain); use a larger halo"
             )
         finish(paths["markers"])
-        keys = np.unique(np.concatenate([r["keys"] for r in res]))
-        n = int(keys.size)
+        marker_keys = np.unique(np.concatenate([r["keys"] for r in res]))
+        n = int(marker_keys.size)
         info["n_markers"] = n
         step("markers")
 
         # 5. watershed from the global markers, the face check, the tables
-        create(paths["watershed"], shape, np.uint32, chunk_shape, kind="watershed", **geometry)
-        shared_keys = shared(keys)
-        res = run(
-            [
-                task(_watershed_task)(paths["levels"], paths["markers"], paths["watershed"], grid, b, halo, shared_keys)
-                for b in blocks
-            ]
-        )
+        resume.store(paths["watershed"], keys["markers"], shape, np.uint32, chunk_shape, kind="watershed", **geometry)
+        shared_keys = shared(marker_keys)
+        res = resume.run(
+            run, "watershed", keys["markers"], _watershed_task, blocks,
+            lambda b: (paths["levels"], paths["markers"], paths["watershed"], grid, b, halo, shared_keys),
+        )  # fmt: skip
         finish(paths["watershed"])
         summary = dict(zip(blocks, res))
         n_faces, differ = 0, []
@@ -815,7 +853,7 @@ def _segment(
         step("watershed")
 
         # 6. repairs: absorb, merge, split (global tables; per-pair and per-region crops)
-        table, info["n_absorbed"] = _absorb(tables, min_size)
+        table, info["n_absorbed"] = absorb_table(tables.sizes, min_size, lambda: (tables.a, tables.b, tables.area))
         info["n_merged"] = 0
         if merge:
             table, info["n_merged"] = _merge(
@@ -868,15 +906,14 @@ def _segment(
         step("repairs")
 
         # 7. consecutive ids, border flags, removal of cut grains; the final store
-        final, flags, removed = _finish_tables(sizes_cur, border_cur, remove_border)
+        final, flags, removed = final_ids(sizes_cur, border_cur, remove_border)
         rank_table = final[table].astype(np.uint32)
         splits = [(box, pieces, final[new].astype(np.uint32)) for box, pieces, new in splits]
-        run(
-            [
-                task(_finish_task)(paths["watershed"], str(out), grid, b, shared(rank_table), shared(splits))
-                for b in blocks
-            ]
-        )
+        rank_table, splits = shared(rank_table), shared(splits)
+        resume.run(
+            run, "finish", keys["finish"], _finish_task, blocks,
+            lambda b: (paths["watershed"], str(out), grid, b, rank_table, splits),
+        )  # fmt: skip
     if int(flags.size) - 1 == 0:
         raise SegmentationError("no grain left after removing the grains cut by the border")
     options = {
@@ -900,7 +937,7 @@ def _segment(
             "options": options,
             "chunked": {"chunks": list(chunk_shape), "halo": halo, "clean_halo": int(min_size) + int(hole_size),
                         "distance_halo": (halo + _radius(1.0 / spacing)).tolist(), "work": str(work),
-                        "faces": n_faces},
+                        "faces": n_faces, "resumed_blocks": resume.resumed, "computed_blocks": resume.computed},
         }
     )  # fmt: skip
     reason = "no classifier given: threshold, distance transform, marker watershed (block-wise)"
@@ -945,13 +982,7 @@ def _merge(tables, table, labels, spacing, interface_ratio, max_groove, run):
         sizes, (a, b, area), (lo, hi) = tables.current(table)
         if a.size == 0:
             break
-        ratio = _interface_ratio(area, sizes[a], sizes[b])
-        order = np.argsort(-ratio)
-        candidates = []
-        for k in order:
-            if ratio[k] < interface_ratio:
-                break
-            candidates.append(int(k))
+        candidates = merge_candidates(a, b, area, sizes, interface_ratio)
         jobs = [
             task(_groove_task)(
                 labels,
@@ -962,41 +993,11 @@ def _merge(tables, table, labels, spacing, interface_ratio, max_groove, run):
             )
             for k in candidates
         ]
-        grooves = run(jobs)
-        touched: set[int] = set()
-        count = 0
-        for k, g in zip(candidates, grooves):
-            i, j = int(a[k]), int(b[k])
-            if i in touched or j in touched:
-                continue
-            if g >= max_groove:
-                continue
+        grooves = dict(zip(candidates, run(jobs)))
+        merges = merge_round(a, b, candidates, grooves.__getitem__, max_groove)
+        for i, j in merges:
             table[table == j] = i
-            touched.update((i, j))
-            count += 1
-        merged += count
-        if count == 0:
+        merged += len(merges)
+        if not merges:
             break
     return table, merged
-
-
-def _finish_tables(sizes, border, remove_border):
-    """:func:`imaging.segment._finish` on the tables: final id of every current id, the border
-    flags of the final ids and the number of grains removed."""
-    present = sizes > 0
-    present[0] = False
-    seq = np.zeros(present.size, dtype=np.int64)
-    seq[present] = np.arange(1, int(present.sum()) + 1)
-    flags = np.zeros(int(present.sum()) + 1, dtype=bool)
-    flags[seq[present & border[: present.size]]] = True
-    removed = 0
-    if remove_border and flags.any():
-        keep = np.arange(flags.size, dtype=np.int64)
-        keep[flags] = 0
-        kept = keep > 0
-        again = np.zeros(flags.size, dtype=np.int64)
-        again[kept] = np.arange(1, int(kept.sum()) + 1)
-        seq = again[keep[seq]]
-        removed = int(flags.sum())
-        flags = np.zeros(int(kept.sum()) + 1, dtype=bool)
-    return seq, flags, removed

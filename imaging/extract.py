@@ -78,6 +78,50 @@ def _partial_volume_mask(labels_crop, grey_crop, label, levels):
     return mask.astype(np.float32)
 
 
+def grain_crop(box, shape) -> tuple:
+    """The crop of a grain: its bounding box (slices) with :data:`CROP_MARGIN` voxels around it,
+    clipped to a volume of `shape`."""
+    return tuple(slice(max(s.start - CROP_MARGIN, 0), min(s.stop + CROP_MARGIN, int(n))) for s, n in zip(box, shape))
+
+
+def grain_job(label, box, cut, crop, labels_crop, grey_crop, levels, origin, spacing) -> _GrainJob:
+    """What the per-grain build (:func:`build_grain`) gets for one grain.
+
+    Parameters
+    ----------
+    label : int
+    box : tuple of 3 slices
+        The grain's bounding box in the volume.
+    cut : bool
+        Whether the grain touches a face of the volume.
+    crop : tuple of 3 slices
+        :func:`grain_crop` of `box`.
+    labels_crop, grey_crop : ndarray
+        The labels and grey values (None without sub-voxel boundaries) in `crop`.
+    levels : (float, float) or None
+        Grain and pore grey levels (:func:`grey_levels`).
+    origin, spacing : ndarray (3,)
+        Physical position of voxel (0, 0, 0) and voxel size, (z, y, x).
+
+    Returns
+    -------
+    _GrainJob
+        The partial-volume mask padded to :data:`CROP_MARGIN` voxels on every side (a grain at the
+        border is closed by the padding: its cut face becomes a surface) and its physical origin.
+    """
+    mask = _partial_volume_mask(labels_crop, grey_crop, label, levels)
+    pad = [(CROP_MARGIN - (s.start - c.start), CROP_MARGIN - (c.stop - s.stop)) for s, c in zip(box, crop)]
+    mask = np.pad(mask, pad)
+    crop_origin = origin + (np.array([c.start for c in crop]) - np.array([p[0] for p in pad])) * spacing
+    return _GrainJob(label, mask, crop_origin, cut)
+
+
+def build_grain(job: _GrainJob, spacing_zyx, grid_spacing, n_nodes, node_spacing, seed):
+    """One grain's shape from its :func:`grain_job`: ``(label, shape, None)``, or
+    ``(label, None, reason)`` when it cannot be made."""
+    return _build(job, spacing_zyx, grid_spacing, n_nodes, node_spacing, seed)
+
+
 def _build(job: _GrainJob, spacing_zyx, grid_spacing, n_nodes, node_spacing, seed):
     try:
         ls = lsdem.LevelSet.from_mask(job.mask, spacing_zyx, job.origin_zyx, spacing=grid_spacing)
@@ -285,15 +329,10 @@ def extract_library(
     def jobs():
         """The grains' crops, made one at a time as the workers need them (bounded memory)."""
         for label, box, cut in grains:
-            lo = [max(s.start - CROP_MARGIN, 0) for s in box]
-            hi = [min(s.stop + CROP_MARGIN, n) for s, n in zip(box, labels.shape)]
-            sl = tuple(slice(a, b) for a, b in zip(lo, hi))
-            mask = _partial_volume_mask(labels[sl], data[sl] if levels else None, label, levels)
-            # a grain at the border is closed by the padding: its cut face becomes a surface
-            pad = [(CROP_MARGIN - (s.start - a), CROP_MARGIN - (b - s.stop)) for s, a, b in zip(box, lo, hi)]
-            mask = np.pad(mask, pad)
-            crop_origin = origin + (np.array(lo) - np.array([p[0] for p in pad])) * spacing
-            yield _GrainJob(label, mask, crop_origin, cut)
+            crop = grain_crop(box, labels.shape)
+            yield grain_job(
+                label, box, cut, crop, labels[crop], data[crop] if levels else None, levels, origin, spacing
+            )
 
     workers = (os.cpu_count() or 1) if workers is None else max(int(workers), 1)
     if len(grains) < 8:

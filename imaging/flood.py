@@ -35,6 +35,8 @@ __all__ = [
     "quantise",
     "h_maxima",
     "h_maxima_markers",
+    "h_maxima_seeds",
+    "reconstruct",
     "watershed",
     "label_sizes",
     "apply_table",
@@ -340,12 +342,71 @@ def _tops(levels: np.ndarray, h: int):
         raise SegmentationError(f"h must be at least 1 level; got {h}")
     if levels.size == 0 or h > int(levels.max()) - int(levels.min()):
         return None, None
+    return _tops_of(levels, h)
+
+
+def _tops_of(levels: np.ndarray, h: int):
+    """:func:`_tops` without the test of the range (for crops of a larger volume, whose own range
+    may be below `h`)."""
     rec = np.empty_like(levels)
     _shift_down(levels.reshape(-1), np.uint16(h), rec.reshape(-1))
     _reconstruct(rec, levels)
     tops = np.empty(levels.shape, dtype=bool)
     _residue_at_least(levels.reshape(-1), rec.reshape(-1), np.uint16(h), tops.reshape(-1))
     return tops, rec
+
+
+def reconstruct(seed: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """Reconstruction by dilation (26-neighbourhood) of `seed` under `mask`, in place.
+
+    Parameters
+    ----------
+    seed : ndarray of uint16, shape (nz, ny, nx), C-contiguous
+        The seed, at most `mask` everywhere; replaced by the reconstruction.
+    mask : ndarray of uint16, same shape
+
+    Returns
+    -------
+    ndarray
+        `seed`, reconstructed.
+    """
+    _reconstruct(seed, mask)
+    return seed
+
+
+def _seeds_of_tops(tops: np.ndarray, rec: np.ndarray, levels: np.ndarray) -> np.ndarray:
+    """The seeds of :func:`h_maxima_markers` before they are numbered 1..n: the 26-connected
+    groups of `tops`, joined where they share a plateau of `rec`, each with the smallest of its
+    groups' ``ndimage.label`` ids (uint32, 0 off the tops)."""
+    seeds = np.zeros(levels.shape, dtype=np.uint32)
+    ndimage.label(tops, structure=np.ones((3, 3, 3)), output=seeds)
+    _spread(seeds, rec, levels)  # labels of the tops over their plateau of R: the smallest wins
+    _keep_where(seeds.reshape(-1), tops.reshape(-1))
+    return seeds
+
+
+def h_maxima_seeds(levels: np.ndarray, h: int):
+    """The h-maxima of `levels` as seeds, whatever the range of `levels` (a crop of a volume).
+
+    Parameters
+    ----------
+    levels : ndarray of uint16, shape (nz, ny, nx), C-contiguous
+    h : int
+        Depth in levels, >= 1.
+
+    Returns
+    -------
+    seeds : ndarray of uint32
+        As :func:`h_maxima_markers` gives them before numbering them 1..n (ids not consecutive).
+    tops : ndarray of bool
+        The h-maxima voxels.
+    rec : ndarray of uint16
+        The reconstruction of ``levels - h`` under `levels`.
+    """
+    if h < 1:
+        raise SegmentationError(f"h must be at least 1 level; got {h}")
+    tops, rec = _tops_of(levels, int(h))
+    return _seeds_of_tops(tops, rec, levels), tops, rec
 
 
 def h_maxima(levels: np.ndarray, h: int) -> np.ndarray:
@@ -392,14 +453,10 @@ def h_maxima_markers(levels: np.ndarray, h: int) -> tuple[np.ndarray, int]:
     """
     levels = np.ascontiguousarray(levels, dtype=np.uint16)
     tops, rec = _tops(levels, int(h))
-    markers = np.zeros(levels.shape, dtype=np.uint32)
     if tops is None:
-        return markers, 0
-    ndimage.label(tops, structure=np.ones((3, 3, 3)), output=markers)
-    _spread(markers, rec, levels)  # labels of the tops over their plateau of R: the smallest wins
-    del rec
-    _keep_where(markers.reshape(-1), tops.reshape(-1))
-    del tops
+        return np.zeros(levels.shape, dtype=np.uint32), 0
+    markers = _seeds_of_tops(tops, rec, levels)
+    del rec, tops
     present = label_sizes(markers) > 0
     present[0] = False
     table = np.zeros(present.size, dtype=np.uint32)

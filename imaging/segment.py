@@ -173,11 +173,17 @@ def _class_peak(values: np.ndarray) -> float:
 _SAMPLE = 2_000_000
 
 
+def sample_step(n_voxels: int) -> int:
+    """Stride k of the threshold's sample: every k-th voxel in raster order, so that about
+    :data:`_SAMPLE` voxels set the threshold (1 for volumes of at most that many voxels)."""
+    return max(1, int(n_voxels) // _SAMPLE)
+
+
 def _grey_sample(grey: np.ndarray, mask=None) -> np.ndarray:
     """Every k-th grey value (of the voxels in `mask`), at most about :data:`_SAMPLE` of them,
     as float32 for integer scans (thresholds between grey values)."""
     flat = grey.reshape(-1)
-    step = max(1, flat.size // _SAMPLE)
+    step = sample_step(flat.size)
     sample = flat[::step]
     if mask is not None:
         sample = sample[np.asarray(mask).reshape(-1)[::step]]
@@ -229,6 +235,44 @@ def phase_range(grey: np.ndarray, phase, classes: int = 3, mask=None) -> tuple[f
     return (float(t[k - 1]) if k > 0 else -math.inf), (float(t[k]) if k < classes - 1 else math.inf)
 
 
+def threshold_value(sample: np.ndarray, threshold="iso50") -> float:
+    """The grey-value threshold of :func:`binarize` from its sample of the grey values.
+
+    Parameters
+    ----------
+    sample : ndarray
+        Grey values (every k-th voxel of the volume in raster order, k = :func:`sample_step`);
+        integer or float16 values are compared as float32.
+    threshold : {"iso50", "otsu", "multiotsu"} or float
+        As :func:`binarize`.
+
+    Returns
+    -------
+    float
+
+    Raises
+    ------
+    SegmentationError
+        For an unknown method or a threshold that is not finite.
+    """
+    if isinstance(threshold, str):
+        if sample.dtype.kind != "f" or sample.dtype.itemsize < 4:
+            sample = sample.astype(np.float32)
+        method = threshold.lower()
+        if method == "otsu":
+            return float(threshold_otsu(sample))
+        if method == "iso50":
+            t0 = float(threshold_otsu(sample))
+            return 0.5 * (_class_peak(sample[sample <= t0]) + _class_peak(sample[sample > t0]))
+        if method == "multiotsu":
+            return float(_multiotsu(sample, 3)[-1])
+        raise SegmentationError(f"unknown threshold method {threshold!r}; use iso50, otsu, multiotsu or a number")
+    t = float(threshold)
+    if not np.isfinite(t):
+        raise SegmentationError(f"threshold must be finite; got {threshold!r}")
+    return t
+
+
 def binarize(grey: np.ndarray, threshold="iso50", *, phase=None, classes: int = 3, mask=None):
     """Grain mask of a grey-value volume.
 
@@ -266,9 +310,9 @@ def binarize(grey: np.ndarray, threshold="iso50", *, phase=None, classes: int = 
         raise SegmentationError("the mask holds no voxel: nothing to segment")
     if phase is not None:
         lo, hi = phase_range(grey, phase, classes, mask)
-        binary = _above(grey, lo) if math.isfinite(lo) else np.ones(grey.shape, dtype=bool)
+        binary = above(grey, lo) if math.isfinite(lo) else np.ones(grey.shape, dtype=bool)
         if math.isfinite(hi):
-            binary &= ~_above(grey, hi)
+            binary &= ~above(grey, hi)
         if mask is not None:
             binary &= mask
         n = int(np.count_nonzero(binary))
@@ -277,22 +321,8 @@ def binarize(grey: np.ndarray, threshold="iso50", *, phase=None, classes: int = 
         if n == (binary.size if mask is None else int(np.count_nonzero(mask))):
             raise SegmentationError(f"every voxel{where} is in the phase's grey range ({lo:g}, {hi:g}]: no pore space")
         return binary, (lo, hi)
-    if isinstance(threshold, str):
-        method = threshold.lower()
-        if method == "otsu":
-            t = float(threshold_otsu(sample))
-        elif method == "iso50":
-            t0 = float(threshold_otsu(sample))
-            t = 0.5 * (_class_peak(sample[sample <= t0]) + _class_peak(sample[sample > t0]))
-        elif method == "multiotsu":
-            t = float(_multiotsu(sample, 3)[-1])
-        else:
-            raise SegmentationError(f"unknown threshold method {threshold!r}; use iso50, otsu, multiotsu or a number")
-    else:
-        t = float(threshold)
-        if not np.isfinite(t):
-            raise SegmentationError(f"threshold must be finite; got {threshold!r}")
-    binary = _above(grey, t)
+    t = threshold_value(sample, threshold)
+    binary = above(grey, t)
     if mask is not None:
         binary &= mask
     n = int(np.count_nonzero(binary))
@@ -305,7 +335,7 @@ def binarize(grey: np.ndarray, threshold="iso50", *, phase=None, classes: int = 
     return binary, t
 
 
-def _above(grey: np.ndarray, t: float) -> np.ndarray:
+def above(grey: np.ndarray, t: float) -> np.ndarray:
     """``grey > t`` compared in float32 for integer and float32 grey values (as the thresholds
     are computed), plane by plane so that no float copy of the volume is made."""
     mask = np.empty(grey.shape, dtype=bool)
@@ -359,7 +389,7 @@ def specimen_mask(volume, *, classes: int = 3, margin: int | None = None, max_ma
     if margin is not None:
         margin = integer(margin, "mask_margin", minimum=0, error=SegmentationError)
     t = float(_multiotsu(_grey_sample(grey), classes)[0])
-    solid = _above(grey, t)
+    solid = above(grey, t)
     lab = np.empty(grey.shape, dtype=np.uint32)
     ndimage.label(solid, output=lab)
     sizes = flood.label_sizes(lab)
@@ -402,9 +432,9 @@ def specimen_mask(volume, *, classes: int = 3, margin: int | None = None, max_ma
     return mask, info
 
 
-def _clean(mask: np.ndarray, min_size: int, hole_size: int) -> np.ndarray:
-    """Drop grain specks of at most `min_size` voxels and fill holes of at most `hole_size`,
-    in place (one uint32 label buffer serves both steps)."""
+def clean_mask(mask: np.ndarray, min_size: int, hole_size: int) -> np.ndarray:
+    """Drop grain specks of at most `min_size` voxels and fill holes of at most `hole_size`
+    (face-connected regions), in place (one uint32 label buffer serves both steps); returns `mask`."""
     lab = np.empty(mask.shape, dtype=np.uint32)
     ndimage.label(mask, output=lab)
     small = flood.label_sizes(lab) <= min_size
@@ -547,6 +577,61 @@ def _interface_ratio(area, size_a, size_b):
     return area / (np.pi * (3.0 * small / (4.0 * np.pi)) ** (2.0 / 3.0))
 
 
+def merge_candidates(a, b, area, sizes, interface_ratio: float) -> list[int]:
+    """Indices of the touching pairs ``(a[k], b[k])`` that one round of :func:`merge_fragments`
+    tests, in the order it tests them (decreasing interface ratio, at least `interface_ratio`).
+
+    Parameters
+    ----------
+    a, b, area : ndarray
+        Touching pairs of region ids and the voxel faces they share (as the adjacency gives them).
+    sizes : ndarray
+        Voxel count of every region id.
+    interface_ratio : float
+        As :func:`merge_fragments`.
+    """
+    ratio = _interface_ratio(area, sizes[a], sizes[b])
+    candidates = []
+    for k in np.argsort(-ratio):
+        if ratio[k] < interface_ratio:
+            break
+        candidates.append(int(k))
+    return candidates
+
+
+def merge_round(a, b, candidates, groove_of, max_groove: float) -> list[tuple[int, int]]:
+    """The merges of one round of :func:`merge_fragments`: each region at most once, pairs in the
+    order of `candidates`, a pair merged when its groove is below `max_groove`.
+
+    Parameters
+    ----------
+    a, b : ndarray
+        Touching pairs of region ids.
+    candidates : list of int
+        Pair indices in the order they are tested (:func:`merge_candidates`).
+    groove_of : callable
+        ``groove_of(k)``: the :func:`groove` of pair `k` (asked only for pairs whose regions are
+        both untouched in this round).
+    max_groove : float
+
+    Returns
+    -------
+    list of (int, int)
+        Pairs ``(i, j)``: region `j` joins region `i`, in order.
+    """
+    touched: set[int] = set()
+    merges = []
+    for k in candidates:
+        i, j = int(a[k]), int(b[k])
+        if i in touched or j in touched:
+            continue
+        if groove_of(k) >= max_groove:
+            continue
+        merges.append((i, j))
+        touched.update((i, j))
+    return merges
+
+
 def merge_fragments(
     labels, spacing=(1.0, 1.0, 1.0), *, interface_ratio: float = 0.5, max_groove: float = 0.15, max_rounds: int = 4
 ):
@@ -587,27 +672,19 @@ def _merge_inplace(labels, spacing, interface_ratio, max_groove, max_rounds):
         a, b, area = _adjacency(labels)
         if a.size == 0:
             break
-        sizes = _sizes(labels)
-        ratio = _interface_ratio(area, sizes[a], sizes[b])
-        order = np.argsort(-ratio)
         objects = ndimage.find_objects(labels)
-        touched: set[int] = set()
-        count = 0
-        for k in order:
-            if ratio[k] < interface_ratio:
-                break
-            i, j = int(a[k]), int(b[k])
-            if i in touched or j in touched:
-                continue
-            box = _union_box(objects, (i, j))
-            sub = labels[box]
-            if groove(sub == i, sub == j, spacing) >= max_groove:
-                continue
+
+        def groove_of(k, a=a, b=b, objects=objects):
+            sub = labels[_union_box(objects, (int(a[k]), int(b[k])))]
+            return groove(sub == a[k], sub == b[k], spacing)
+
+        # the regions of a round's merges are distinct, so a merge changes no other pair's groove
+        merges = merge_round(a, b, merge_candidates(a, b, area, _sizes(labels), interface_ratio), groove_of, max_groove)
+        for i, j in merges:
+            sub = labels[_union_box(objects, (i, j))]
             sub[sub == j] = i
-            touched.update((i, j))
-            count += 1
-        merged += count
-        if count == 0:
+        merged += len(merges)
+        if not merges:
             break
     return labels, merged
 
@@ -672,42 +749,96 @@ def _split_inplace(labels, distance, scale, spacing, max_solidity, h, min_size, 
             d = np.where(region, distance[box] * scale, 0.0).astype(np.float32)
             quantum = flood.quantum_for(float(d.max()))
             levels = flood.quantise(d, region, quantum)
-        for h_try in (h / 2.0, h / 4.0):
-            markers, n = flood.h_maxima_markers(levels, _in_levels(h_try, quantum))
-            if n < 2:
-                continue
-            pieces = flood.watershed(levels, markers)
-            if np.any(np.bincount(pieces.ravel())[1:] <= min_size):
-                continue
-            pa, pb, _ = _adjacency(pieces)
-            if all(groove(pieces == x, pieces == y, spacing) >= min_groove for x, y in zip(pa, pb)):
-                out = labels[box]
-                for k in range(2, n + 1):
-                    out[pieces == k] = next_id
-                    next_id += 1
-                n_split += 1
-                break
+        pieces, n = split_region(levels, quantum, spacing, h, min_size, min_groove)
+        if pieces is not None:
+            out = labels[box]
+            for k in range(2, n + 1):
+                out[pieces == k] = next_id
+                next_id += 1
+            n_split += 1
     return labels, n_split, flagged
+
+
+def split_region(levels: np.ndarray, quantum: float, spacing, h: float, min_size: int, min_groove: float):
+    """The split that :func:`split_nonconvex` makes of one non-convex region, if any.
+
+    The region is flooded from the h-maxima of its levels with h / 2, then h / 4; the first
+    flood whose pieces all have more than `min_size` voxels and all meet in grooves of at least
+    `min_groove` is the split.
+
+    Parameters
+    ----------
+    levels : ndarray of uint16, shape (nz, ny, nx)
+        The region's distance levels (0 outside it), cropped to its bounding box.
+    quantum : float
+        Voxels per level.
+    spacing : sequence of 3 floats
+    h, min_size, min_groove : float, int, float
+        As :func:`split_nonconvex`.
+
+    Returns
+    -------
+    pieces : ndarray of uint32 or None
+        Pieces 1..n (0 outside the region); None when the region is not split.
+    n : int
+        Number of pieces (0 when not split).
+    """
+    for h_try in (h / 2.0, h / 4.0):
+        markers, n = flood.h_maxima_markers(levels, depth_in_levels(h_try, quantum))
+        if n < 2:
+            continue
+        pieces = flood.watershed(levels, markers)
+        if np.any(np.bincount(pieces.ravel())[1:] <= min_size):
+            continue
+        pa, pb, _ = _adjacency(pieces)
+        if all(groove(pieces == x, pieces == y, spacing) >= min_groove for x, y in zip(pa, pb)):
+            return pieces, n
+    return None, 0
 
 
 def _absorb_small(labels, min_size):
     """Give regions of at most `min_size` voxels to the neighbour they share most faces with,
     or to the background when they touch none. In place."""
-    sizes = _sizes(labels)
+    table, n = absorb_table(_sizes(labels), min_size, lambda: _adjacency(labels))
+    if n == 0:
+        return labels, 0
+    return _relabel(labels, table.astype(labels.dtype)), n
+
+
+def absorb_table(sizes: np.ndarray, min_size: int, adjacency) -> tuple[np.ndarray, int]:
+    """Where the small regions go: each region of at most `min_size` voxels to the neighbour it
+    shares most faces with (the first such pair on a tie), or to the background.
+
+    Parameters
+    ----------
+    sizes : ndarray of int
+        Voxel count of every region id (index 0 = background).
+    min_size : int
+    adjacency : callable
+        ``adjacency()`` gives the touching pairs ``(a, b, area)`` (a < b, sorted), called only
+        when some region is small.
+
+    Returns
+    -------
+    table : ndarray of int64
+        New id of every id (the identity for the regions kept).
+    n : int
+        Regions absorbed.
+    """
+    table = np.arange(sizes.size, dtype=np.int64)
     small = np.flatnonzero(sizes <= min_size)
     small = small[small > 0]
     if small.size == 0:
-        return labels, 0
-    a, b, area = _adjacency(labels)
+        return table, 0
+    a, b, area = adjacency()
     target = np.zeros(sizes.size, dtype=np.int64)
     best = np.zeros(sizes.size)
     for x, y, n in zip(a, b, area):
         for s, o in ((x, y), (y, x)):
             if sizes[s] <= min_size and sizes[o] > min_size and n > best[s]:
                 best[s], target[s] = n, o
-    remap = np.arange(sizes.size, dtype=labels.dtype)
-    remap[small] = target[small]
-    return _relabel(labels, remap), int(small.size)
+    table[small] = target[small]
+    return table, int(small.size)
 
 
 def _relabel(labels, table):
@@ -715,15 +846,6 @@ def _relabel(labels, table):
     if labels.dtype == np.uint32 and labels.flags.c_contiguous:
         return flood.apply_table(labels, table)
     return table[labels].astype(labels.dtype)
-
-
-def _sequential(labels):
-    """Ids 1..n in increasing order of the old ids, in place (as skimage's relabel_sequential)."""
-    present = _sizes(labels) > 0
-    present[0] = False
-    table = np.zeros(present.size, dtype=np.uint32)
-    table[present] = np.arange(1, int(present.sum()) + 1, dtype=np.uint32)
-    return _relabel(labels, table)
 
 
 def _border_flags(labels: np.ndarray) -> np.ndarray:
@@ -741,16 +863,48 @@ def _finish(labels, remove_border):
     """Consecutive ids, border flags, optional removal of cut grains (in place for uint32)."""
     if labels.dtype != np.uint32 or not labels.flags.c_contiguous:
         labels = np.ascontiguousarray(labels, dtype=np.uint32)
-    labels = _sequential(labels)
-    flags = _border_flags(labels)
+    table, flags, removed = final_ids(_sizes(labels), _border_flags(labels), remove_border)
+    return _relabel(labels, table.astype(np.uint32)), flags, removed
+
+
+def final_ids(sizes: np.ndarray, border: np.ndarray, remove_border: bool):
+    """The last step of :func:`segment`: consecutive ids in the order of the old ones, border
+    flags, and the removal of the grains cut by the border when asked.
+
+    Parameters
+    ----------
+    sizes : ndarray of int
+        Voxel count of every id (index 0 = background).
+    border : ndarray of bool
+        Whether each id touches a face of the volume (at least as long as the ids present).
+    remove_border : bool
+
+    Returns
+    -------
+    table : ndarray of int64
+        Final id of every id (0 for the background and the removed grains).
+    flags : ndarray of bool, shape (n + 1,)
+        Border flags of the final ids 0..n.
+    removed : int
+        Grains removed.
+    """
+    present = np.asarray(sizes) > 0
+    present[0] = False
+    table = np.zeros(present.size, dtype=np.int64)
+    table[present] = np.arange(1, int(present.sum()) + 1)
+    flags = np.zeros(int(present.sum()) + 1, dtype=bool)
+    flags[table[present & np.asarray(border, dtype=bool)[: present.size]]] = True
     removed = 0
     if remove_border and flags.any():
-        keep = np.arange(flags.size, dtype=np.uint32)
+        keep = np.arange(flags.size, dtype=np.int64)
         keep[flags] = 0
-        labels = _sequential(_relabel(labels, keep))
+        kept = keep > 0
+        again = np.zeros(flags.size, dtype=np.int64)
+        again[kept] = np.arange(1, int(kept.sum()) + 1)
+        table = again[keep[table]]
         removed = int(flags.sum())
-        flags = np.zeros(int(labels.max()) + 1, dtype=bool)
-    return labels, flags, removed
+        flags = np.zeros(int(kept.sum()) + 1, dtype=bool)
+    return table, flags, removed
 
 
 # ---------------------------------------------------------------------------------------------
@@ -787,7 +941,7 @@ def _classical(
     if smooth > 0:
         grey = ndimage.gaussian_filter(np.asarray(grey, dtype=np.float32), sigma=smooth / spacing)
     if probabilities is not None:
-        binary, t = _above(grey, threshold), float(threshold)
+        binary, t = above(grey, threshold), float(threshold)
         if not binary.any():
             raise SegmentationError(f"no grain found: no probability above {t:g} (max {float(grey.max()):g})")
         if binary.all():
@@ -798,7 +952,7 @@ def _classical(
     info["threshold"] = [None if not math.isfinite(v) else v for v in t] if isinstance(t, tuple) else t
     if mask is not None:
         binary &= mask
-    _clean(binary, min_size, hole_size)
+    clean_mask(binary, min_size, hole_size)
     if not binary.any():
         raise SegmentationError(f"no grain found: every region above the threshold {t:g} has at most {min_size} voxels")
     step("threshold")
@@ -806,7 +960,7 @@ def _classical(
     del binary  # the grain mask is now levels > 0
     info["distance_quantum"] = quantum
     step("distance")
-    labels, info["n_markers"] = flood.h_maxima_markers(levels, _in_levels(h, quantum))
+    labels, info["n_markers"] = flood.h_maxima_markers(levels, depth_in_levels(h, quantum))
     step("markers")
     flood.watershed(levels, labels)
     step("watershed")
@@ -834,9 +988,15 @@ def _ridge_levels(binary, spacing):
     return flood.quantise(distance, binary, quantum), quantum
 
 
-def _in_levels(h, quantum):
+def depth_in_levels(h: float, quantum: float) -> int:
     """Marker depth `h` (voxels) in whole levels of `quantum`, rounded up (at least 1)."""
     return max(1, int(np.ceil(h / quantum - 1e-6)))
+
+
+#: Former private names, kept for existing callers.
+_in_levels = depth_in_levels
+_clean = clean_mask
+_above = above
 
 
 def _check_probabilities(proba, shape, grain_classes=None) -> np.ndarray:

@@ -261,6 +261,35 @@ def segment(
     classes: Classes = 3,
     mask: MaskOption = None,
     mask_margin: MaskMargin = None,
+    chunked: Annotated[
+        bool,
+        typer.Option(
+            "--chunked",
+            help="Segment block by block (the classical path, on dask) into a zarr label store (-o NAME.zarr), for "
+            "scans larger than memory; a scan file is first written to a zarr store beside the output. An "
+            "interrupted run resumes where it stopped.",
+        ),
+    ] = False,
+    chunks: Annotated[
+        int | None, typer.Option("--chunks", min=1, help="Block edge of --chunked, voxels (default 128).")
+    ] = None,
+    halo: Annotated[
+        int | None,
+        typer.Option("--halo", min=1, help="Voxels read around each block by --chunked (default 32)."),
+    ] = None,
+    scheduler: Annotated[
+        str | None,
+        typer.Option(
+            "--scheduler",
+            metavar="local|ADDRESS",
+            help="Where --chunked runs: `local` (a cluster of worker processes on this machine) or the address of "
+            "a dask scheduler (tcp://host:8786); default dask's threads.",
+        ),
+    ] = None,
+    chunk_workers: Annotated[
+        int | None,
+        typer.Option("--workers", min=1, help="Threads or processes of --chunked (default one per core)."),
+    ] = None,
     quiet: Quiet = False,
     verbose: Verbose = False,
 ):
@@ -279,11 +308,52 @@ def segment(
         lsdem segment concrete.tif -o labels.h5 --phase 2 --classes 3 --mask auto
 
         lsdem segment sand_in_cell.tif -o labels.h5 --mask auto --mask-margin 8
+
+        lsdem segment big_scan.tif -o labels.zarr --chunked --chunks 128 --halo 32 --scheduler local --workers 8
     """
     from .scan import parse_crop
     from .segmentation import parse_threshold
     from .stages import segment_scan
 
+    if chunked:
+        from .chunked_stages import segment_scan_chunked
+
+        given = [
+            name
+            for name, value in (
+                ("--classifier", classifier),
+                ("--model", model),
+                ("--probabilities", probabilities),
+                ("--phase", phase),
+                ("--mask", mask),
+                ("--mask-margin", mask_margin),
+                ("--crop", crop),
+            )
+            if value
+        ]
+        if given:
+            _fail(f"{given[0]} is not available with --chunked (the block-wise path is classical, on the whole scan)")
+        seg = segment_scan_chunked(
+            scan,
+            output,
+            voxel_size=voxel_size,
+            threshold=parse_threshold(threshold),
+            chunks=128 if chunks is None else chunks,
+            halo=32 if halo is None else halo,
+            scheduler=scheduler,
+            workers=chunk_workers,
+            reporter=_reporter(quiet, verbose),
+        )
+        _out(f"{seg.n_grains} grains ({seg.path_used}, block-wise) written to {output}", quiet)
+        return
+    for name, value in (
+        ("--chunks", chunks),
+        ("--halo", halo),
+        ("--scheduler", scheduler),
+        ("--workers", chunk_workers),
+    ):
+        if value is not None:
+            _fail(f"{name} is an option of --chunked; give --chunked too")
     mode = _segmentation_mode(classical, classifier)
     grain_phase, mask_arg = _grain_phase(phase, threshold, classifier, mask, mask_margin)
     if probabilities is not None:
@@ -342,22 +412,53 @@ def extract(
     grid_spacing: GridSpacing = None,
     nodes: Nodes = None,
     workers: Workers = None,
+    scheduler: Annotated[
+        str | None,
+        typer.Option(
+            "--scheduler",
+            metavar="local|ADDRESS",
+            help="Where the grains of zarr stores are built: `local` or a dask scheduler address (default dask's "
+            "threads).",
+        ),
+    ] = None,
     quiet: Quiet = False,
     verbose: Verbose = False,
 ):
     """Turn every labelled grain into a level-set shape and write the particle library.
 
-    With --crop, the labels are those of that region of the scan.
+    With --crop, the labels are those of that region of the scan. When the scan and the labels
+    are zarr stores (lsdem segment --chunked), the grains are built block-wise from the stores.
 
     Examples:
 
         lsdem extract scan.tif labels.h5 -o library.h5
 
         lsdem extract scan.tif labels.h5 -o library.h5 --nodes 500 --grid-spacing 1e-5
+
+        lsdem extract scan.zarr labels.zarr -o library.h5
     """
+    from .chunked_stages import extract_scan_chunked, is_store
     from .scan import parse_crop
     from .stages import extract_scan
 
+    if is_store(scan) or is_store(labels):
+        for name, value in (("--voxel-size", voxel_size), ("--crop", crop)):
+            if value is not None:
+                _fail(f"{name} is not available for zarr stores (a store keeps its own voxel size and extent)")
+        lib = extract_scan_chunked(
+            scan,
+            labels,
+            output,
+            grid_spacing=grid_spacing,
+            n_nodes=nodes,
+            scheduler=scheduler,
+            workers=workers,
+            reporter=_reporter(quiet, verbose),
+        )
+        _out(f"{len(lib)} shapes written to {output}", quiet)
+        return
+    if scheduler is not None:
+        _fail("--scheduler is for zarr stores (lsdem segment --chunked); the scan and labels here are files")
     lib = extract_scan(
         scan,
         labels,

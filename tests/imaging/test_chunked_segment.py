@@ -133,3 +133,49 @@ def test_a_local_dask_distributed_cluster_gives_the_same_labels(tmp_path):
     ):
         result = segment_chunked(store, tmp_path / "labels.zarr", halo=16, client=client)
     _same(result, reference)
+
+
+class _Stopped(Exception):
+    """A run stopped from outside."""
+
+
+def test_an_interrupted_run_resumes_without_recomputing_the_blocks_done(phantom, tmp_path, monkeypatch):
+    import imaging.chunked_segment as cs
+
+    store = to_zarr(phantom.volume, tmp_path / "scan.zarr", chunks=32)  # 8 blocks
+    reference = segment_chunked(store, tmp_path / "whole.zarr", halo=32, n_workers=1)
+    calls = {"markers": 0, "mask": 0}
+    real_markers, real_mask = cs._markers_task, cs._mask_task
+
+    def markers_then_stop(*args):
+        calls["markers"] += 1
+        if calls["markers"] > 3:
+            raise _Stopped  # the run is stopped in its fourth marker block
+        return real_markers(*args)
+
+    def counting_mask(*args):
+        calls["mask"] += 1
+        return real_mask(*args)
+
+    monkeypatch.setattr(cs, "_markers_task", markers_then_stop)
+    monkeypatch.setattr(cs, "_mask_task", counting_mask)
+    out = tmp_path / "labels.zarr"
+    with pytest.raises(_Stopped):
+        segment_chunked(store, out, halo=32, n_workers=1)
+    assert calls == {"markers": 4, "mask": 8}
+    with pytest.raises(ScanFormatError, match="incomplete"):
+        open_chunked(out)
+    # the same inputs and options: the blocks written before are not computed again
+    calls.update(markers=-100, mask=0)
+    result = segment_chunked(store, out, halo=32, n_workers=1)
+    assert calls["mask"] == 0 and calls["markers"] == -100 + 5
+    info = result.info["chunked"]
+    assert info["resumed_blocks"] == 8 + 8 + 8 + 3  # prepare, threshold, distance, 3 marker blocks
+    assert info["computed_blocks"] == 5 + 8 + 8  # markers left, watershed, finish
+    assert np.array_equal(result.to_segmentation().labels, reference.to_segmentation().labels)
+    assert not (tmp_path / "labels.zarr.work").exists()
+    # a finished run leaves no marks behind: a run with other options computes every block
+    calls.update(markers=-100, mask=0)
+    other = segment_chunked(store, out, halo=32, n_workers=1, min_size=20)
+    assert calls["mask"] == 8 and calls["markers"] == -100 + 8 and other.info["chunked"]["resumed_blocks"] == 0
+    assert np.array_equal(other.to_segmentation().labels, segment(phantom.volume, min_size=20).labels)
