@@ -47,7 +47,9 @@ def specimen_spec(out: Path, count: int):
 
     library = out / "ct_library.h5"
     if not library.exists():
-        lsdem.ParticleLibrary(BE.shapes("ct"), provenance={"source": "bench_engine CT-like superellipsoids"}).save(library)
+        lsdem.ParticleLibrary(BE.shapes("ct"), provenance={"source": "bench_engine CT-like superellipsoids"}).save(
+            library
+        )
     text = (ROOT / "pipelines" / "scenes" / "triaxial.toml").read_text()
     text = text.replace('library = "library.h5"', f'library = "{library}"')
     text = text.replace('count = "auto"', f"count = {count}")
@@ -103,7 +105,9 @@ def shearing(spec, data, out: Path, parallel: bool):
     rate = _rate(inertial, p, _density(spec), s.scales.d50)
     servo = Servo(max_inertial_number=10.0 * inertial, tolerance=float(con["tolerance"]))
     loading = {"rate": np.diag([0.0, 0.0, -rate]), "stress": {"xx": p, "yy": p}}
-    particles = lsdem.Particles.at(data["shape_id"], data["position"], orientation=data["quaternion"], material=B.MATERIAL)
+    particles = lsdem.Particles.at(
+        data["shape_id"], data["position"], orientation=data["quaternion"], material=B.MATERIAL
+    )
     scene = cell_scene(
         s, particles, data["h"], float(s.material.friction), s.material.rolling_friction, loading, servo, continued=True
     )
@@ -125,7 +129,9 @@ def main():
         data = consolidated(spec, args.count, out)
         threads = numba.config.NUMBA_NUM_THREADS
         print(f"\n### Triaxial shearing, CT-like grains, N = {args.count}, after {args.warm} steps\n")
-        print("| threads | us/grain-step | contacts/grain | pairs | pairs skipped | clusters skipped | axial strain | load |")
+        print(
+            "| threads | us/grain-step | contacts/grain | pairs | pairs skipped | clusters skipped | axial strain | load |"
+        )
         print("|---|---|---|---|---|---|---|---|")
         sim = shearing(spec, data, out, parallel=True)
         sim.step(args.warm)
