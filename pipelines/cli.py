@@ -595,6 +595,42 @@ def simulate(
     )
 
 
+# ------------------------------------------------------------------------------------------ study
+@app.command()
+@guarded
+def study(
+    study_file: Path = typer.Argument(..., help="Study file (TOML): scene, design, inputs, outputs."),
+    output: Path = typer.Option(..., "--output", "-o", help="Study folder (one run folder per sample)."),
+    scheduler: str = typer.Option(
+        "local", help='"local" (a cluster of --workers processes) or a dask scheduler address.'
+    ),
+    workers: int = typer.Option(2, min=1, help="Processes of the local cluster."),
+    quiet: Quiet = False,
+    verbose: Verbose = False,
+):
+    """Run a parameter study of a scene (Morris screening or Latin hypercube) and analyse it.
+
+    Every sample is a run folder under OUTPUT/runs; results.json gets one row per run as runs
+    finish, then analysis.json (and morris.png). Run the same command again to resume: finished
+    runs are kept. See docs/studies.md.
+
+    Examples:
+
+        lsdem study pipelines/scenes/study_deposit.toml -o runs/study --workers 2
+
+        lsdem study my_study.toml -o runs/mine --scheduler tcp://10.0.0.5:8786
+    """
+    from .study import run
+
+    result = run(study_file, output, client=scheduler, workers=workers, reporter=_reporter(quiet, verbose))
+    failed = sum(r["status"] != "ok" for r in result["results"])
+    _out(
+        f"{len(result['results'])} runs ({result['ran']} made now, {failed} failed); "
+        f"analysis in {output / 'analysis.json'}",
+        quiet,
+    )
+
+
 # ------------------------------------------------------------------------------------------ pipeline
 @app.command()
 @guarded

@@ -1,0 +1,121 @@
+"""Parameter studies (pipelines.study): the study file is checked field by field; a tiny deposit
+study runs, resumes without redoing a finished run, and records a run the scene refuses."""
+
+import json
+
+import pytest
+from conftest import SAMPLES
+from typer.testing import CliRunner
+
+from pipelines.errors import PipelineError
+from pipelines.study import Input, Study, load_study, run
+
+STUDY = """
+scene = "tiny.toml"
+[design]
+kind = "lhs"
+samples = 2
+seed = 0
+[inputs."material.friction"]
+kind = "aleatory"
+distribution = "uniform"
+low = 0.3
+high = 0.7
+[outputs]
+packing_fraction = "series.settle.packing_fraction"
+energy_error = "energy_relative_error"
+"""
+
+
+@pytest.fixture
+def tiny_scene(tmp_path):
+    """A deposit of 4 sample grains settled for 10 ms of simulated time."""
+    text = (SAMPLES / "deposit.toml").read_text()
+    text = text.replace('count = "auto"', "count = 4").replace('max_time = "auto"', "max_time = 0.01")
+    text = text.replace('library = "sample_library.h5"', f"library = {json.dumps(str(SAMPLES / 'sample_library.h5'))}")
+    path = tmp_path / "tiny.toml"
+    path.write_text(text)
+    return path
+
+
+def _study(tmp_path, text=STUDY):
+    path = tmp_path / "study.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "named"),
+    [
+        ('"material.friction"', '"material.frction"', "inputs.material.frction"),
+        ("samples = 2", "samples = 2\nsize = 3", "design: unknown keys ['size']"),
+        ('kind = "lhs"', 'kind = "sobol"', "design.kind"),
+        ("high = 0.7", "high = 0.1", "inputs.material.friction: high must exceed low"),
+        ('distribution = "uniform"', 'distribution = "beta"', "inputs.material.friction.distribution"),
+        ('scene = "tiny.toml"', 'scene = "none.toml"', "scene 'none.toml'"),
+    ],
+)
+def test_a_bad_study_field_is_named(tmp_path, tiny_scene, old, new, named):
+    path = _study(tmp_path, STUDY.replace(old, new))
+    with pytest.raises(PipelineError) as err:
+        load_study(path)
+    assert str(path) in str(err.value)
+    assert named.replace("'none.toml'", repr(str(tmp_path / "none.toml"))) in str(err.value)
+
+
+def test_a_study_object_is_checked_like_a_file(tiny_scene):
+    with pytest.raises(PipelineError, match="inputs.material.friction.std must be positive"):
+        Study(tiny_scene, [Input("material.friction", "aleatory", "normal", {"mean": 0.5, "std": 0})], {"p": "x"})
+
+
+def test_a_study_resumes_without_redoing_finished_runs(tmp_path, tiny_scene):
+    out = tmp_path / "out"
+    first = run(_study(tmp_path), out, client="threads", workers=1)
+    assert first["ran"] == 2
+    rows = json.loads((out / "results.json").read_text())
+    assert [r["status"] for r in rows] == ["ok", "ok"], rows
+    frictions = sorted(r["values"]["material.friction"] for r in rows)
+    assert 0.3 <= frictions[0] < 0.5 <= frictions[1] < 0.7  # one per stratum
+    for r in rows:  # each run used its own value
+        scene = json.loads((out / "runs" / r["run"] / "sim" / "simulation.json").read_text())["scene"]
+        assert scene["material"]["friction"] == r["values"]["material.friction"]
+        assert 0 < r["outputs"]["packing_fraction"] < 1
+    stamps = {p: p.stat().st_mtime_ns for p in out.glob("runs/*/sim/simulation.json")}
+    second = run(_study(tmp_path), out, client="threads", workers=1)
+    assert second["ran"] == 0
+    assert second["results"] == rows
+    assert {p: p.stat().st_mtime_ns for p in out.glob("runs/*/sim/simulation.json")} == stamps
+    analysis = json.loads((out / "analysis.json").read_text())
+    assert analysis["outputs"]["packing_fraction"]["mean"] == pytest.approx(
+        sum(r["outputs"]["packing_fraction"] for r in rows) / 2
+    )
+
+
+def test_a_run_the_scene_refuses_is_recorded_and_the_study_goes_on(tmp_path, tiny_scene):
+    text = STUDY.replace('"material.friction"', '"time_step.safety"').replace("low = 0.3", "low = 0.6")
+    text = text.replace("high = 0.7", "high = 0.9")
+    out = tmp_path / "out"
+    result = run(_study(tmp_path, text), out, client="threads", workers=1)
+    rows = json.loads((out / "results.json").read_text())
+    assert [r["status"] for r in rows] == ["failed", "failed"]
+    assert all("time_step.safety must lie in (0, 0.5]" in r["error"] for r in rows)
+    assert result["analysis"]["failed"] == 2 and result["analysis"]["outputs"]["packing_fraction"] is None
+
+
+def test_a_morris_study_on_a_local_cluster_of_two_processes_from_the_command(tmp_path, tiny_scene):
+    from pipelines.cli import app
+
+    text = STUDY.replace('kind = "lhs"\nsamples = 2', 'kind = "morris"\ntrajectories = 2\nlevels = 4')
+    out = tmp_path / "out"
+    res = CliRunner().invoke(app, ["study", str(_study(tmp_path, text)), "-o", str(out), "--workers", "2", "-q"])
+    assert res.exit_code == 0, res.output
+    assert "4 runs (4 made now, 0 failed)" in res.output
+    rows = json.loads((out / "results.json").read_text())
+    analysis = json.loads((out / "analysis.json").read_text())
+    assert analysis["trajectories_used"] == 2
+    # one input: mu* is the mean |elementary effect| of the two trajectories, each the output change
+    # over the grid step (2/3 of the range) divided by that step as a fraction of the range
+    y = [r["outputs"]["energy_error"] for r in rows]
+    effects = [abs(y[1] - y[0]) / (2 / 3), abs(y[3] - y[2]) / (2 / 3)]
+    assert analysis["outputs"]["energy_error"]["mu_star"]["material.friction"] == pytest.approx(sum(effects) / 2)
+    assert (out / "morris.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
