@@ -25,12 +25,11 @@ import warnings
 import numpy as np
 from scipy import ndimage as ndi
 
-import lsdem
 from lsdem.errors import ShapeError
 
 from .chunked import BlockGrid, _open_zarr, compute, scheduler, store_attrs
 from .errors import ScanFormatError
-from .extract import build_grain, grain_crop, grain_job
+from .extract import assemble_library, build_grain, grain_crop, grain_job
 
 __all__ = ["extract_library_chunked"]
 
@@ -262,26 +261,5 @@ def extract_library_chunked(
             ]
         )
 
-    shapes, columns = [], {"label_id": [], "voxel_count": [], "cut_by_border": []}
-    cut_of = {label: cut for label, _, cut in grains}
-    for label, shape_, error in results:
-        if shape_ is None:
-            skipped.append((label, error))
-            continue
-        shapes.append(shape_)
-        columns["label_id"].append(label)
-        columns["voxel_count"].append(int(counts[label]))
-        columns["cut_by_border"].append(cut_of[label])
-    if not shapes:
-        raise ShapeError(f"no grain could be turned into a shape; first reason: {skipped[0][1]}")
-    provenance = {
-        "source": str(grey_attrs["provenance"].get("source", "")),
-        "voxel_size_zyx": spacing.tolist(),
-        "units": grey_attrs.get("units", "m"),
-        "origin_zyx": origin.tolist(),
-        "grey_levels": list(levels) if levels else None,
-        "n_labels": int(np.count_nonzero(counts[1:])),
-        "skipped": [[int(lab), reason] for lab, reason in skipped],
-        "pose_frame": "scan, physical (x, y, z)",
-    }
-    return lsdem.ParticleLibrary(tuple(shapes), provenance, {k: np.asarray(v) for k, v in columns.items()})
+    source = {"source": str(grey_attrs["provenance"].get("source", "")), "units": grey_attrs.get("units", "m")}
+    return assemble_library(results, grains, counts, skipped, source, spacing, origin, levels)

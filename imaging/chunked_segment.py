@@ -81,6 +81,7 @@ from .segment import (
     Segmentation,
     above,
     absorb_table,
+    classical_options,
     clean_mask,
     depth_in_levels,
     final_ids,
@@ -916,19 +917,19 @@ def _segment(
         )  # fmt: skip
     if int(flags.size) - 1 == 0:
         raise SegmentationError("no grain left after removing the grains cut by the border")
-    options = {
-        "threshold": threshold,
-        "smooth": smooth,
-        "h": h,
-        "min_size": min_size,
-        "hole_size": hole_size,
-        "merge": merge,
-        "interface_ratio": interface_ratio,
-        "max_groove": max_groove,
-        "split": split,
-        "split_solidity": split_solidity,
-        "remove_border": remove_border,
-    }
+    options = classical_options(
+        threshold,
+        smooth,
+        h,
+        min_size,
+        hole_size,
+        merge,
+        interface_ratio,
+        max_groove,
+        split,
+        split_solidity,
+        remove_border,
+    )
     info.update(
         {
             "n_grains": int(flags.size - 1),

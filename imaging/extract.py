@@ -350,6 +350,29 @@ def extract_library(
             workers = 1
     results = _run(jobs(), len(grains), workers, progress, spacing, grid_spacing, n_nodes, node_spacing, seed)
 
+    source = {"source": str(volume.meta.get("source", "")), "units": volume.meta.get("units", "m")}
+    return assemble_library(results, grains, counts, skipped, source, spacing, origin, levels)
+
+
+def assemble_library(results, grains, counts, skipped, source, spacing, origin, levels):
+    """The :class:`lsdem.ParticleLibrary` of the built grains (in-memory and chunked paths).
+
+    Parameters
+    ----------
+    results : iterable of (label, Shape or None, error str or None)
+        One per grain, in grain order.
+    grains : list of (label, box, cut_by_border)
+    counts : ndarray
+        Voxels per label.
+    skipped : list of (label, reason)
+        Grains left out before building; those that failed to build are appended.
+    source : dict
+        ``source`` and ``units`` of the scan, for the provenance.
+    spacing, origin : ndarray, shape (3,)
+        Voxel size and origin, (z, y, x).
+    levels : sequence or None
+        Grey levels of the pore and grain phases used for partial volumes.
+    """
     shapes, columns = [], {"label_id": [], "voxel_count": [], "cut_by_border": []}
     cut_of = {label: cut for label, _, cut in grains}
     for label, shape, error in results:
@@ -363,9 +386,9 @@ def extract_library(
     if not shapes:
         raise ShapeError(f"no grain could be turned into a shape; first reason: {skipped[0][1]}")
     provenance = {
-        "source": str(volume.meta.get("source", "")),
+        "source": source["source"],
         "voxel_size_zyx": spacing.tolist(),
-        "units": volume.meta.get("units", "m"),
+        "units": source["units"],
         "origin_zyx": origin.tolist(),
         "grey_levels": list(levels) if levels else None,
         "n_labels": int(np.count_nonzero(counts[1:])),

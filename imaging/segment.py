@@ -1131,6 +1131,26 @@ def _mask_text(info) -> str:
     return f"{what} ({info['voxels']} voxels{peeled})"
 
 
+def classical_options(
+    threshold, smooth, h, min_size, hole_size, merge, interface_ratio, max_groove, split, split_solidity, remove_border
+) -> dict:
+    """The options of the classical path as :attr:`Segmentation.info` records them (one list for
+    the in-memory and the chunked path)."""
+    return {
+        "threshold": threshold,
+        "smooth": smooth,
+        "h": h,
+        "min_size": min_size,
+        "hole_size": hole_size,
+        "merge": merge,
+        "interface_ratio": interface_ratio,
+        "max_groove": max_groove,
+        "split": split,
+        "split_solidity": split_solidity,
+        "remove_border": remove_border,
+    }
+
+
 def segment(
     volume,
     classifier=None,
@@ -1268,19 +1288,19 @@ def segment(
                 "or probabilities"
             )
     mask, mask_info = _specimen(grey, mask, mask_margin, classes)
-    options = {
-        "threshold": threshold,
-        "smooth": smooth,
-        "h": h,
-        "min_size": min_size,
-        "hole_size": hole_size,
-        "merge": merge,
-        "interface_ratio": interface_ratio,
-        "max_groove": max_groove,
-        "split": split,
-        "split_solidity": split_solidity,
-        "remove_border": remove_border,
-    }
+    options = classical_options(
+        threshold,
+        smooth,
+        h,
+        min_size,
+        hole_size,
+        merge,
+        interface_ratio,
+        max_groove,
+        split,
+        split_solidity,
+        remove_border,
+    )
     if phase is not None:
         options.update(phase=list(phase) if isinstance(phase, (tuple, list)) else phase, classes=classes)
     if mask_info is not None:
