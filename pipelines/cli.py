@@ -168,8 +168,26 @@ class Terminated(BaseException):
     not an Exception, so that no `except Exception` swallows it."""
 
 
+#: Seconds between the repeats of a SIGTERM that has not yet ended the command.
+TERMINATE_REPEAT = 0.5
+
+
 def _on_sigterm(signum, frame):
+    # an exception raised by a signal handler while Python runs a weakref callback or a __del__ is
+    # printed and lost, and the command would run on: a timer raises it again until it arrives
+    import signal
+
+    signal.signal(signal.SIGALRM, _on_sigterm)
+    signal.setitimer(signal.ITIMER_REAL, TERMINATE_REPEAT, TERMINATE_REPEAT)
     raise Terminated()
+
+
+def _stop_terminating() -> None:
+    """Cancel the repeats of :func:`_on_sigterm`."""
+    import signal
+
+    signal.setitimer(signal.ITIMER_REAL, 0.0)
+    signal.signal(signal.SIGALRM, signal.SIG_DFL)
 
 
 def guarded(func):
@@ -191,6 +209,7 @@ def guarded(func):
             with command_terminal(verbose=bool(kwargs.get("verbose")), quiet=bool(kwargs.get("quiet"))):
                 return func(*args, **kwargs)
         except Terminated:
+            _stop_terminating()
             _fail(
                 "terminated (SIGTERM); outputs written so far are complete; run the same command again to resume", 143
             )
@@ -204,6 +223,8 @@ def guarded(func):
         finally:
             if main:
                 signal.signal(signal.SIGTERM, previous)
+                if signal.getsignal(signal.SIGALRM) is _on_sigterm:
+                    _stop_terminating()
 
     return wrapper
 

@@ -57,13 +57,10 @@ def scheduler_address():
             time.sleep(0.5)
         yield address
     finally:
-        for p in procs[::-1]:
-            p.terminate()
+        for p in procs[::-1]:  # the workers, then the scheduler: test processes, no graceful close
+            p.kill()
         for p in procs:
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
+            p.wait()
 
 
 def test_a_scheduler_started_separately_gives_the_labels_of_the_in_memory_path(scheduler_address, tmp_path):
