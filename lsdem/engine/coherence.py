@@ -143,6 +143,7 @@ class Coherence:
         """A new pair list with no check yet: every pair is checked first."""
         self.last_gap = np.full(n_pairs, -np.inf)
         self.path_at_check = np.zeros(n_pairs)
+        self.cluster_grown = np.zeros(n_pairs)
 
     def remap(self, where: np.ndarray, hit: np.ndarray) -> None:
         """Carry the memory of the pairs that stay in a rebuilt list (new pairs: never checked);
@@ -152,19 +153,18 @@ class Coherence:
         gap[hit] = self.last_gap[where[hit]]
         at[hit] = self.path_at_check[where[hit]]
         self.last_gap, self.path_at_check = gap, at
+        self.cluster_grown = np.zeros(len(hit))
 
     def lay_out_clusters(self, pair_i, pair_j, where=None, hit=None) -> None:
         """Room for the cluster bounds of a new pair list, carrying those of the pairs that stay
         (``where, hit`` as in :meth:`remap`; None: a first list, nothing carried)."""
-        n_pairs = len(pair_i)
-        self.cluster_grown = np.zeros(n_pairs)
         if self.clusters is None:
             return
-        n = len(self.clusters)
+        n_pairs, n = len(pair_i), len(self.clusters)
         count = np.zeros(n_pairs, np.int64)
-        grains = pair_j < n
-        count[grains] = self.clusters[pair_i[grains]] + self.clusters[pair_j[grains]]
-        count[grains & ((self.clusters[pair_i] == 0) | (self.clusters[np.minimum(pair_j, n - 1)] == 0))] = 0
+        grains = pair_j < n  # walls have no partner clusters
+        ci, cj = self.clusters[pair_i[grains]], self.clusters[pair_j[grains]]
+        count[grains] = np.where((ci > 0) & (cj > 0), ci + cj, 0)  # a sphere's pairs have no nodes
         start = np.zeros(n_pairs + 1, np.int64)
         np.cumsum(count, out=start[1:])
         bound = np.full(int(start[-1]), -np.inf)
@@ -191,8 +191,6 @@ class Coherence:
         the cell).
         """
         pair_path = _NONE if pair_path is None else pair_path
-        if len(self.cluster_grown) != len(skip):
-            self.cluster_grown = np.zeros(len(skip))
         proven_apart(pair_i, pair_j, self.path, pair_path, self.last_gap, self.path_at_check, skip, self.cluster_grown)
         n_skip = int(np.count_nonzero(skip))
         self.skipped += n_skip
