@@ -174,9 +174,12 @@ TERMINATE_REPEAT = 0.5
 
 def _on_sigterm(signum, frame):
     # an exception raised by a signal handler while Python runs a weakref callback or a __del__ is
-    # printed and lost, and the command would run on: a timer raises it again until it arrives
+    # printed and lost, and the command would run on: a timer raises it again until it arrives,
+    # but not into the clean-up of one already on its way (a temporary file being removed)
     import signal
 
+    if signum == signal.SIGALRM and isinstance(sys.exc_info()[1], Terminated):
+        return
     signal.signal(signal.SIGALRM, _on_sigterm)
     signal.setitimer(signal.ITIMER_REAL, TERMINATE_REPEAT, TERMINATE_REPEAT)
     raise Terminated()
