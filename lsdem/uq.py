@@ -7,7 +7,11 @@ quantile functions of the inputs by the caller:
 * :func:`morris_design` and :func:`morris_indices`: one-at-a-time trajectories on a ``levels``
   grid and the elementary-effect statistics mu, mu* and sigma (Morris 1991, Campolongo 2007);
 * :func:`sobol_design` and :func:`sobol_indices`: Saltelli's design and the first- and
-  total-order Sobol indices.
+  total-order Sobol indices;
+* :func:`fit_emulator`: a polynomial chaos emulator (orthonormal Legendre polynomials of the unit
+  coordinates) fitted to the runs of a design by least squares, with its leave-one-out
+  validation error; its Sobol indices follow from its coefficients (Sudret 2008), so a study of
+  tens of runs gives indices that direct Saltelli sampling would need thousands of runs for.
 
 Validation against data uses empirical distribution functions (ECDFs):
 
@@ -239,6 +243,15 @@ class PBox:
         lo[inside], up[inside] = self.lower[i[inside]], self.upper[i[inside]]
         return lo, up
 
+    def quantile(self, p: float) -> tuple[float, float]:
+        """The interval of the ``p``-quantile, 0 < p <= 1: from where the upper CDF reaches p to
+        where the lower CDF does (output units)."""
+        if not 0 < p <= 1:
+            raise StudyError(f"a quantile level must lie in (0, 1]; got {p!r}")
+        first = np.searchsorted(self.upper, p - 1e-12, side="left")
+        last = np.searchsorted(self.lower, p - 1e-12, side="left")
+        return float(self.x[first]), float(self.x[last])
+
 
 def pbox(samples_per_epistemic_point, relative_error=0.0) -> PBox:
     """The envelope of the ECDFs of the aleatory samples at each epistemic point.
@@ -247,10 +260,10 @@ def pbox(samples_per_epistemic_point, relative_error=0.0) -> PBox:
     ----------
     samples_per_epistemic_point : sequence of arrays
         One array (n_k,) of outputs per epistemic point.
-    relative_error : float
-        Numerical band: every output ``v`` stands for the interval ``v +- relative_error |v|``,
-        so that the upper CDF is the ECDF of the lowered samples and the lower CDF that of the
-        raised ones.
+    relative_error : float or sequence of arrays
+        Numerical band: every output ``v`` stands for the interval ``v +- e |v|``, so that the
+        upper CDF is the ECDF of the lowered samples and the lower CDF that of the raised ones;
+        ``e`` is one number for all, or one array (n_k,) per epistemic point (each run's own).
 
     Returns
     -------
@@ -259,11 +272,21 @@ def pbox(samples_per_epistemic_point, relative_error=0.0) -> PBox:
     sets = [_sample(s, f"samples of epistemic point {k}") for k, s in enumerate(samples_per_epistemic_point)]
     if not sets:
         raise StudyError("pbox needs at least one epistemic point")
-    rel = float(relative_error)
-    if not (np.isfinite(rel) and rel >= 0):
+    if np.isscalar(relative_error):
+        rels = [np.full(len(s), float(relative_error)) for s in sets]
+    else:
+        rels = [np.asarray(e, dtype=float).ravel() for e in relative_error]
+        if len(rels) != len(sets) or any(r.shape != (len(raw),) for r, raw in zip(rels, samples_per_epistemic_point)):
+            raise StudyError("relative_error must be one number or one array per epistemic point, of its samples")
+        # the band goes with its sample: sort both by the sample
+        rels = [
+            r[np.argsort(np.asarray(raw, dtype=float).ravel(), kind="stable")]
+            for r, raw in zip(rels, samples_per_epistemic_point)
+        ]
+    if not all(np.all(np.isfinite(r) & (r >= 0)) for r in rels):
         raise StudyError(f"relative_error must be >= 0; got {relative_error!r}")
-    low_sets = [s - rel * np.abs(s) for s in sets]
-    high_sets = [s + rel * np.abs(s) for s in sets]
+    low_sets = [s - r * np.abs(s) for s, r in zip(sets, rels)]
+    high_sets = [s + r * np.abs(s) for s, r in zip(sets, rels)]
     x = np.unique(np.concatenate(low_sets + high_sets))
     upper = np.max([ecdf(s, x) for s in low_sets], axis=0)
     lower = np.min([ecdf(s, x) for s in high_sets], axis=0)
@@ -300,3 +323,134 @@ def area_metric(model_samples, data) -> float:
         grid = np.unique(np.concatenate([m, d]))
         gap = np.abs(ecdf(m, grid[:-1]) - ecdf(d, grid[:-1]))
     return float(np.sum(gap * np.diff(grid)))
+
+
+# ------------------------------------------------------------------------------------ emulator
+def _multi_indices(d: int, degree: int) -> np.ndarray:
+    """Exponents of every monomial of total degree <= ``degree`` in ``d`` variables, array (P, d),
+    by increasing degree (the constant first)."""
+    from itertools import product
+
+    rows = [a for a in product(range(degree + 1), repeat=d) if sum(a) <= degree]
+    return np.array(sorted(rows, key=lambda a: (sum(a), tuple(-x for x in a))), dtype=np.int64).reshape(-1, d)
+
+
+def _basis(unit: np.ndarray, exponents: np.ndarray) -> np.ndarray:
+    """Orthonormal shifted Legendre products at ``unit`` (n, d): array (n, P); each factor is
+    ``sqrt(2k + 1) P_k(2u - 1)``, of unit variance under u ~ U(0, 1)."""
+    from numpy.polynomial import legendre
+
+    x = 2.0 * unit - 1.0
+    top = int(exponents.max(initial=0))
+    factors = np.stack([np.sqrt(2 * k + 1) * legendre.legval(x, np.eye(top + 1)[k]) for k in range(top + 1)], axis=-1)
+    out = np.ones((unit.shape[0], len(exponents)))
+    for j in range(unit.shape[1]):
+        out *= factors[:, j, exponents[:, j]]
+    return out
+
+
+@dataclass(frozen=True)
+class Emulator:
+    """A polynomial chaos emulator of one output over the unit coordinates of a design.
+
+    Attributes
+    ----------
+    exponents : array (P, d) of int
+        Degrees of each term in each input (term 0 is the constant).
+    coefficients : array (P,)
+        Output units; term k's basis function has unit variance, so ``coefficients[k] ** 2`` is
+        its share of the output variance.
+    degree : int
+        Total degree chosen (the one of least leave-one-out error).
+    loo_rmse : float
+        Root-mean-square leave-one-out prediction error over the runs (output units).
+    q2 : float
+        Leave-one-out predictivity ``1 - PRESS / sum((y - mean(y))^2)``: 1 for an exact emulator,
+        0 for one no better than the mean; indices of an emulator with low q2 explain little.
+    runs : int
+        Number of runs it was fitted to.
+    """
+
+    exponents: np.ndarray
+    coefficients: np.ndarray
+    degree: int
+    loo_rmse: float
+    q2: float
+    runs: int
+
+    def __call__(self, unit) -> np.ndarray:
+        """The emulated output at unit coordinates ``unit`` (m, d): array (m,)."""
+        u = np.atleast_2d(np.asarray(unit, dtype=float))
+        return _basis(u, self.exponents) @ self.coefficients
+
+    def sobol(self) -> dict:
+        """First- and total-order Sobol indices of the emulator (exact for its polynomial).
+
+        Returns
+        -------
+        dict
+            ``S1``, ``ST``: arrays (d,); ``variance``: the emulated output variance (output
+            units squared).
+        """
+        share = self.coefficients[1:] ** 2
+        active = self.exponents[1:] > 0
+        total = float(share.sum())
+        if total <= 0:
+            raise StudyError("the emulated output does not vary: Sobol indices are undefined")
+        alone = active & (active.sum(axis=1, keepdims=True) == 1)
+        return {"S1": (share @ alone) / total, "ST": (share @ active) / total, "variance": total}
+
+
+def fit_emulator(unit, y, max_degree: int = 3) -> Emulator:
+    """Fit a polynomial chaos emulator to runs at unit coordinates (least squares).
+
+    Every total degree from 1 to ``max_degree`` whose number of terms P leaves at least two runs
+    more than P is fitted; the one of least leave-one-out error (PRESS, from the hat matrix:
+    ``e_i / (1 - h_ii)``) is kept.
+
+    Parameters
+    ----------
+    unit : array (n, d)
+        Unit coordinates of the runs (each input's quantile level), as a Latin hypercube gives.
+    y : array (n,)
+        One finite output per run.
+    max_degree : int
+
+    Returns
+    -------
+    Emulator
+
+    Raises
+    ------
+    StudyError
+        Fewer than ``d + 3`` runs (not even a linear emulator can be validated), a non-finite
+        output, or an output that does not vary.
+    """
+    u, y = np.asarray(unit, dtype=float), np.asarray(y, dtype=float)
+    if u.ndim != 2 or y.shape != (u.shape[0],):
+        raise StudyError(f"an emulator needs unit (n, d) and y (n,); got {u.shape} and {y.shape}")
+    if not np.all(np.isfinite(y)):
+        raise StudyError("emulator outputs must be finite")
+    n, d = u.shape
+    spread = float(np.sum((y - y.mean()) ** 2))
+    if spread <= 0:
+        raise StudyError("the output does not vary over the runs: nothing to emulate")
+    best = None
+    for degree in range(1, int(max_degree) + 1):
+        exponents = _multi_indices(d, degree)
+        if n < len(exponents) + 2:
+            break
+        psi = _basis(u, exponents)
+        q, r = np.linalg.qr(psi)
+        if np.min(np.abs(np.diag(r))) < 1e-10 * np.max(np.abs(np.diag(r))):
+            continue  # the runs do not determine this many terms
+        coef = np.linalg.solve(r, q.T @ y)
+        leverage = np.sum(q**2, axis=1)
+        loo = (y - psi @ coef) / np.maximum(1.0 - leverage, 1e-12)
+        press = float(np.sum(loo**2))
+        if best is None or press < best[0]:
+            best = (press, degree, exponents, coef)
+    if best is None:
+        raise StudyError(f"an emulator of {d} inputs needs at least {d + 3} runs; got {n}")
+    press, degree, exponents, coef = best
+    return Emulator(exponents, coef, degree, float(np.sqrt(press / n)), 1.0 - press / spread, n)

@@ -626,17 +626,20 @@ def study(
     study_file: Path = typer.Argument(..., help="Study file (TOML): scene, design, inputs, outputs."),
     output: Path = typer.Option(..., "--output", "-o", help="Study folder (one run folder per sample)."),
     scheduler: str = typer.Option(
-        "local", help='"local" (a cluster of --workers processes) or a dask scheduler address.'
+        "local",
+        help='"local" (a cluster of --workers processes), "threads" (in this process) or a dask scheduler address.',
     ),
     workers: int = typer.Option(2, min=1, help="Processes of the local cluster."),
+    retry_failed: bool = typer.Option(False, "--retry-failed", help="Run again the runs recorded as failed."),
     quiet: Quiet = False,
     verbose: Verbose = False,
 ):
-    """Run a parameter study of a scene (Morris screening or Latin hypercube) and analyse it.
+    """Run a parameter study of a scene (Morris screening, Latin hypercube with Sobol indices on an
+    emulator, or a nested epistemic/aleatory design with p-boxes) and analyse it.
 
-    Every sample is a run folder under OUTPUT/runs; results.json gets one row per run as runs
-    finish, then analysis.json (and morris.png). Run the same command again to resume: finished
-    runs are kept. See docs/studies.md.
+    Every sample is a run folder under OUTPUT/runs; results.json and results.h5 get one row per
+    run as runs finish, then analysis.json, report.md and the plots. Run the same command again to
+    resume: finished runs are kept (and failed ones too, unless --retry-failed). See docs/studies.md.
 
     Examples:
 
@@ -646,11 +649,17 @@ def study(
     """
     from .study import run
 
-    result = run(study_file, output, client=scheduler, workers=workers, reporter=_reporter(quiet, verbose))
+    result = run(
+        study_file,
+        output,
+        client=scheduler,
+        workers=workers,
+        reporter=_reporter(quiet, verbose),
+        retry_failed=retry_failed,
+    )
     failed = sum(r["status"] != "ok" for r in result["results"])
     _out(
-        f"{len(result['results'])} runs ({result['ran']} made now, {failed} failed); "
-        f"analysis in {output / 'analysis.json'}",
+        f"{len(result['results'])} runs ({result['ran']} made now, {failed} failed); report in {output / 'report.md'}",
         quiet,
     )
 

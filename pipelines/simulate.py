@@ -28,6 +28,7 @@ sample scan, the same at dt = t_c/25 and t_c/115), while the volumetric relaxati
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from pathlib import Path
 
@@ -171,6 +172,7 @@ def simulate(spec, out_dir, reporter=None, library=None) -> dict:
             "dt": sim.dt,
             "t_c": sim.t_c,
             "dt_over_tc": sim.dt / sim.t_c,
+            "expected_error": dataclasses.asdict(sim.expected_error),
             "box": None if box is None else [list(map(float, box[0])), list(map(float, box[1]))],
             "energy_relative_error": _headline(phases)["relative_error"][-1],
             "energy_balance_error_J": _headline(phases)["balance_error"][-1],

@@ -1,12 +1,13 @@
 """Parameter studies of a pipeline scene: a design of runs, each run its own folder, run on
-``dask.distributed``, then the analysis.
+``dask.distributed``; the analysis is :mod:`pipelines.study_analysis`.
 
 A study file is TOML (see ``pipelines/scenes/study_deposit.toml`` and ``docs/studies.md``)::
 
     scene = "deposit.toml"             # a pipeline scene, relative to the study file
     [design]
-    kind = "morris"                    # or "lhs"
-    trajectories = 4                   # morris: r; lhs: samples = n
+    kind = "morris"                    # morris, lhs or nested
+    trajectories = 4                   # morris: r; lhs: samples = n;
+                                       # nested: epistemic_points = m, aleatory_samples = n
     levels = 4                         # morris grid levels
     seed = 0
     [inputs."material.friction"]       # a dotted field of the scene
@@ -18,13 +19,20 @@ A study file is TOML (see ``pipelines/scenes/study_deposit.toml`` and ``docs/stu
     kind = "epistemic"
     interval = [0.2, 0.5]
     [outputs]
-    packing_fraction = "series.settle.packing_fraction"   # last value of a series.json list
+    packing_fraction = { path = "series.settle.packing_fraction", band = "volume" }
     energy_error = "energy_relative_error"                # a simulation.json field
+    [validation]
+    packing_fraction = "measured.csv"                     # measured values of an output
+
+An output's ``band`` names the quantity of the run's expected discretisation error
+(:mod:`lsdem.engine.accuracy`, in ``simulation.json``) that bounds its numerical error, as a
+relative band: a quantity, ``"max"`` (the largest of them, the default) or ``"none"``.
 
 The output folder holds ``study.json`` (the study and its design), ``runs/run-NNNN/`` (the scene
 file of the run and the outputs of :func:`pipelines.simulate.simulate_file`, with ``result.json``
-once the run has finished), ``results.json`` (one row per run, rewritten as runs finish),
-``analysis.json`` and, for a Morris design, ``morris.png``. A rerun keeps every finished run.
+once the run has finished), ``results.json`` and ``results.h5`` (one row per run, rewritten as
+runs finish), ``analysis.json``, ``report.md`` and the plots of the analysis. A rerun keeps every
+finished run.
 """
 
 from __future__ import annotations
@@ -45,10 +53,28 @@ from .manifest import write_json
 from .scene_kinds import all_sections
 from .scene_spec import _MATERIAL_KEYS, read_scene_table
 
-DESIGNS = ("morris", "lhs")
-DISTRIBUTIONS = {"uniform": ("low", "high"), "normal": ("mean", "std"), "integers": ("low", "high")}
+DESIGNS = ("morris", "lhs", "nested")
+#: The keys of ``[design]`` that give its size, by kind.
+SIZE_KEYS = {"morris": ("trajectories",), "lhs": ("samples",), "nested": ("epistemic_points", "aleatory_samples")}
+DISTRIBUTIONS = {
+    "uniform": ("low", "high"),
+    "normal": ("mean", "std"),
+    "integers": ("low", "high"),
+    "choice": ("values",),
+}
+#: Top-level scene keys a study can vary (a ``choice`` of files, relative to the study file).
+TOP_LEVEL_FIELDS = ("library",)
 #: Quantile range a Morris design spans for an unbounded distribution (its grid ends at the extremes).
 MORRIS_QUANTILES = (0.005, 0.995)
+#: Numerical bands an output can take besides a quantity of the accuracy model.
+BAND_RULES = ("max", "none")
+
+
+def band_choices() -> tuple:
+    """The values an output's ``band`` may take: a quantity of the accuracy model or a rule."""
+    from lsdem.engine.accuracy import QUANTITIES
+
+    return QUANTITIES + BAND_RULES
 
 
 @dataclass
@@ -60,18 +86,23 @@ class Input:
     field : str
         Dotted scene field (``"material.friction"``, ``"deposit.seed"``).
     kind : str
-        ``"aleatory"`` (a distribution) or ``"epistemic"`` (an interval, sampled uniformly by the
-        design).
+        ``"aleatory"`` (a distribution) or ``"epistemic"`` (an interval: a nested design keeps it
+        in the outer loop; the other designs sample it uniformly).
     distribution : str
-        ``uniform``, ``normal`` or ``integers`` (an epistemic input: ``uniform``).
+        ``uniform``, ``normal``, ``integers`` or ``choice`` (an epistemic input: ``uniform`` or
+        ``choice``).
     params : dict
-        ``low``/``high`` or ``mean``/``std``.
+        ``low``/``high``, ``mean``/``std``, or ``values`` (the choices, equally likely).
     """
 
     field: str
     kind: str = "aleatory"
     distribution: str = "uniform"
     params: dict = field(default_factory=dict)
+
+    def numeric(self, value) -> float:
+        """A value of this input as a number: itself, or a choice's index among the values."""
+        return float(self.params["values"].index(value)) if self.distribution == "choice" else float(value)
 
     def value(self, u: float):
         """The input value at the unit-cube coordinate ``u`` (its quantile function)."""
@@ -80,6 +111,8 @@ class Input:
             return float(p["low"] + u * (p["high"] - p["low"]))
         if self.distribution == "integers":
             return int(min(p["high"], math.floor(p["low"] + u * (p["high"] - p["low"] + 1))))
+        if self.distribution == "choice":
+            return p["values"][min(len(p["values"]) - 1, math.floor(u * len(p["values"])))]
         from scipy.stats import norm
 
         return float(norm.ppf(u, loc=p["mean"], scale=p["std"]))
@@ -95,15 +128,23 @@ class Study:
         Base pipeline scene file.
     inputs : list of Input
     outputs : dict of str -> str
-        Name -> path of the value in the run (``series.<phase>.<key>``: the last value of that
-        list in ``series.json``; otherwise a dotted path into ``simulation.json``, where
-        ``phases.<name>`` picks a phase by name).
+        Name -> where its value is in the run: a measure name (``packing_fraction``,
+        ``coordination``, ``peak_friction_angle``...: :func:`extract`), or a
+        path: ``series.<phase>.<key>`` (the last value of that list in ``series.json``), otherwise
+        a dotted path into ``simulation.json``, where ``phases.<name>`` picks a phase by name.
     design : str
-        ``"morris"`` or ``"lhs"``.
+        ``"morris"``, ``"lhs"`` or ``"nested"``.
     size : int
-        Trajectories (morris) or samples (lhs).
+        Trajectories (morris), samples (lhs) or aleatory samples per epistemic point (nested).
     levels : int
     seed : int
+    epistemic_points : int
+        Outer points of a nested design.
+    bands : dict of str -> str
+        Output name -> the quantity of the expected error that is its numerical band (see
+        :func:`band_choices`); an output not named gets ``"max"``.
+    validation : dict of str -> Path
+        Output name -> a file of measured values of it.
     """
 
     scene: Path
@@ -113,14 +154,32 @@ class Study:
     size: int = 4
     levels: int = 4
     seed: int = 0
+    epistemic_points: int = 0
+    bands: dict = field(default_factory=dict)
+    validation: dict = field(default_factory=dict)
     source: str = field(default="<study>")
 
     def __post_init__(self):
         _check(self)
 
+    @property
+    def epistemic(self) -> list:
+        """Indices of the epistemic inputs."""
+        return [j for j, inp in enumerate(self.inputs) if inp.kind == "epistemic"]
+
+    @property
+    def aleatory(self) -> list:
+        """Indices of the aleatory inputs."""
+        return [j for j, inp in enumerate(self.inputs) if inp.kind == "aleatory"]
+
+    def band(self, output: str) -> str:
+        """The numerical band rule of an output."""
+        return self.bands.get(output, "max")
+
     def to_dict(self) -> dict:
         d = asdict(self)
         d["scene"] = str(self.scene)
+        d["validation"] = {k: str(v) for k, v in self.validation.items()}
         return d
 
 
@@ -143,8 +202,13 @@ def _check(study: Study) -> None:
         at = f"{where}: inputs.{inp.field}"
         section, _, key = inp.field.partition(".")
         allowed = _MATERIAL_KEYS if section == "material" else set(sections.get(section, ()))
-        if not key or key not in allowed:
-            raise PipelineError(f"{at}: not a scene field (section.key, e.g. material.friction or deposit.seed)")
+        if inp.field in TOP_LEVEL_FIELDS:
+            if inp.distribution != "choice":
+                raise PipelineError(f"{at}: a {inp.field} is chosen from files: distribution = choice, values = [...]")
+        elif not key or key not in allowed:
+            raise PipelineError(
+                f"{at}: not a scene field (section.key, e.g. material.friction or deposit.seed, or library)"
+            )
         if inp.kind not in ("aleatory", "epistemic"):
             raise PipelineError(f"{at}.kind must be aleatory or epistemic; got {inp.kind!r}")
         if inp.distribution not in DISTRIBUTIONS:
@@ -153,6 +217,18 @@ def _check(study: Study) -> None:
         missing = [n for n in names if n not in inp.params]
         if missing:
             raise PipelineError(f"{at}: {inp.distribution} needs {', '.join(names)}")
+        if inp.distribution == "choice":
+            values = inp.params["values"]
+            if not isinstance(values, list) or len(values) < 2:
+                raise PipelineError(f"{at}.values must be a list of at least two choices; got {values!r}")
+            if inp.field in TOP_LEVEL_FIELDS:
+                base = Path(where).parent if where != "<study>" else Path.cwd()
+                values = [str((base / str(v)).resolve()) for v in values]
+                missing = [v for v in values if not Path(v).is_file()]
+                if missing:
+                    raise PipelineError(f"{at}.values: no such file {missing[0]!r}")
+            inp.params = {"values": values}
+            continue
         p = {n: number(inp.params[n], f"{at}.{n}", error=PipelineError) for n in names}
         if inp.distribution == "integers":
             p = {n: integer(inp.params[n], f"{at}.{n}", error=PipelineError) for n in names}
@@ -161,11 +237,34 @@ def _check(study: Study) -> None:
         if inp.distribution != "normal" and not p["high"] > p["low"]:
             raise PipelineError(f"{at}: high must exceed low; got {p['low']!r}, {p['high']!r}")
         inp.params = p
+    if study.design == "nested":
+        study.epistemic_points = integer(
+            study.epistemic_points, f"{where}: design.epistemic_points", minimum=2, error=PipelineError
+        )
+        if not study.epistemic or not study.aleatory:
+            raise PipelineError(
+                f"{where}: a nested design needs at least one epistemic and one aleatory input; got "
+                f"{len(study.epistemic)} epistemic and {len(study.aleatory)} aleatory"
+            )
     if not study.outputs:
         raise PipelineError(f"{where}: outputs: give at least one output (name = path in the run)")
     for name, path in study.outputs.items():
         if not isinstance(path, str) or not path:
             raise PipelineError(f"{where}: outputs.{name} must be a path string; got {path!r}")
+    choices = band_choices()
+    for name, band in study.bands.items():
+        if name not in study.outputs:
+            raise PipelineError(f"{where}: outputs.{name}.band: no output {name!r}")
+        if band not in choices:
+            raise PipelineError(f"{where}: outputs.{name}.band must be one of {list(choices)}; got {band!r}")
+    if study.validation and study.design == "morris":
+        raise PipelineError(f"{where}: validation needs a sample of the outputs: an lhs or nested design, not morris")
+    for name, data in list(study.validation.items()):
+        if name not in study.outputs:
+            raise PipelineError(f"{where}: validation.{name}: no output {name!r} (outputs: {sorted(study.outputs)})")
+        if not Path(data).is_file():
+            raise PipelineError(f"{where}: validation.{name}: no data file {str(data)!r}")
+        study.validation[name] = Path(data)
 
 
 def _input_from_table(name: str, table, where: str) -> Input:
@@ -174,10 +273,15 @@ def _input_from_table(name: str, table, where: str) -> Input:
         raise PipelineError(f"{at} must be a table")
     kind = table.get("kind", "aleatory")
     if kind == "epistemic":
+        if table.get("distribution") == "choice":
+            bad = sorted(set(table) - {"kind", "distribution", "values"})
+            if bad:
+                raise PipelineError(f"{at}: unknown keys {bad} (an epistemic choice takes values = [...])")
+            return Input(name, "epistemic", "choice", {"values": table.get("values")})
         bad = sorted(set(table) - {"kind", "interval"})
         interval = table.get("interval")
         if bad or not (isinstance(interval, list) and len(interval) == 2):
-            raise PipelineError(f"{at}: an epistemic input takes interval = [low, high] only")
+            raise PipelineError(f"{at}: an epistemic input takes interval = [low, high] (or distribution = choice)")
         return Input(name, "epistemic", "uniform", {"low": interval[0], "high": interval[1]})
     dist = table.get("distribution", "uniform")
     if dist not in DISTRIBUTIONS:
@@ -187,6 +291,22 @@ def _input_from_table(name: str, table, where: str) -> Input:
     if bad:
         raise PipelineError(f"{at}: unknown keys {bad} (allowed: {sorted(allowed)})")
     return Input(name, kind, dist, {k: v for k, v in table.items() if k not in ("kind", "distribution")})
+
+
+def _outputs_from_table(outputs: dict, where: str) -> tuple[dict, dict]:
+    """``(paths, bands)`` of ``[outputs]``: each a path string or a table ``{path, band}``."""
+    paths, bands = {}, {}
+    for name, entry in outputs.items():
+        if isinstance(entry, dict):
+            bad = sorted(set(entry) - {"path", "band"})
+            if bad or "path" not in entry:
+                raise PipelineError(f"{where}: outputs.{name}: give a path string or {{ path = ..., band = ... }}")
+            paths[name] = entry["path"]
+            if "band" in entry:
+                bands[name] = entry["band"]
+        else:
+            paths[name] = entry
+    return paths, bands
 
 
 def load_study(path) -> Study:
@@ -206,45 +326,68 @@ def load_study(path) -> Study:
         raise PipelineError(f"{path}: no such study file") from None
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise PipelineError(f"{path}: cannot read study file: {exc}") from None
-    unknown = sorted(set(data) - {"scene", "design", "inputs", "outputs"})
+    unknown = sorted(set(data) - {"scene", "design", "inputs", "outputs", "validation"})
     if unknown:
-        raise PipelineError(f"{where}: unknown keys {unknown} (allowed: design, inputs, outputs, scene)")
+        raise PipelineError(f"{where}: unknown keys {unknown} (allowed: design, inputs, outputs, scene, validation)")
     if not isinstance(data.get("scene"), str):
         raise PipelineError(f"{where}: scene is required (path of a pipeline scene file)")
     design = data.get("design", {})
     if not isinstance(design, dict):
         raise PipelineError(f"{where}: [design] must be a table")
     kind = design.get("kind", "morris")
-    size_key = "trajectories" if kind == "morris" else "samples"
-    allowed = {"kind", size_key, "seed"} | ({"levels"} if kind == "morris" else set())
+    if kind not in DESIGNS:
+        raise PipelineError(f"{where}: design.kind must be one of {list(DESIGNS)}; got {kind!r}")
+    size_keys = SIZE_KEYS[kind]
+    allowed = {"kind", "seed", *size_keys} | ({"levels"} if kind == "morris" else set())
     bad = sorted(set(design) - allowed)
     if bad:
         raise PipelineError(f"{where}: design: unknown keys {bad} (allowed: {sorted(allowed)})")
     inputs = data.get("inputs", {})
     outputs = data.get("outputs", {})
-    if not isinstance(inputs, dict) or not isinstance(outputs, dict):
-        raise PipelineError(f"{where}: [inputs] and [outputs] must be tables")
+    validation = data.get("validation", {})
+    if not all(isinstance(t, dict) for t in (inputs, outputs, validation)):
+        raise PipelineError(f"{where}: [inputs], [outputs] and [validation] must be tables")
+    bad = [k for k, v in validation.items() if not isinstance(v, str)]
+    if bad:
+        raise PipelineError(f"{where}: validation.{bad[0]} must be the path of a data file")
+    paths, bands = _outputs_from_table(outputs, where)
     return Study(
         scene=path.parent / data["scene"],
         inputs=[_input_from_table(name, table, where) for name, table in inputs.items()],
-        outputs=dict(outputs),
+        outputs=paths,
         design=kind,
-        size=design.get(size_key, 4),
+        size=design.get(size_keys[-1], 4),
         levels=design.get("levels", 4),
         seed=design.get("seed", 0),
+        epistemic_points=design.get("epistemic_points", 0),
+        bands=bands,
+        validation={k: path.parent / v for k, v in validation.items()},
         source=where,
     )
 
 
 # ------------------------------------------------------------------------------------------ design
 def unit_design(study: Study) -> np.ndarray:
-    """The design in the unit hypercube, array (runs, inputs)."""
+    """The design in the unit hypercube, array (runs, inputs).
+
+    A nested design is ``epistemic_points`` Latin-hypercube points of the epistemic inputs (outer),
+    each with the same ``size`` Latin-hypercube samples of the aleatory inputs (inner: common
+    random numbers, so that the spread across epistemic points is theirs alone); row
+    ``k size + j`` is outer point k, inner sample j.
+    """
     from lsdem import uq
 
-    bounds = [[0.0, 1.0]] * len(study.inputs)
+    d = len(study.inputs)
     if study.design == "lhs":
-        return uq.latin_hypercube(bounds, study.size, seed=study.seed)
-    unit = uq.morris_design(bounds, study.size, levels=study.levels, seed=study.seed)
+        return uq.latin_hypercube([[0.0, 1.0]] * d, study.size, seed=study.seed)
+    if study.design == "nested":
+        outer = uq.latin_hypercube([[0.0, 1.0]] * len(study.epistemic), study.epistemic_points, seed=study.seed)
+        inner = uq.latin_hypercube([[0.0, 1.0]] * len(study.aleatory), study.size, seed=study.seed + 1)
+        unit = np.empty((study.epistemic_points * study.size, d))
+        unit[:, study.epistemic] = np.repeat(outer, study.size, axis=0)
+        unit[:, study.aleatory] = np.tile(inner, (study.epistemic_points, 1))
+        return unit
+    unit = uq.morris_design([[0.0, 1.0]] * d, study.size, levels=study.levels, seed=study.seed)
     lo, hi = MORRIS_QUANTILES
     for j, inp in enumerate(study.inputs):  # an unbounded distribution spans a quantile range
         if inp.distribution == "normal":
@@ -287,12 +430,15 @@ def run_scene(study: Study, values: dict) -> str:
         base["library"] = str((study.scene.parent / lib).resolve())
     for dotted, v in values.items():
         section, _, key = dotted.partition(".")
-        base.setdefault(section, {})[key] = v
+        if key:
+            base.setdefault(section, {})[key] = v
+        else:  # a top-level key (the library: an absolute path already)
+            base[section] = v
     return _toml(base)
 
 
 # -------------------------------------------------------------------------------------------- runs
-def _extract(path: str, simulation: dict, series: dict):
+def _walk(path: str, simulation: dict, series: dict):
     parts = path.split(".")
     node, source = (series, "series.json") if parts[0] == "series" else (simulation, "simulation.json")
     for part in parts[1:] if parts[0] == "series" else parts:
@@ -313,30 +459,84 @@ def _extract(path: str, simulation: dict, series: dict):
     return float(node)
 
 
-def run_one(scene_text: str, run_dir: str, outputs: dict, values: dict) -> dict:
+def _measure_path(name: str, simulation: dict, series: dict) -> str:
+    """The path of a measure named without a dot: a top-level field of ``simulation.json``, a
+    measure of an element test's summary (``peak_friction_angle``, ``critical_friction_angle``,
+    ``dilatancy_at_peak``...), or a series of the run's last phase (``packing_fraction``,
+    ``coordination``...)."""
+    if name in simulation:
+        return name
+    for key, summary in simulation.get("chosen", {}).items():
+        if key.endswith("_summary") and isinstance(summary, dict) and name in summary:
+            return f"chosen.{key}.{name}"
+    last = simulation["phases"][-1]["name"] if simulation.get("phases") else None
+    if last is not None and name in series.get(last, {}):
+        return f"series.{last}.{name}"
+    known = sorted(k for v in simulation.get("chosen", {}).values() if isinstance(v, dict) for k in v)
+    raise PipelineError(
+        f"output {name!r}: neither a field of simulation.json, a measure of the element tests "
+        f"({', '.join(known) or 'none in this run'}) nor a series of the last phase {last!r}"
+    )
+
+
+def extract(path: str, simulation: dict, series: dict) -> float:
+    """One output of a finished run, by measure name or path (:class:`Study` ``outputs``)."""
+    if "." not in path:
+        path = _measure_path(path, simulation, series)
+    return _walk(path, simulation, series)
+
+
+def numerical_band(simulation: dict, rule: str):
+    """The relative numerical band of an output of a run: its expected error (``simulation.json``
+    ``expected_error.errors``) of the quantity ``rule``, the largest one (``"max"``) or 0
+    (``"none"``); None for a run that did not record its expected error."""
+    if rule == "none":
+        return 0.0
+    errors = (simulation.get("expected_error") or {}).get("errors")
+    if not errors:
+        return None
+    return float(max(errors.values()) if rule == "max" else errors[rule])
+
+
+def run_one(scene_text: str, run_dir: str, outputs: dict, values: dict, bands: dict | None = None) -> dict:
     """Run one sample into ``run_dir`` and write its ``result.json``; an error is recorded, not
     raised.
+
+    Parameters
+    ----------
+    scene_text : str
+        The run's scene file (:func:`run_scene`).
+    run_dir : str
+    outputs : dict
+        Name -> measure name or path (:func:`extract`).
+    values : dict
+        The run's input values, kept in its row.
+    bands : dict, optional
+        Name -> band rule (:func:`numerical_band`); default ``"max"`` for every output.
 
     Returns
     -------
     dict
         ``run``, ``values``, ``status`` ("ok" or "failed"), ``outputs`` (name -> float, ok runs),
-        ``error`` (one line, failed runs), ``wall_s``.
+        ``bands`` (name -> relative numerical band, ok runs), ``error`` (one line, failed runs),
+        ``wall_s``.
     """
     from .simulate import simulate_file
 
+    bands = bands or {}
     out = Path(run_dir)
     out.mkdir(parents=True, exist_ok=True)
-    row = {"run": out.name, "values": values, "status": "ok", "outputs": {}, "error": None}
+    row = {"run": out.name, "values": values, "status": "ok", "outputs": {}, "bands": {}, "error": None}
     t0 = time.perf_counter()
     try:
         scene = out / "scene.toml"
         scene.write_text(scene_text)
         simulation = simulate_file(scene, out / "sim")
         series = json.loads((out / "sim" / "series.json").read_text())
-        row["outputs"] = {name: _extract(p, simulation, series) for name, p in outputs.items()}
+        row["outputs"] = {name: extract(p, simulation, series) for name, p in outputs.items()}
+        row["bands"] = {name: numerical_band(simulation, bands.get(name, "max")) for name in outputs}
     except Exception as exc:  # recorded in the row: one failed run does not stop the study
-        row.update(status="failed", outputs={}, error=" ".join(f"{type(exc).__name__}: {exc}".split()))
+        row.update(status="failed", outputs={}, bands={}, error=" ".join(f"{type(exc).__name__}: {exc}".split()))
     row["wall_s"] = time.perf_counter() - t0
     write_json(out / "result.json", row)
     return row
@@ -374,6 +574,24 @@ def _finished(run_dir: Path, values: dict):
     return row
 
 
+def _refreshed(row: dict, run_dir: Path, study: Study) -> dict:
+    """A finished row with the study's current outputs and bands, read again from the run's
+    files where the study asks for other ones than the row holds (no run is redone for that)."""
+    bands = {name: study.band(name) for name in study.outputs}
+    if row["status"] != "ok" or (row.get("output_paths") == study.outputs and row.get("band_rules") == bands):
+        return row
+    try:
+        simulation = json.loads((run_dir / "sim" / "simulation.json").read_text())
+        series = json.loads((run_dir / "sim" / "series.json").read_text())
+        outputs = {name: extract(p, simulation, series) for name, p in study.outputs.items()}
+        row = dict(row, outputs=outputs, bands={n: numerical_band(simulation, bands[n]) for n in study.outputs})
+    except (OSError, json.JSONDecodeError, PipelineError) as exc:
+        row = dict(row, status="failed", outputs={}, bands={}, error=" ".join(f"{type(exc).__name__}: {exc}".split()))
+    row.update(output_paths=dict(study.outputs), band_rules=bands)
+    write_json(run_dir / "result.json", row)
+    return row
+
+
 def run(study, out_dir, client=None, workers: int = 2, reporter=None, retry_failed: bool = False) -> dict:
     """Run a study: every design point as its own run folder, on ``dask.distributed``.
 
@@ -399,6 +617,7 @@ def run(study, out_dir, client=None, workers: int = 2, reporter=None, retry_fail
     from dask.distributed import as_completed
 
     from .console import Reporter
+    from .study_analysis import analyse, write_results
 
     study = study if isinstance(study, Study) else load_study(study)
     reporter = reporter or Reporter(quiet=True)
@@ -410,13 +629,14 @@ def run(study, out_dir, client=None, workers: int = 2, reporter=None, retry_fail
     if previous.is_file() and json.loads(previous.read_text()).get("values") != json.loads(json.dumps(values)):
         raise PipelineError(f"{previous}: made by another study; use another output folder")
     write_json(previous, described)
+    bands = {name: study.band(name) for name in study.outputs}
     rows: list = [None] * len(values)
     todo = []
     for i, v in enumerate(values):
         run_dir = out / "runs" / f"run-{i:04d}"
         row = _finished(run_dir, v)
         if row is not None and (row["status"] == "ok" or not retry_failed):
-            rows[i] = row
+            rows[i] = _refreshed(row, run_dir, study)
         else:
             todo.append((i, run_dir, v))
     ran = 0
@@ -427,95 +647,32 @@ def run(study, out_dir, client=None, workers: int = 2, reporter=None, retry_fail
             try:
                 futures = {
                     dask_client.submit(
-                        run_one, run_scene(study, v), str(d), study.outputs, v, key=f"{out.name}-{d.name}", pure=False
-                    ): i
+                        run_one,
+                        run_scene(study, v),
+                        str(d),
+                        study.outputs,
+                        v,
+                        bands,
+                        key=f"{out.name}-{d.name}",
+                        pure=False,
+                    ): (i, d)
                     for i, d, v in todo
                 }
                 for fut in as_completed(futures):
-                    rows[futures[fut]] = fut.result()
+                    i, d = futures[fut]
+                    rows[i] = dict(fut.result(), output_paths=dict(study.outputs), band_rules=bands)
+                    write_json(d / "result.json", rows[i])
                     ran += 1
-                    write_json(out / "results.json", [r for r in rows if r is not None])
+                    write_results(out, study, [r for r in rows if r is not None])
                     bar.advance(1)
             finally:
                 if cluster is not None:
                     dask_client.close()
                     cluster.close()
-    write_json(out / "results.json", rows)
+    write_results(out, study, rows)
     result = analyse(study, rows, out)
     failed = sum(r["status"] != "ok" for r in rows)
     reporter.info(f"  {len(rows)} runs ({ran} made now, {failed} failed); analysis in {out / 'analysis.json'}")
+    if failed:
+        reporter.info(f"  failed runs are listed in {out / 'report.md'}; rerun with --retry-failed to run them again")
     return {"results": rows, "analysis": result, "ran": ran}
-
-
-# ---------------------------------------------------------------------------------------- analysis
-def analyse(study: Study, rows: list, out_dir=None) -> dict:
-    """The analysis of a study's rows, written to ``analysis.json`` (and ``morris.png``) in
-    ``out_dir`` when given.
-
-    Morris: mu*, mu, sigma (output units per full range of each input's quantiles) and the
-    ranking by mu*, from the trajectories whose runs all succeeded. LHS: mean, standard deviation
-    and quantiles of every output, and the Spearman rank correlation of each input with it.
-    """
-    from lsdem import uq
-
-    names = [inp.field for inp in study.inputs]
-    ok = np.array([r["status"] == "ok" for r in rows])
-    result = {"design": study.design, "inputs": names, "runs": len(rows), "failed": int((~ok).sum()), "outputs": {}}
-    if study.design == "morris":
-        unit = unit_design(study)
-        d = len(names)
-        keep = np.repeat(ok.reshape(-1, d + 1).all(axis=1), d + 1)
-        result["trajectories_used"] = int(keep.sum() // (d + 1))
-        for name in study.outputs:
-            if result["trajectories_used"] < 2:
-                result["outputs"][name] = None
-                continue
-            y = np.array([r["outputs"][name] if r["status"] == "ok" else np.nan for r in rows])
-            idx = uq.morris_indices([[0.0, 1.0]] * d, unit[keep], y[keep], levels=study.levels, seed=study.seed)
-            order = np.argsort(-idx["mu_star"], kind="stable")
-            result["outputs"][name] = {k: dict(zip(names, v.tolist())) for k, v in idx.items()}
-            result["outputs"][name]["ranking"] = [names[k] for k in order]
-    else:
-        from scipy.stats import spearmanr
-
-        x = np.array([[r["values"][n] for n in names] for r in rows], dtype=float)[ok]
-        for name in study.outputs:
-            y = np.array([r["outputs"][name] for r in rows if r["status"] == "ok"], dtype=float)
-            if y.size == 0:
-                result["outputs"][name] = None
-                continue
-            corr = {}
-            for j, n in enumerate(names):
-                varies = y.size > 2 and np.ptp(y) > 0 and np.ptp(x[:, j]) > 0
-                corr[n] = float(spearmanr(x[:, j], y).statistic) if varies else None
-            result["outputs"][name] = {
-                "mean": float(y.mean()),
-                "std": float(y.std(ddof=1)) if y.size > 1 else None,
-                "quantiles": dict(zip(("5%", "50%", "95%"), np.quantile(y, [0.05, 0.5, 0.95]).tolist())),
-                "spearman": corr,
-            }
-    if out_dir is not None:
-        write_json(Path(out_dir) / "analysis.json", result)
-        if study.design == "morris" and any(v is not None for v in result["outputs"].values()):
-            morris_plot(result, Path(out_dir) / "morris.png")
-    return result
-
-
-def morris_plot(result: dict, path) -> Path:
-    """mu* against sigma of every input, one panel per output, to ``path`` (PNG)."""
-    from matplotlib.figure import Figure  # drawn with the Agg canvas, without pyplot's global backend
-
-    from lsdem.atomic import atomic_path
-
-    outputs = {k: v for k, v in result["outputs"].items() if v is not None}
-    fig = Figure(figsize=(4.5 * len(outputs), 4))
-    axes = fig.subplots(1, len(outputs), squeeze=False)
-    for ax, (name, idx) in zip(axes[0], outputs.items()):
-        for field_name in result["inputs"]:
-            ax.scatter(idx["mu_star"][field_name], idx["sigma"][field_name])
-            ax.annotate(field_name, (idx["mu_star"][field_name], idx["sigma"][field_name]), fontsize=8)
-        ax.set(xlabel="mu* (per input range)", ylabel="sigma", title=name)
-    fig.tight_layout()
-    with atomic_path(Path(path)) as tmp:
-        fig.savefig(tmp, format="png", dpi=100)
-    return Path(path)

@@ -130,6 +130,17 @@ def test_triaxial_reaches_its_strain_with_the_lateral_stress_held(triaxial):
     assert 0 < summary["critical_friction_angle"] <= summary["peak_friction_angle"] < 60
 
 
+def test_a_study_finds_the_element_test_measures_by_name(triaxial):
+    from pipelines.study import extract
+
+    sim, series = triaxial
+    peak = extract("peak_friction_angle", sim, series)
+    assert peak == sim["chosen"]["triaxial_summary"]["peak_friction_angle"]
+    eta = np.nanmax(series["triaxial"]["ratio"])  # the raw q/p: the smoothed peak lies below it
+    assert 0 < peak <= np.degrees(np.arcsin(3 * eta / (6 + eta))) + 1e-9
+    assert extract("packing_fraction", sim, series) == series["triaxial"]["packing_fraction"][-1]
+
+
 def test_recorded_measures_agree_with_hand_computations(triaxial):
     _, series = triaxial
     tx = series["triaxial"]

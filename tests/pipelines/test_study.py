@@ -1,8 +1,10 @@
 """Parameter studies (pipelines.study): the study file is checked field by field; a tiny deposit
-study runs, resumes without redoing a finished run, and records a run the scene refuses."""
+study runs, resumes without redoing a finished run, records a run the scene refuses, runs failed
+runs again when asked, and reads changed outputs from the finished runs."""
 
 import json
 
+import h5py
 import pytest
 from conftest import SAMPLES
 from typer.testing import CliRunner
@@ -89,6 +91,12 @@ def test_a_study_resumes_without_redoing_finished_runs(tmp_path, tiny_scene):
     assert analysis["outputs"]["packing_fraction"]["mean"] == pytest.approx(
         sum(r["outputs"]["packing_fraction"] for r in rows) / 2
     )
+    for r in rows:  # the numerical band of each output is the largest expected error of its run
+        errors = json.loads((out / "runs" / r["run"] / "sim" / "simulation.json").read_text())["expected_error"]
+        assert r["bands"]["packing_fraction"] == max(errors["errors"].values()) > 0
+    with h5py.File(out / "results.h5") as f:
+        assert f["outputs/packing_fraction"][:].tolist() == [r["outputs"]["packing_fraction"] for r in rows]
+    assert "## packing_fraction" in (out / "report.md").read_text()
 
 
 def test_a_run_the_scene_refuses_is_recorded_and_the_study_goes_on(tmp_path, tiny_scene):
@@ -119,3 +127,60 @@ def test_a_morris_study_on_a_local_cluster_of_two_processes_from_the_command(tmp
     effects = [abs(y[1] - y[0]) / (2 / 3), abs(y[3] - y[2]) / (2 / 3)]
     assert analysis["outputs"]["energy_error"]["mu_star"]["material.friction"] == pytest.approx(sum(effects) / 2)
     assert (out / "morris.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_failed_runs_are_kept_until_asked_and_changed_outputs_are_read_from_the_finished_runs(tmp_path, tiny_scene):
+    from pipelines.cli import app
+
+    text = tiny_scene.read_text()
+    tiny_scene.write_text(text.replace("sample_library.h5", "missing_library.h5"))
+    study = _study(tmp_path)
+    out = tmp_path / "out"
+    args = ["study", str(study), "-o", str(out), "--scheduler", "threads", "--workers", "1", "-q"]
+    assert CliRunner().invoke(app, args).exit_code == 0
+    assert all(r["status"] == "failed" for r in json.loads((out / "results.json").read_text()))
+    tiny_scene.write_text(text)  # the library is back: failed runs stay failed until asked
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 0 and "0 made now, 2 failed" in res.output, res.output
+    res = CliRunner().invoke(app, args + ["--retry-failed"])
+    assert res.exit_code == 0 and "2 made now, 0 failed" in res.output, res.output
+    stamps = {p: p.stat().st_mtime_ns for p in out.glob("runs/*/sim/simulation.json")}
+    # a new output, by measure name, with the volume error as its band: read, not run again
+    study.write_text(
+        STUDY.replace(
+            'energy_error = "energy_relative_error"',
+            'energy_error = "energy_relative_error"\nphi = { path = "packing_fraction", band = "volume" }',
+        )
+    )
+    result = run(study, out, client="threads", workers=1)
+    assert result["ran"] == 0
+    assert {p: p.stat().st_mtime_ns for p in out.glob("runs/*/sim/simulation.json")} == stamps
+    for r in result["results"]:
+        assert r["outputs"]["phi"] == r["outputs"]["packing_fraction"]
+        errors = json.loads((out / "runs" / r["run"] / "sim" / "simulation.json").read_text())["expected_error"]
+        assert r["bands"]["phi"] == errors["errors"]["volume"]
+
+
+def test_the_library_is_an_input_chosen_among_files(tmp_path, tiny_scene):
+    import shutil
+
+    copy = tmp_path / "copy_library.h5"
+    shutil.copy(SAMPLES / "sample_library.h5", copy)
+    choice = f"""
+[inputs.library]
+kind = "epistemic"
+distribution = "choice"
+values = [{json.dumps(str(SAMPLES / "sample_library.h5"))}, "copy_library.h5"]
+"""
+    out = tmp_path / "out"
+    result = run(_study(tmp_path, STUDY + choice), out, client="threads", workers=1)
+    chosen = sorted(r["values"]["library"] for r in result["results"])
+    assert chosen == sorted([str(SAMPLES / "sample_library.h5"), str(copy.resolve())])  # one per stratum
+    for r in result["results"]:
+        simulation = json.loads((out / "runs" / r["run"] / "sim" / "simulation.json").read_text())
+        assert simulation["library"] == r["values"]["library"]
+    with h5py.File(out / "results.h5") as f:
+        assert sorted(s.decode() for s in f["inputs/library"][:]) == chosen
+    bad = _study(tmp_path, STUDY + choice.replace("copy_library.h5", "none.h5"))
+    with pytest.raises(PipelineError, match=r"inputs.library.values: no such file .*none.h5"):
+        load_study(bad)
