@@ -645,6 +645,8 @@ def study(
 
         lsdem study pipelines/scenes/study_deposit.toml -o runs/study --workers 2
 
+        lsdem study pipelines/scenes/study_nested.toml -o runs/nested --retry-failed
+
         lsdem study my_study.toml -o runs/mine --scheduler tcp://10.0.0.5:8786
     """
     from .study import run
