@@ -45,10 +45,22 @@ from pathlib import Path
 
 import numpy as np
 
+from lsdem.errors import LsdemError
+
 from .errors import ScanFormatError, SegmentationError
 from .volume import Volume
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "to_zarr", "open_chunked", "store_attrs", "BlockGrid", "compute", "scheduler"]
+__all__ = [
+    "FORMAT",
+    "FORMAT_VERSION",
+    "to_zarr",
+    "open_chunked",
+    "store_attrs",
+    "BlockGrid",
+    "compute",
+    "scheduler",
+    "WorkerLostError",
+]
 
 FORMAT = "lsdem.chunked"
 FORMAT_VERSION = 1
@@ -409,6 +421,12 @@ class BlockGrid:
 # Running tasks
 
 
+class WorkerLostError(LsdemError, RuntimeError):
+    """The ``dask.distributed`` cluster lost the worker(s) running a task more often than its
+    scheduler allows (``distributed.scheduler.allowed-failures``), or lost the connection to its
+    scheduler. The blocks finished before are kept: a run of the same call resumes from them."""
+
+
 @contextmanager
 def scheduler(client=None, *, n_workers: int | None = None):
     """The ``dask.distributed`` client to run on, or None for dask's threads.
@@ -450,7 +468,24 @@ def compute(tasks, client=None, *, n_workers: int | None = None) -> list:
         return list(dask.compute(*tasks, scheduler="sync"))
     if client is None:
         return list(dask.compute(*tasks, scheduler="threads", num_workers=n_workers))
-    return list(client.compute(tasks, sync=True))
+    from distributed import KilledWorker
+    from distributed.comm import CommClosedError
+
+    try:
+        return list(client.compute(tasks, sync=True))
+    except KilledWorker as exc:
+        worker = getattr(exc.last_worker, "address", exc.last_worker)
+        n = exc.allowed_failures + 1
+        raise WorkerLostError(
+            f"dask task {exc.task!r} failed: {n} worker{'s' if n > 1 else ''} died running it, the last {worker} "
+            f"(distributed.scheduler.allowed-failures is {exc.allowed_failures}); the work done is kept: run again "
+            "to resume"
+        ) from None
+    except CommClosedError as exc:
+        raise WorkerLostError(
+            f"the connection to the dask scheduler {client.scheduler.address} closed while tasks ran ({exc}); the "
+            "work done is kept: run again to resume"
+        ) from None
 
 
 def shared(value):

@@ -16,15 +16,28 @@ scan or the labels in memory:
 
 The library equals the in-memory one (same grains, order, columns and provenance; shapes to
 round-off). Memory per task: one chunk plus halo in the first pass, one grain's crop in the second.
+
+Resume: with a *partial* folder (``<output>.partial`` when the library is written to `output`),
+every grain's task keeps its result in ``<partial>/<key>/<label>.pkl``, written atomically
+(:func:`lsdem.atomic.atomic_path`), so that a file means the grain is built. The key is a digest
+of the two stores (their paths and the times their metadata were written) and of the options a
+grain depends on; a run finds the grains of its key done before and builds only the others, and
+drops the results of other keys. The first pass (counts, boxes, grey levels) is recomputed. The
+folder is removed once the library is written (atomically) to `output`.
 """
 
 from __future__ import annotations
 
+import hashlib
+import pickle
+import shutil
 import warnings
+from pathlib import Path
 
 import numpy as np
 from scipy import ndimage as ndi
 
+from lsdem.atomic import atomic_path, write_bytes
 from lsdem.errors import ShapeError
 
 from .chunked import BlockGrid, _open_zarr, compute, scheduler, store_attrs
@@ -144,15 +157,50 @@ def _grey_levels(tables, labels, grey, grid, blocks, dtype, histogram, run):
     return levels[0], levels[1]
 
 
-def _grain_task(labels, grey, label, box, cut, shape, levels, origin, spacing, build_args):
+def _grain_task(labels, grey, label, box, cut, shape, levels, origin, spacing, build_args, keep=None):
     """One grain: its crop read from the stores, its mask and crop origin as
-    :func:`imaging.extract_library` makes them, then the per-grain build."""
+    :func:`imaging.extract_library` makes them, then the per-grain build; its result saved
+    atomically at `keep` (a path) when given."""
     crop = grain_crop(box, shape)
     labels_crop = np.asarray(_open_zarr(labels)[crop])
     grey_crop = np.asarray(_open_zarr(grey)[crop]) if levels else None
-    return build_grain(
-        grain_job(label, box, cut, crop, labels_crop, grey_crop, levels, origin, spacing), spacing, *build_args
-    )
+    job = grain_job(label, box, cut, crop, labels_crop, grey_crop, levels, origin, spacing)
+    result = build_grain(job, spacing, *build_args)  # nodes seeded per grain, threads or not (surface_nodes)
+    if keep is not None:
+        with atomic_path(keep) as tmp:
+            write_bytes(tmp, pickle.dumps(result, protocol=pickle.HIGHEST_PROTOCOL))
+    return result
+
+
+def _store_identity(store) -> str:
+    """A chunked store's path and the time its metadata (its ``complete`` mark last) was written."""
+    path = Path(store).resolve()
+    return f"{path} {(path / 'zarr.json').stat().st_mtime_ns}"
+
+
+def _partial_folder(partial, key) -> Path:
+    """``<partial>/<key>``, made, with the results of other keys removed (stale: other stores or
+    options)."""
+    partial = Path(partial)
+    partial.mkdir(parents=True, exist_ok=True)
+    for other in partial.iterdir():
+        if other.name != key and other.is_dir():
+            shutil.rmtree(other, ignore_errors=True)
+    folder = partial / key
+    folder.mkdir(exist_ok=True)
+    return folder
+
+
+def _kept(path):
+    """The result a task saved at `path`, or None (none saved; unreadable: built again)."""
+    try:
+        with open(path, "rb") as fh:
+            result = pickle.load(fh)
+    except FileNotFoundError:
+        return None
+    except Exception:  # a result of another version of the code: built again
+        return None
+    return result if isinstance(result, tuple) and len(result) == 3 else None
 
 
 def extract_library_chunked(
@@ -168,6 +216,10 @@ def extract_library_chunked(
     seed: int = 0,
     client=None,
     n_workers: int | None = None,
+    output=None,
+    partial=None,
+    resolution=None,
+    on_grains=None,
 ):
     """Turn every grain of a chunked label store into a level-set shape.
 
@@ -182,6 +234,19 @@ def extract_library_chunked(
         As :func:`imaging.extract_library`.
     client, n_workers
         Where the tasks run, as :func:`imaging.chunked_segment.segment_chunked`.
+    output : str or Path, optional
+        Particle-library file (.h5) to write the library to (atomically); its partial folder
+        defaults to ``<output>.partial`` and is removed once the library is written.
+    partial : str or Path, optional
+        Folder of the per-grain results of an interrupted run (see the module notes): the grains
+        found there (for the same stores and options) are not built again. Kept when there is
+        no `output` (the caller removes it).
+    resolution : callable, optional
+        ``resolution(counts) -> (grid_spacing, n_nodes)``, called with the voxel count of every
+        label (int64, index = label) after the first pass; its values replace `grid_spacing`
+        and `n_nodes` (a choice that depends on the grain sizes, made without a pass of its own).
+    on_grains : callable, optional
+        ``on_grains(n_kept, n_grains)`` before the grains are built: how many were found built.
 
     Returns
     -------
@@ -195,7 +260,18 @@ def extract_library_chunked(
         non-negative integers.
     lsdem.errors.ShapeError
         When no grain has `min_voxels` voxels or none can be turned into a shape.
+    lsdem.errors.OutputError
+        When `output` cannot be written (checked before any work).
+    imaging.chunked.WorkerLostError
+        As :func:`imaging.chunked_segment.segment_chunked`; the grains built are kept in `partial`.
     """
+    if output is not None:
+        from lsdem.shapes.library_io import check_library_path
+
+        output = Path(output)
+        check_library_path(output)
+        if partial is None:
+            partial = output.with_name(output.name + ".partial")
     grey_attrs, label_attrs = store_attrs(scan), store_attrs(labels)
     shape = grey_attrs["shape"]
     if label_attrs["shape"] != shape:
@@ -253,13 +329,45 @@ def extract_library_chunked(
             grains.append((label, box, cut))
         if not grains:
             raise ShapeError(f"no grain has at least {min_voxels} voxels")
+        if resolution is not None:
+            grid_spacing, n_nodes = resolution(counts)
         build_args = (grid_spacing, n_nodes, node_spacing, seed)
-        results = run(
+        results, keep = {}, {}
+        if partial is not None:
+            # the levels and boxes follow from the stores; the rest of what a grain depends on is here
+            identity = (
+                1,
+                _store_identity(scan),
+                _store_identity(labels),
+                use_grey,
+                min_voxels,
+                exclude_cut,
+                build_args,
+            )
+            key = hashlib.blake2b(repr(identity).encode(), digest_size=8).hexdigest()
+            folder = _partial_folder(partial, key)
+            for label, _, _ in grains:
+                keep[label] = str(folder / f"{label}.pkl")
+                kept = _kept(keep[label])
+                if kept is not None and kept[0] == label:
+                    results[label] = kept
+        todo = [g for g in grains if g[0] not in results]
+        if on_grains is not None:
+            on_grains(len(grains) - len(todo), len(grains))
+        data = (str(labels), str(scan))
+        built = run(
             [
-                _task(_grain_task)(str(labels), str(scan), label, box, cut, shape, levels, origin, spacing, build_args)
-                for label, box, cut in grains
+                _task(_grain_task)(*data, label, box, cut, shape, levels, origin, spacing, build_args, keep.get(label))
+                for label, box, cut in todo
             ]
         )
+        results.update(zip((g[0] for g in todo), built))
 
     source = {"source": str(grey_attrs["provenance"].get("source", "")), "units": grey_attrs.get("units", "m")}
-    return assemble_library(results, grains, counts, skipped, source, spacing, origin, levels)
+    library = assemble_library(
+        [results[label] for label, _, _ in grains], grains, counts, skipped, source, spacing, origin, levels
+    )
+    if output is not None:
+        library.save(output)  # atomically: the partial results go only once the library is there
+        shutil.rmtree(partial, ignore_errors=True)
+    return library

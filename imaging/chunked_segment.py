@@ -666,6 +666,10 @@ def segment_chunked(
         when the halo is too small for the distance transform, the markers or the watershed.
     ScanFormatError
         When `scan` is an incomplete or foreign store.
+    imaging.chunked.WorkerLostError
+        When a ``dask.distributed`` task lost more workers than its scheduler allows (or the
+        scheduler was lost); the label store stays incomplete and a rerun resumes from the blocks
+        done. A lost worker within the allowance is replaced, its task run again.
     """
     step = on_step if on_step is not None else (lambda name: None)
     if min_size < 0 or hole_size < 0 or h <= 0:

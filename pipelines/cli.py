@@ -149,7 +149,14 @@ GridSpacing = Annotated[
     ),
 ]
 Nodes = Annotated[int | None, typer.Option(help="Surface nodes per grain (default: chosen).")]
-Workers = Annotated[int | None, typer.Option(min=1, help="Processes for the grain extraction (default: all cores).")]
+Workers = Annotated[
+    int | None,
+    typer.Option(
+        min=1,
+        help="Processes for the grain extraction; block-wise (zarr stores, --chunked), the threads or processes of "
+        "its stages (default: all cores).",
+    ),
+]
 
 
 def _reporter(quiet: bool, verbose: bool):
@@ -690,6 +697,30 @@ def pipeline(
     grid_spacing: GridSpacing = None,
     nodes: Nodes = None,
     workers: Workers = None,
+    chunked: Annotated[
+        bool,
+        typer.Option(
+            "--chunked",
+            help="Segment and extract block by block (the classical path, on dask), for scans larger than memory: "
+            "the scan is written to a zarr store in the run folder (a zarr store given as the scan is used as it "
+            "is), the labels to labels.zarr. Interrupted stages resume by block and by grain.",
+        ),
+    ] = False,
+    chunks: Annotated[
+        int | None, typer.Option("--chunks", min=1, help="Block edge of --chunked, voxels (default 128).")
+    ] = None,
+    halo: Annotated[
+        int | None, typer.Option("--halo", min=1, help="Voxels read around each block by --chunked (default 32).")
+    ] = None,
+    scheduler: Annotated[
+        str | None,
+        typer.Option(
+            "--scheduler",
+            metavar="local|ADDRESS",
+            help="Where --chunked runs: `local` (a cluster of --workers processes on this machine) or the address of "
+            "a dask scheduler (tcp://host:8786); default dask's threads.",
+        ),
+    ] = None,
     restart: bool = typer.Option(False, "--restart", help="Ignore the finished stages of an earlier run."),
     quiet: Quiet = False,
     verbose: Verbose = False,
@@ -711,6 +742,8 @@ def pipeline(
         lsdem pipeline scan.tif -o runs/triax --scene triaxial
 
         lsdem pipeline sand_in_membrane.tif -o runs/cell --mask auto
+
+        lsdem pipeline big_scan.tif -o runs/big --chunked --chunks 128 --halo 32 --scheduler local --workers 8
     """
     from .pipeline import run_pipeline
     from .scan import parse_crop
@@ -718,6 +751,10 @@ def pipeline(
 
     mode = _segmentation_mode(classical, classifier)
     grain_phase, mask_arg = _grain_phase(phase, threshold, classifier, mask, mask_margin)
+    if not chunked:
+        for name, value in (("--chunks", chunks), ("--halo", halo), ("--scheduler", scheduler)):
+            if value is not None:
+                _fail(f"{name} is an option of --chunked; give --chunked too")
     result = run_pipeline(
         scan,
         output,
@@ -738,6 +775,10 @@ def pipeline(
         classes=classes,
         mask=mask_arg,
         mask_margin=mask_margin,
+        chunked=chunked,
+        chunks=chunks,
+        halo=halo,
+        scheduler=scheduler,
     )
     _out(f"report: {result['report']}", quiet)
 

@@ -14,6 +14,12 @@ report         ``report.html``
 
 The segment and extract stages are :func:`pipelines.stages.segment_stage` and
 :func:`pipelines.stages.extract_stage`, which ``lsdem segment`` and ``lsdem extract`` run alone.
+
+With ``chunked=True`` (``lsdem pipeline --chunked``) they run block-wise on dask
+(:mod:`pipelines.chunked_stages`): the scan is written to ``<scan name>.zarr`` in the run folder
+(a zarr store given as the scan is used as it is), the segment stage writes ``labels.zarr``
+instead of ``labels.h5``, and the extract stage builds the grains from the two stores, resuming
+from the grains built when it was interrupted. The library is the in-memory one.
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ import lsdem
 from imaging.extract import check_grid_memory
 
 from .console import Reporter
+from .errors import PipelineError
 from .manifest import Manifest, input_fingerprints, write_json
 from .resolution import ELEMENT_TEST_KINDS
 from .scene_spec import load_scene_file, read_scene_table, resolve_scene_argument, spec_from_dict
@@ -92,6 +99,10 @@ def run_pipeline(
     classes: int = 3,
     mask=None,
     mask_margin: int | None = None,
+    chunked: bool = False,
+    chunks: int | None = None,
+    halo: int | None = None,
+    scheduler: str | None = None,
 ) -> dict:
     """Run every stage on one scan.
 
@@ -123,7 +134,8 @@ def run_pipeline(
         Ignore finished stages of an earlier run in the folder.
     reporter : Reporter, optional
     workers : int, optional
-        Processes for the grain extraction.
+        Processes for the grain extraction (with `chunked`: the threads or processes of the
+        block-wise stages, default one per core).
     phase, classes : optional
         The grain phase of a scan of more than two phases (:func:`imaging.segment`); a phase
         implies the classical path.
@@ -131,6 +143,15 @@ def run_pipeline(
         Specimen mask file of the scan's shape, or "auto" to find it (:func:`imaging.segment`).
     mask_margin : int, optional
         Voxels peeled off the mask's rim (default found for "auto", 0 for a file).
+    chunked : bool
+        Segment and extract block-wise (the classical path; a scan file or a chunked store), for
+        scans larger than memory; not with a classifier, `crop`, `truth`, `phase` or `mask`.
+    chunks, halo : int, optional
+        Block edge of the store written from a scan file (default 128) and halo of the
+        block-wise steps (default 32), as ``lsdem segment --chunked``.
+    scheduler : None, "local" or str
+        Where the block-wise stages run: dask's threads, a ``LocalCluster`` of `workers`
+        processes, or a scheduler address.
 
     Returns
     -------
@@ -162,8 +183,20 @@ def run_pipeline(
             mask=None if mask is None else str(mask),
             mask_margin=mask_margin,
         )
-    inputs = read_inputs(scan, voxel_size, crop, mask=mask, truth=truth)
-    volume, note = inputs.volume, inputs.note
+    if chunked:
+        from . import chunked_stages
+
+        _refuse_with_chunked(segmentation, model, crop, truth, phase, mask)
+        options["chunked"] = True  # the block sizes and the halo change no result: not options
+        chunks, halo = 128 if chunks is None else chunks, 32 if halo is None else halo
+        chunked_stages.check_scheduler(scheduler)
+        volume, note = chunked_stages.scan_header(scan, voxel_size)
+        truth_labels = None
+    else:
+        if (chunks, halo, scheduler) != (None, None, None):
+            raise PipelineError("chunks, halo and scheduler (--chunks, --halo, --scheduler) are options of chunked")
+        inputs = read_inputs(scan, voxel_size, crop, mask=mask, truth=truth)
+        volume, note, truth_labels = inputs.volume, inputs.note, inputs.truth
     # an absurd voxel size (or grid spacing) is refused now, not after the segmentation
     check_grid_memory(volume, [(slice(0, SMALLEST_GRAIN),) * 3], grid_spacing, grain=SMALLEST_GRAIN_TEXT)
     out.mkdir(parents=True, exist_ok=True)
@@ -175,30 +208,42 @@ def run_pipeline(
 
         # a stage redone makes every later one stale: they are redone too
         redo = not manifest.done("segment")
+        if chunked:
+            labels = out / "labels.zarr"
+            store = Path(scan) if chunked_stages.is_store(scan) else chunked_stages.scan_store_for(scan, labels)
         if not redo:
             reporter.info("segment: done before, skipped")
-            labels = imaging.read_labels(out / "labels.h5")
+            if not chunked:
+                labels = imaging.read_labels(out / "labels.h5")
         else:
             t0 = time.perf_counter()
-            seg = segment_stage(
-                volume,
-                segmentation,
-                model,
-                classifier_budget,
-                threshold,
-                reporter,
-                phase=phase,
-                classes=classes,
-                mask=inputs.mask,
-                mask_margin=mask_margin,
-            )
-            labels = seg.labels
-            summary = segmentation_summary(seg, volume, note, inputs.truth)
-            imaging.write_labels(out / "labels.h5", labels, spacing=volume.spacing)
+            if chunked:
+                seg = chunked_stages.segment_scan_chunked(
+                    scan, labels, threshold=threshold, chunks=chunks, halo=halo, scheduler=scheduler,
+                    workers=workers, reporter=reporter, volume=volume,
+                )  # fmt: skip
+                outputs = ["labels.zarr"] + ([store.name] if store.parent == out else [])
+            else:
+                seg = segment_stage(
+                    volume,
+                    segmentation,
+                    model,
+                    classifier_budget,
+                    threshold,
+                    reporter,
+                    phase=phase,
+                    classes=classes,
+                    mask=inputs.mask,
+                    mask_margin=mask_margin,
+                )
+                labels = seg.labels
+                imaging.write_labels(out / "labels.h5", labels, spacing=volume.spacing)
+                outputs = ["labels.h5"]
+            summary = segmentation_summary(seg, volume, note, truth_labels)
             write_json(out / "segmentation.json", summary)
             manifest.record(
                 "segment",
-                ["labels.h5", "segmentation.json"],
+                [*outputs, "segmentation.json"],
                 time.perf_counter() - t0,
                 {"n_grains": seg.n_grains, "path_used": seg.path_used},
             )
@@ -211,8 +256,14 @@ def run_pipeline(
         else:
             t0 = time.perf_counter()
             element_test = _scene_kind(scene_path) in ELEMENT_TEST_KINDS
-            library, res = extract_stage(volume, labels, grid_spacing, n_nodes, workers, reporter, element_test)
-            library.save(out / "library.h5")
+            if chunked:  # saved by the stage, which keeps the grains built until then
+                library, res = chunked_stages.extract_stage_chunked(
+                    store, labels, out / "library.h5", grid_spacing=grid_spacing, n_nodes=n_nodes,
+                    scheduler=scheduler, workers=workers, reporter=reporter, element_test=element_test,
+                )  # fmt: skip
+            else:
+                library, res = extract_stage(volume, labels, grid_spacing, n_nodes, workers, reporter, element_test)
+                library.save(out / "library.h5")
             write_json(out / "resolution.json", res.to_dict())
             manifest.record(
                 "extract", ["library.h5", "resolution.json"], time.perf_counter() - t0, {"n_shapes": len(library)}
@@ -246,6 +297,27 @@ def run_pipeline(
             "manifest": str(manifest.path),
             "stages": {k: v["wall_s"] for k, v in manifest.stages.items()},
         }
+
+
+def _refuse_with_chunked(segmentation, model, crop, truth, phase, mask) -> None:
+    """The options of the in-memory stages that the block-wise ones do not take, refused in one
+    line naming the first given."""
+    given = [
+        name
+        for name, value in (
+            ("segmentation (--classifier)", segmentation == "classifier"),
+            ("model (--model)", model is not None),
+            ("crop (--crop)", crop is not None),
+            ("truth (--truth)", truth is not None),
+            ("phase (--phase)", phase is not None),
+            ("mask (--mask)", mask is not None),
+        )
+        if value
+    ]
+    if given:
+        raise PipelineError(
+            f"{given[0]} is not available with chunked (--chunked): the block-wise path is classical, on the whole scan"
+        )
 
 
 def simulate_stage(spec, out_dir, reporter, library=None) -> dict:

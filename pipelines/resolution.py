@@ -88,7 +88,20 @@ def choose_resolution(
     element_test : bool
         The grains are for an element test: :data:`ELEMENT_TEST_NODES` nodes each.
     """
-    counts = np.bincount(np.asarray(labels).ravel())[1:]
+    counts = np.bincount(np.asarray(labels).ravel())
+    return resolution_from_counts(counts, voxel_size, grid_spacing, n_nodes, element_test)
+
+
+def resolution_from_counts(
+    counts,
+    voxel_size: float,
+    grid_spacing: float | None = None,
+    n_nodes: int | None = None,
+    element_test: bool = False,
+) -> Resolution:
+    """:func:`choose_resolution` from the voxel count of every label (array, index = label; label
+    0, the background, is not a grain), for labels that are not held in memory."""
+    counts = np.asarray(counts)[1:]
     counts = counts[counts > 0]
     n_grains = len(counts)
     d50 = float(np.median((6.0 * counts / math.pi) ** (1.0 / 3.0))) if n_grains else 0.0

@@ -10,6 +10,7 @@ thin wall). The weights are finally scaled to the level set's own surface area, 
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -24,6 +25,9 @@ if TYPE_CHECKING:
 
 #: Area of a node in a hexagonal arrangement of spacing s is (sqrt(3)/2) s^2.
 HEX_AREA = np.sqrt(3.0) / 2.0
+#: open3d draws from one random generator per process: the seeding and the sampling of one grain
+#: hold it, so that grains built at once on threads get the nodes of their own seed.
+_OPEN3D_RANDOM = threading.Lock()
 
 
 @dataclass(frozen=True)
@@ -71,11 +75,12 @@ def surface_nodes(level_set, mesh: trimesh.Trimesh, n_nodes: int, area: float, s
     n_nodes = int(n_nodes)
     if n_nodes < 4:
         raise ShapeError(f"n_nodes must be at least 4; got {n_nodes}")
-    o3d.utility.random.seed(int(seed))
     o3d_mesh = o3d.geometry.TriangleMesh(
         o3d.utility.Vector3dVector(mesh.vertices), o3d.utility.Vector3iVector(mesh.faces)
     )
-    cloud = o3d_mesh.sample_points_poisson_disk(number_of_points=n_nodes, init_factor=5)
+    with _OPEN3D_RANDOM:
+        o3d.utility.random.seed(int(seed))
+        cloud = o3d_mesh.sample_points_poisson_disk(number_of_points=n_nodes, init_factor=5)
     points = np.asarray(cloud.points, dtype=np.float64)
     points, normals = project_to_surface(level_set, points)
 

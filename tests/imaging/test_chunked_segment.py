@@ -128,7 +128,10 @@ def test_a_local_dask_distributed_cluster_gives_the_same_labels(tmp_path):
     reference = segment(ph.volume)
     store = to_zarr(ph.volume, tmp_path / "scan.zarr", chunks=24)
     with (
-        LocalCluster(n_workers=2, processes=True, threads_per_worker=1, dashboard_address=None) as cluster,
+        # loopback, and any free port for the scheduler's HTTP server (another cluster may hold dask's default)
+        LocalCluster(
+            n_workers=2, processes=True, threads_per_worker=1, host="127.0.0.1", dashboard_address=":0"
+        ) as cluster,
         Client(cluster) as client,
     ):
         result = segment_chunked(store, tmp_path / "labels.zarr", halo=16, client=client)
@@ -179,3 +182,38 @@ def test_an_interrupted_run_resumes_without_recomputing_the_blocks_done(phantom,
     other = segment_chunked(store, out, halo=32, n_workers=1, min_size=20)
     assert calls["mask"] == 8 and calls["markers"] == -100 + 8 and other.info["chunked"]["resumed_blocks"] == 0
     assert np.array_equal(other.to_segmentation().labels, segment(phantom.volume, min_size=20).labels)
+
+
+@pytest.mark.parametrize(
+    ("change", "kept"),
+    [({"threshold": "otsu"}, 8), ({"halo": 24}, 16)],  # kept: the prepare (and threshold) blocks
+    ids=["threshold", "halo"],
+)
+def test_an_interrupted_run_rerun_with_other_options_recomputes_what_they_change(
+    phantom, tmp_path, monkeypatch, change, kept
+):
+    import imaging.chunked_segment as cs
+
+    store = to_zarr(phantom.volume, tmp_path / "scan.zarr", chunks=32)  # 8 blocks
+    calls = {"markers": 0}
+    real_markers = cs._markers_task
+
+    def markers_then_stop(*args):
+        calls["markers"] += 1
+        if calls["markers"] > 3:
+            raise _Stopped  # 3 marker blocks done, for the first options
+        return real_markers(*args)
+
+    monkeypatch.setattr(cs, "_markers_task", markers_then_stop)
+    out = tmp_path / "labels.zarr"
+    with pytest.raises(_Stopped):
+        segment_chunked(store, out, halo=32, n_workers=1)
+    assert len(list((tmp_path / "labels.zarr.work" / "done").glob("markers-*/*.pkl"))) == 3
+    calls["markers"] = -100
+    result = segment_chunked(store, out, n_workers=1, **{"halo": 32, **change})
+    info = result.info["chunked"]
+    # every marker block is computed again (none of the 3 stale ones reused), and every later block
+    assert calls["markers"] == -100 + 8
+    assert info["resumed_blocks"] == kept and info["computed_blocks"] == 8 * 6 - kept
+    options = {k: v for k, v in change.items() if k != "halo"}
+    assert np.array_equal(result.to_segmentation().labels, segment(phantom.volume, **options).labels)

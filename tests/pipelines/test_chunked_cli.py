@@ -124,3 +124,57 @@ def test_workers_must_be_at_least_one(scan, tmp_path):
     result = runner.invoke(app, ["segment", str(path), "-o", str(tmp_path / "l.zarr"), "--chunked", "--workers", "0"])
     assert result.exit_code == 2 and "--workers" in result.output
     assert not (tmp_path / "l.zarr").exists()
+
+
+def test_chunked_pipeline_gives_the_library_of_the_in_memory_pipeline(tmp_path):
+    import json
+
+    import lsdem
+
+    ph = make_phantom((40, 40, 40), n_grains=8, size_range=(12, 16), seed=4)
+    path = tmp_path / "small.tif"
+    imaging.write_volume(path, ph.volume)
+    common = ["--nodes", "40", "--workers", "1", "--quiet"]
+    memory, chunked = tmp_path / "memory", tmp_path / "chunked"
+    result = runner.invoke(app, ["pipeline", str(path), "-o", str(memory), "--classical", *common])
+    assert result.exit_code == 0, result.output
+    args = ["pipeline", str(path), "-o", str(chunked), "--chunked", "--chunks", "20", "--halo", "16", *common]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert (chunked / "report.html").is_file() and (chunked / "small.zarr").is_dir()
+    assert not (chunked / "labels.h5").exists() and not (chunked / "library.h5.partial").exists()
+    # the same labels, grains, choices and shapes
+    labels = imaging.read_labels(memory / "labels.h5")
+    assert np.array_equal(np.asarray(open_chunked(chunked / "labels.zarr")), labels)
+    for name in ("resolution.json",):
+        assert json.loads((chunked / name).read_text()) == json.loads((memory / name).read_text())
+    seg = [json.loads((run / "segmentation.json").read_text()) for run in (memory, chunked)]
+    assert seg[0]["n_grains"] == seg[1]["n_grains"] == labels.max() > 3
+    assert seg[0]["voxel_size"] == seg[1]["voxel_size"]
+    a, b = (lsdem.ParticleLibrary.load(run / "library.h5") for run in (memory, chunked))
+    assert len(a) == len(b) == seg[0]["n_grains"]
+    assert np.array_equal(a.table()["label_id"], b.table()["label_id"])
+    assert np.allclose([s.volume for s in b.shapes], [s.volume for s in a.shapes], rtol=1e-12, atol=0)
+    for x, y in zip(a.shapes, b.shapes):
+        assert np.allclose(x.nodes, y.nodes, rtol=1e-12, atol=1e-18)
+    # the same simulation of the same library
+    sims = [json.loads((run / "sim" / "simulation.json").read_text()) for run in (memory, chunked)]
+    assert sims[0]["energy_relative_error"] == pytest.approx(sims[1]["energy_relative_error"], rel=1e-9)
+    # the same command again: every stage done before, nothing redone
+    again = runner.invoke(app, [*args[:-1], "--verbose"])
+    assert again.exit_code == 0, again.output
+    assert "segment: done before, skipped" in again.stderr and "extract: done before, skipped" in again.stderr
+
+
+@pytest.mark.parametrize(
+    ("extra", "named"),
+    [
+        (["--chunked", "--crop", "0:20,0:20,0:20"], "crop (--crop) is not available with chunked (--chunked)"),
+        (["--chunked", "--classifier"], "segmentation (--classifier) is not available with chunked"),
+        (["--halo", "16"], "--halo is an option of --chunked"),
+    ],
+)
+def test_pipeline_options_out_of_place_with_chunked_are_one_line(scan, tmp_path, extra, named):
+    path, _, _ = scan
+    line = one_line_error(runner.invoke(app, ["pipeline", str(path), "-o", str(tmp_path / "run"), *extra]))
+    assert named in line
