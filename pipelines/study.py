@@ -49,7 +49,7 @@ import numpy as np
 from lsdem.values import integer, number
 
 from .errors import PipelineError
-from .manifest import write_json
+from .manifest import RunLock, write_json
 from .scene_kinds import all_sections
 from .scene_spec import _MATERIAL_KEYS, read_scene_table
 
@@ -614,15 +614,38 @@ def run(study, out_dir, client=None, workers: int = 2, reporter=None, retry_fail
         ``results`` (rows of ``results.json``), ``analysis`` (of ``analysis.json``), ``ran``
         (number of runs made by this call).
     """
-    from dask.distributed import as_completed
-
     from .console import Reporter
-    from .study_analysis import analyse, write_results
 
     study = study if isinstance(study, Study) else load_study(study)
     reporter = reporter or Reporter(quiet=True)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    lock = RunLock(out)  # one study at a time in a folder; it goes with the process
+    try:
+        swept = _sweep(out)
+        if swept:
+            reporter.info(f"  removed {len(swept)} temporary files an interrupted study left")
+        return _run(study, out, client, workers, reporter, retry_failed)
+    finally:
+        lock.release()
+
+
+def _sweep(out: Path) -> list:
+    """The temporary files a killed study left beside its own files: in the study folder and in
+    each run folder's top (a run's ``sim/`` is swept by its own run when it is redone)."""
+    removed = []
+    for folder in [out, *sorted(out.glob("runs/run-*"))]:
+        for path in folder.glob(".*.tmp"):
+            path.unlink(missing_ok=True)
+            removed.append(path)
+    return removed
+
+
+def _run(study: Study, out: Path, client, workers: int, reporter, retry_failed: bool) -> dict:
+    from dask.distributed import as_completed
+
+    from .study_analysis import analyse, write_results
+
     values = design_values(study)
     described = {"study": study.to_dict(), "values": values}
     previous = out / "study.json"
