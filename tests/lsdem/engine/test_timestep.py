@@ -48,7 +48,8 @@ def test_hertz_warning_for_fast_impacts_only():
     t_slow, _ = _hertz_duration(0.1)
     dt = t_slow / 20
     with warnings.catch_warnings():
-        warnings.simplefilter("error")
+        warnings.simplefilter("error", UserWarning)  # the warnings lsdem emits; not a dependency's deprecations
+        warnings.simplefilter("error", RuntimeWarning)
         _on_wall(packed(), "hertz", KH, 0.1, dt=dt)  # t_c/dt = 15.6: no warning
     with pytest.warns(RuntimeWarning, match="coarse"):
         _on_wall(packed(), "hertz", KH, 2.0, dt=dt)  # 20x faster: t_c shorter by 20^(1/5)
@@ -64,7 +65,8 @@ def test_volumetric_slow_impact_gets_no_spurious_warning():
     t_true = 2 * d_max / v0 * 1.4021821  # 2 (d/v) int_0^1 (1 - x^3)^-1/2 dx
     fine = packed(du=2e-5, n_rings=80)
     with warnings.catch_warnings():
-        warnings.simplefilter("error")
+        warnings.simplefilter("error", UserWarning)  # the warnings lsdem emits; not a dependency's deprecations
+        warnings.simplefilter("error", RuntimeWarning)
         sim = _on_wall(fine, "volumetric", kv, v0, dt=t_true / 100)
     t_peak = math.pi * math.sqrt(MASS / (kv * 2 * math.pi * R * d_max))
     assert sim.t_c < t_peak
@@ -86,5 +88,6 @@ def test_flat_face_gets_the_face_stiffness_and_a_warning():
     with pytest.warns(RuntimeWarning, match="coarse"):
         _on_wall(BOX, "volumetric", kv, 0.01, dt=t_face / 5, z=HALF[2] + 1e-4)
     with warnings.catch_warnings():
-        warnings.simplefilter("error")
+        warnings.simplefilter("error", UserWarning)  # the warnings lsdem emits; not a dependency's deprecations
+        warnings.simplefilter("error", RuntimeWarning)
         _on_wall(BOX, "volumetric", kv, 0.01, dt=t_face / 50, z=HALF[2] + 1e-4)

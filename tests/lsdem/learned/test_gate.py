@@ -145,6 +145,7 @@ def test_bad_gate_options_are_refused():
     with pytest.raises(SceneError, match="surrogate_audit"):
         scene(audit=0.0).validate()
     with warnings.catch_warnings():
-        warnings.simplefilter("error")
+        warnings.simplefilter("error", UserWarning)  # the warnings lsdem emits; not a dependency's deprecations
+        warnings.simplefilter("error", RuntimeWarning)
         with pytest.raises(SceneError, match="surrogate_miss_budget"):
             scene(budget=1.5).validate()

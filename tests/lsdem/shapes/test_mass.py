@@ -224,7 +224,8 @@ def test_too_small_and_too_coarse_shapes():
     # of its grid, whose vertices lie on that body, is within 3 % of it: no warning (with plain
     # distance samples the body is smaller by h^2 / (2 R^2) = 12.5 % of the volume)
     with warnings.catch_warnings():
-        warnings.simplefilter("error")
+        warnings.simplefilter("error", UserWarning)  # the warnings lsdem emits; not a dependency's deprecations
+        warnings.simplefilter("error", RuntimeWarning)
         shape = Shape.from_level_set(LevelSet.sphere(2.0 * H, H), 50, name="tiny")
     assert shape.volume == pytest.approx(4 / 3 * np.pi * 8 * H**3, rel=0.01)
     assert Shape.from_level_set(LevelSet.sphere(2.0 * H, H, compensate=False), 50).volume == pytest.approx(
@@ -243,7 +244,8 @@ def test_too_small_and_too_coarse_shapes():
     assert shape.descriptors["mass_check"] < -MASS_CHECK_TOLERANCE
     # a well-resolved grain does not warn, and its check is small
     with warnings.catch_warnings():
-        warnings.simplefilter("error")
+        warnings.simplefilter("error", UserWarning)  # the warnings lsdem emits; not a dependency's deprecations
+        warnings.simplefilter("error", RuntimeWarning)
         shape = Shape.from_level_set(LevelSet.sphere(10.0 * H, H), 50)
     assert -0.01 < shape.descriptors["mass_check"] < 0
     assert shape.surface_mesh().volume == pytest.approx(4 / 3 * np.pi * 1000 * H**3, rel=0.002)
