@@ -136,6 +136,10 @@ def _build_in_worker(job: _GrainJob, *args):
     the calling process: a worker's own warnings would go to its standard error unfiltered)."""
     with warnings.catch_warnings(record=True) as seen:
         warnings.simplefilter("always")
+        # a dependency's deprecations are for its own maintainers, as Python's default filters
+        # have it outside __main__ (raised again here they would lose the module they came from)
+        warnings.simplefilter("ignore", DeprecationWarning)
+        warnings.simplefilter("ignore", PendingDeprecationWarning)
         result = _build(job, *args)
     return result, [(str(w.message), w.category, w.filename, w.lineno) for w in seen]
 
