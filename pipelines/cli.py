@@ -149,6 +149,19 @@ GridSpacing = Annotated[
     ),
 ]
 Nodes = Annotated[int | None, typer.Option(help="Surface nodes per grain (default: chosen).")]
+Chunks = Annotated[int | None, typer.Option("--chunks", min=1, help="Block edge of --chunked, voxels (default 128).")]
+Halo = Annotated[
+    int | None, typer.Option("--halo", min=1, help="Voxels read around each block by --chunked (default 32).")
+]
+ChunkScheduler = Annotated[
+    str | None,
+    typer.Option(
+        "--scheduler",
+        metavar="local|ADDRESS",
+        help="Where --chunked runs: `local` (a cluster of --workers processes on this machine) or the address of "
+        "a dask scheduler (tcp://host:8786); default dask's threads.",
+    ),
+]
 Workers = Annotated[
     int | None,
     typer.Option(
@@ -301,22 +314,9 @@ def segment(
             "interrupted run resumes where it stopped.",
         ),
     ] = False,
-    chunks: Annotated[
-        int | None, typer.Option("--chunks", min=1, help="Block edge of --chunked, voxels (default 128).")
-    ] = None,
-    halo: Annotated[
-        int | None,
-        typer.Option("--halo", min=1, help="Voxels read around each block by --chunked (default 32)."),
-    ] = None,
-    scheduler: Annotated[
-        str | None,
-        typer.Option(
-            "--scheduler",
-            metavar="local|ADDRESS",
-            help="Where --chunked runs: `local` (a cluster of worker processes on this machine) or the address of "
-            "a dask scheduler (tcp://host:8786); default dask's threads.",
-        ),
-    ] = None,
+    chunks: Chunks = None,
+    halo: Halo = None,
+    scheduler: ChunkScheduler = None,
     chunk_workers: Annotated[
         int | None,
         typer.Option("--workers", min=1, help="Threads or processes of --chunked (default one per core)."),
@@ -706,21 +706,9 @@ def pipeline(
             "is), the labels to labels.zarr. Interrupted stages resume by block and by grain.",
         ),
     ] = False,
-    chunks: Annotated[
-        int | None, typer.Option("--chunks", min=1, help="Block edge of --chunked, voxels (default 128).")
-    ] = None,
-    halo: Annotated[
-        int | None, typer.Option("--halo", min=1, help="Voxels read around each block by --chunked (default 32).")
-    ] = None,
-    scheduler: Annotated[
-        str | None,
-        typer.Option(
-            "--scheduler",
-            metavar="local|ADDRESS",
-            help="Where --chunked runs: `local` (a cluster of --workers processes on this machine) or the address of "
-            "a dask scheduler (tcp://host:8786); default dask's threads.",
-        ),
-    ] = None,
+    chunks: Chunks = None,
+    halo: Halo = None,
+    scheduler: ChunkScheduler = None,
     restart: bool = typer.Option(False, "--restart", help="Ignore the finished stages of an earlier run."),
     quiet: Quiet = False,
     verbose: Verbose = False,

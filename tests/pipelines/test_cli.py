@@ -221,6 +221,9 @@ def test_shared_options_read_alike_in_every_command():
         "--classifier-budget",
         "--classical",
         "--classifier",
+        "--chunks",
+        "--halo",
+        "--scheduler",
     ):
         assert len({option(c, name) for c in ("segment", "pipeline")}) == 1, name
 
