@@ -240,6 +240,9 @@ def test_too_small_and_too_coarse_shapes():
     ls = LevelSet.sphere(3.0 * H, H)
     broken = LevelSet(np.where(ls.phi > 0, 10 * ls.phi, ls.phi), ls.origin, H)
     with pytest.warns(UserWarning, match=r"shape broken: marching-cubes volume differs .* by -1\d\.\d%.*too coarse"):
+        # pytest.warns records every warning and raises again those it does not match, from this
+        # file: scikit-image's NumPy 2.5 deprecation would then escape the suite's filter
+        warnings.filterwarnings("ignore", "Setting the shape on a NumPy array", DeprecationWarning)
         shape = Shape.from_level_set(broken, 50, name="broken")
     assert shape.descriptors["mass_check"] < -MASS_CHECK_TOLERANCE
     # a well-resolved grain does not warn, and its check is small
