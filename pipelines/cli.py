@@ -638,6 +638,7 @@ def study(
     ),
     workers: int = typer.Option(2, min=1, help="Processes of the local cluster."),
     retry_failed: bool = typer.Option(False, "--retry-failed", help="Run again the runs recorded as failed."),
+    library: Path | None = typer.Option(None, help="Library of every run instead of the study's or the scene's."),
     quiet: Quiet = False,
     verbose: Verbose = False,
 ):
@@ -650,9 +651,9 @@ def study(
 
     Examples:
 
-        lsdem study pipelines/scenes/study_deposit.toml -o runs/study --workers 2
+        lsdem study pipelines/scenes/study_deposit.toml -o runs/study --library data_samples/sample_library.h5
 
-        lsdem study pipelines/scenes/study_nested.toml -o runs/nested --retry-failed
+        lsdem study pipelines/scenes/study_nested.toml -o runs/nested --library my_library.h5 --retry-failed
 
         lsdem study my_study.toml -o runs/mine --scheduler tcp://10.0.0.5:8786
     """
@@ -665,6 +666,7 @@ def study(
         workers=workers,
         reporter=_reporter(quiet, verbose),
         retry_failed=retry_failed,
+        library=library,
     )
     failed = sum(r["status"] != "ok" for r in result["results"])
     _out(

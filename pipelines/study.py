@@ -41,7 +41,7 @@ import json
 import math
 import time
 import tomllib
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -145,6 +145,9 @@ class Study:
         :func:`band_choices`); an output not named gets ``"max"``.
     validation : dict of str -> Path
         Output name -> a file of measured values of it.
+    library : Path, optional
+        The particle library of every run, in place of the scene's (a ``library`` input chooses
+        one per run instead).
     """
 
     scene: Path
@@ -157,6 +160,7 @@ class Study:
     epistemic_points: int = 0
     bands: dict = field(default_factory=dict)
     validation: dict = field(default_factory=dict)
+    library: Path | None = None
     source: str = field(default="<study>")
 
     def __post_init__(self):
@@ -180,6 +184,7 @@ class Study:
         d = asdict(self)
         d["scene"] = str(self.scene)
         d["validation"] = {k: str(v) for k, v in self.validation.items()}
+        d["library"] = None if self.library is None else str(self.library)
         return d
 
 
@@ -188,6 +193,10 @@ def _check(study: Study) -> None:
     study.scene = Path(study.scene)
     if not study.scene.is_file():
         raise PipelineError(f"{where}: scene {str(study.scene)!r} does not exist")
+    if study.library is not None:
+        study.library = Path(study.library).resolve()
+        if not study.library.is_file():
+            raise PipelineError(f"{where}: library {str(study.library)!r} does not exist")
     if study.design not in DESIGNS:
         raise PipelineError(f"{where}: design.kind must be one of {list(DESIGNS)}; got {study.design!r}")
     study.size = integer(study.size, f"{where}: design size", minimum=2, error=PipelineError)
@@ -326,9 +335,13 @@ def load_study(path) -> Study:
         raise PipelineError(f"{path}: no such study file") from None
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise PipelineError(f"{path}: cannot read study file: {exc}") from None
-    unknown = sorted(set(data) - {"scene", "design", "inputs", "outputs", "validation"})
+    unknown = sorted(set(data) - {"scene", "library", "design", "inputs", "outputs", "validation"})
     if unknown:
-        raise PipelineError(f"{where}: unknown keys {unknown} (allowed: design, inputs, outputs, scene, validation)")
+        raise PipelineError(
+            f"{where}: unknown keys {unknown} (allowed: design, inputs, library, outputs, scene, validation)"
+        )
+    if "library" in data and not isinstance(data["library"], str):
+        raise PipelineError(f"{where}: library must be the path of a particle library file")
     if not isinstance(data.get("scene"), str):
         raise PipelineError(f"{where}: scene is required (path of a pipeline scene file)")
     design = data.get("design", {})
@@ -362,6 +375,7 @@ def load_study(path) -> Study:
         epistemic_points=design.get("epistemic_points", 0),
         bands=bands,
         validation={k: path.parent / v for k, v in validation.items()},
+        library=None if "library" not in data else path.parent / data["library"],
         source=where,
     )
 
@@ -426,7 +440,9 @@ def run_scene(study: Study, values: dict) -> str:
     path made absolute."""
     base = read_scene_table(study.scene)
     lib = base.get("library")
-    if isinstance(lib, str):
+    if study.library is not None:
+        base["library"] = str(study.library)
+    elif isinstance(lib, str):
         base["library"] = str((study.scene.parent / lib).resolve())
     for dotted, v in values.items():
         section, _, key = dotted.partition(".")
@@ -592,7 +608,7 @@ def _refreshed(row: dict, run_dir: Path, study: Study) -> dict:
     return row
 
 
-def run(study, out_dir, client=None, workers: int = 2, reporter=None, retry_failed: bool = False) -> dict:
+def run(study, out_dir, client=None, workers: int = 2, reporter=None, retry_failed: bool = False, library=None) -> dict:
     """Run a study: every design point as its own run folder, on ``dask.distributed``.
 
     Parameters
@@ -607,6 +623,8 @@ def run(study, out_dir, client=None, workers: int = 2, reporter=None, retry_fail
     reporter : Reporter, optional
     retry_failed : bool
         Run again the runs recorded as failed (a finished run is otherwise kept).
+    library : str or Path, optional
+        The particle library of every run, in place of the study's or the scene's.
 
     Returns
     -------
@@ -617,6 +635,8 @@ def run(study, out_dir, client=None, workers: int = 2, reporter=None, retry_fail
     from .console import Reporter
 
     study = study if isinstance(study, Study) else load_study(study)
+    if library is not None:
+        study = replace(study, library=library)
     reporter = reporter or Reporter(quiet=True)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

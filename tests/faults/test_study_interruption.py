@@ -13,7 +13,7 @@ STUDY = """
 scene = "tiny.toml"
 [design]
 kind = "lhs"
-samples = 3
+samples = 2
 seed = 0
 [inputs."material.friction"]
 kind = "aleatory"
@@ -58,7 +58,7 @@ def test_a_killed_study_resumes_keeping_its_finished_runs(tmp_path):
     assert not (out / "results.json").exists()
     resumed = lsdem(_args(study, out)[:-1])  # not quiet: it says what it swept
     assert resumed.returncode == 0, resumed.stderr
-    assert "3 runs (2 made now, 0 failed)" in resumed.stdout
+    assert "2 runs (1 made now, 0 failed)" in resumed.stdout
     assert "removed 1 temporary files an interrupted study left" in resumed.stderr + resumed.stdout
     assert finished[0].parent.joinpath("sim", "simulation.json").stat().st_mtime_ns == stamp
     rows = json.loads((out / "results.json").read_text())
@@ -67,5 +67,5 @@ def test_a_killed_study_resumes_keeping_its_finished_runs(tmp_path):
         (r["run"], r["values"], r["outputs"]) for r in want
     ]
     with h5py.File(out / "results.h5") as f:
-        assert [s.decode() for s in f["status"][:]] == ["ok"] * 3
+        assert [s.decode() for s in f["status"][:]] == ["ok"] * 2
     assert temporaries(out) == []

@@ -201,3 +201,24 @@ def test_the_report_names_the_study_and_shows_every_analysis(tmp_path):
     assert "![pbox](pbox.png)" in report
     assert (tmp_path / "pbox.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert json.loads((tmp_path / "analysis.json").read_text())["failed"] == 1
+
+
+def test_the_library_of_a_study_replaces_the_scenes_and_a_library_input_replaces_both(tmp_path):
+    import tomllib
+
+    from pipelines.study import load_study, run_scene
+
+    for name in ("mine.h5", "other.h5"):
+        (tmp_path / name).write_bytes(b"")  # only its path is read here
+    path = tmp_path / "study.toml"
+    path.write_text(
+        f'scene = {json.dumps(str(SCENE))}\nlibrary = "mine.h5"\n[design]\nkind = "lhs"\nsamples = 2\n'
+        '[inputs."material.friction"]\nlow = 0.3\nhigh = 0.7\n[outputs]\ny = "packing_fraction"\n'
+    )
+    study = load_study(path)
+    assert tomllib.loads(run_scene(study, {"material.friction": 0.5}))["library"] == str(tmp_path / "mine.h5")
+    chosen = {"material.friction": 0.5, "library": str(tmp_path / "other.h5")}
+    assert tomllib.loads(run_scene(study, chosen))["library"] == str(tmp_path / "other.h5")
+    path.write_text(path.read_text().replace("mine.h5", "none.h5"))
+    with pytest.raises(PipelineError, match=r"study.toml: library .*none.h5' does not exist"):
+        load_study(path)
