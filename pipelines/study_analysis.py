@@ -411,13 +411,16 @@ def write_report(study, result: dict, figures: list, out: Path) -> Path:
     for name, entry in result["outputs"].items():
         lines += ["", f"## {name}", "", f"`{study.outputs[name]}`"]
         band = result["bands"][name]
-        lines += [
-            "",
-            f"Numerical band ({band['rule']} of the expected errors): median {_percent(band['median'])}, "
-            f"largest {_percent(band['max'])} of the value"
-            + (f"; {band['unknown_runs']} runs recorded none" if band["unknown_runs"] else "")
-            + ".",
-        ]
+        if band["rule"] == "none":
+            lines += ["", "No numerical band: none is named for this output (band = none)."]
+        else:
+            lines += [
+                "",
+                f"Numerical band ({band['rule']} of the expected errors): median {_percent(band['median'])}, "
+                f"largest {_percent(band['max'])} of the value"
+                + (f"; {band['unknown_runs']} runs recorded none" if band["unknown_runs"] else "")
+                + ".",
+            ]
         if entry is None:
             lines += ["", "No successful run: nothing to analyse."]
             continue
