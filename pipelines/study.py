@@ -478,7 +478,7 @@ def _walk(path: str, simulation: dict, series: dict):
 def _measure_path(name: str, simulation: dict, series: dict) -> str:
     """The path of a measure named without a dot: a top-level field of ``simulation.json``, a
     measure of an element test's summary (``peak_friction_angle``, ``critical_friction_angle``,
-    ``dilatancy_at_peak``...), or a series of the run's last phase (``packing_fraction``,
+    ``dilatancy_angle_at_peak``...), or a series of the run's last phase (``packing_fraction``,
     ``coordination``...)."""
     if name in simulation:
         return name
