@@ -59,6 +59,7 @@ __all__ = [
     "BlockGrid",
     "compute",
     "scheduler",
+    "local_cluster",
     "WorkerLostError",
 ]
 
@@ -427,6 +428,17 @@ class WorkerLostError(LsdemError, RuntimeError):
     scheduler. The blocks finished before are kept: a run of the same call resumes from them."""
 
 
+def local_cluster(n_workers: int | None = None, processes: bool = True):
+    """A ``dask.distributed.LocalCluster`` of `n_workers` workers of one thread each: processes
+    on the loopback interface, or threads of this process (in-process transport); its HTTP server
+    on any free port (dask's default port may be held by another cluster on the machine: a
+    warning, and a bound socket left behind)."""
+    from distributed import LocalCluster
+
+    where = {"host": "127.0.0.1"} if processes else {}
+    return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=processes, dashboard_address=":0", **where)
+
+
 @contextmanager
 def scheduler(client=None, *, n_workers: int | None = None):
     """The ``dask.distributed`` client to run on, or None for dask's threads.
@@ -442,13 +454,10 @@ def scheduler(client=None, *, n_workers: int | None = None):
     if client is None or not isinstance(client, str):
         yield client
         return
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     if client == "local":
-        with (
-            LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None) as cluster,
-            Client(cluster) as c,
-        ):
+        with local_cluster(n_workers) as cluster, Client(cluster) as c:
             yield c
     else:
         with Client(client) as c:

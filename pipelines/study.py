@@ -562,15 +562,12 @@ def _client(client, workers: int):
     """``(client, cluster)``: the distributed client for ``client`` (None or "local": a
     LocalCluster of ``workers`` processes; "threads": of threads; otherwise a scheduler address
     or a Client)."""
-    from dask.distributed import Client, LocalCluster
+    from dask.distributed import Client
+
+    from imaging.chunked import local_cluster
 
     if client is None or client in ("local", "threads"):
-        cluster = LocalCluster(
-            n_workers=int(workers),
-            threads_per_worker=1,
-            processes=client != "threads",
-            dashboard_address=None,
-        )
+        cluster = local_cluster(int(workers), processes=client != "threads")
         return Client(cluster), cluster
     if isinstance(client, str):
         return Client(client), None
@@ -669,8 +666,15 @@ def _run(study: Study, out: Path, client, workers: int, reporter, retry_failed: 
     values = design_values(study)
     described = {"study": study.to_dict(), "values": values}
     previous = out / "study.json"
-    if previous.is_file() and json.loads(previous.read_text()).get("values") != json.loads(json.dumps(values)):
-        raise PipelineError(f"{previous}: made by another study; use another output folder")
+    if previous.is_file():
+        before = json.loads(previous.read_text())
+        if before.get("values") != json.loads(json.dumps(values)):
+            raise PipelineError(f"{previous}: made by another study (other input values); use another output folder")
+        changed = [k for k in ("scene", "library") if before.get("study", {}).get(k) != described["study"][k]]
+        if changed:  # the finished runs would be of another scene or library: stale
+            raise PipelineError(
+                f"{previous}: made with another {' and '.join(changed)}; use another output folder for a changed study"
+            )
     write_json(previous, described)
     bands = {name: study.band(name) for name in study.outputs}
     rows: list = [None] * len(values)

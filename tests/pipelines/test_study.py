@@ -97,6 +97,11 @@ def test_a_study_resumes_without_redoing_finished_runs(tmp_path, tiny_scene):
     with h5py.File(out / "results.h5") as f:
         assert f["outputs/packing_fraction"][:].tolist() == [r["outputs"]["packing_fraction"] for r in rows]
     assert "## packing_fraction" in (out / "report.md").read_text()
+    # the finished runs are of this library: another one is refused, not mixed in
+    other = tmp_path / "other_library.h5"
+    other.write_bytes((SAMPLES / "sample_library.h5").read_bytes())
+    with pytest.raises(PipelineError, match="study.json: made with another library"):
+        run(_study(tmp_path), out, client="threads", workers=1, library=other)
 
 
 def test_a_run_the_scene_refuses_is_recorded_and_the_study_goes_on(tmp_path, tiny_scene):
