@@ -25,14 +25,14 @@ chunk by chunk (voxels that differ).
 With ``--end-to-end`` only the block-wise run of ``lsdem pipeline --chunked`` is measured, for
 example on a 1024^3 scan of about 4000 grains 24 to 80 voxels across::
 
-    python benchmarks/bench_chunked.py --size 512 --tile 2 --scale 2 --end-to-end --chunks 128 --halo 48 --workers 2
+    python benchmarks/bench_chunked.py --size 512 --tile 2 --scale 2 --end-to-end --chunks 128 --halo 64 --workers 2
 
-(grains up to 80 voxels long need a halo above 32: on the 256^3 phantom of ``--scale 2`` halos
-32 and 40 fail the watershed's face check, 48 passes) on a ``LocalCluster`` of ``--workers``
-processes (one thread each, loopback, no dashboard; its scheduler runs in the driver process, as
-in the pipeline), the workers warmed up on a small phantom first (imports and numba kernels):
-the memory-mapped scan written to a zarr store (:func:`imaging.chunked.to_zarr`, in the
-driver), the classical segmentation block by block
+(grains up to 80 voxels long need a halo above 48: the watershed's face check fails with halos 32
+and 40 on the 256^3 phantom of ``--scale 2`` and with 48 on the 512^3 one; 64 passes) on a
+``LocalCluster`` of ``--workers`` processes (one thread each, loopback, no dashboard; its
+scheduler runs in the driver process, as in the pipeline), the workers warmed up on a small
+phantom first (imports and numba kernels): the memory-mapped scan written to a zarr store
+(:func:`imaging.chunked.to_zarr`, in the driver), the classical segmentation block by block
 (:func:`imaging.chunked_segment.segment_chunked`, the pipeline's threshold) and the extraction
 of every grain into a library .h5 (:func:`imaging.chunked_extract.extract_library_chunked`, the
 grid spacing and surface nodes chosen by :func:`pipelines.resolution.resolution_from_counts` as
