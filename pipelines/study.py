@@ -542,7 +542,9 @@ def run_one(scene_text: str, run_dir: str, outputs: dict, values: dict, bands: d
     bands = bands or {}
     out = Path(run_dir)
     out.mkdir(parents=True, exist_ok=True)
+    rules = {name: bands.get(name, "max") for name in outputs}
     row = {"run": out.name, "values": values, "status": "ok", "outputs": {}, "bands": {}, "error": None}
+    row.update(output_paths=dict(outputs), band_rules=rules)  # what the outputs were read by
     t0 = time.perf_counter()
     try:
         scene = out / "scene.toml"
@@ -550,7 +552,7 @@ def run_one(scene_text: str, run_dir: str, outputs: dict, values: dict, bands: d
         simulation = simulate_file(scene, out / "sim")
         series = json.loads((out / "sim" / "series.json").read_text())
         row["outputs"] = {name: extract(p, simulation, series) for name, p in outputs.items()}
-        row["bands"] = {name: numerical_band(simulation, bands.get(name, "max")) for name in outputs}
+        row["bands"] = {name: numerical_band(simulation, rules[name]) for name in outputs}
     except Exception as exc:  # recorded in the row: one failed run does not stop the study
         row.update(status="failed", outputs={}, bands={}, error=" ".join(f"{type(exc).__name__}: {exc}".split()))
     row["wall_s"] = time.perf_counter() - t0
@@ -702,13 +704,12 @@ def _run(study: Study, out: Path, client, workers: int, reporter, retry_failed: 
                         bands,
                         key=f"{out.name}-{d.name}",
                         pure=False,
-                    ): (i, d)
+                    ): i
                     for i, d, v in todo
                 }
                 for fut in as_completed(futures):
-                    i, d = futures[fut]
-                    rows[i] = dict(fut.result(), output_paths=dict(study.outputs), band_rules=bands)
-                    write_json(d / "result.json", rows[i])
+                    i = futures[fut]
+                    rows[i] = fut.result()
                     ran += 1
                     write_results(out, study, [r for r in rows if r is not None])
                     bar.advance(1)
