@@ -2,7 +2,7 @@
 of the whole block-wise run (scan store, segmentation, extraction) on a ``LocalCluster``.
 
     python benchmarks/bench_chunked.py [--size 256] [--tile 1] [--scale 1] [--chunks 128] [--halo 32] \
-        [--workers 2] [--local] [--end-to-end] [--work DIR]
+        [--workers 2] [--local] [--classifier] [--end-to-end] [--work DIR]
 
 A phantom of touching grains (12 to 40 voxels across, 500 grains per 256^3, blur 0.8 voxel, noise
 5 %, 16-bit; with ``--scale S`` grains and contact overlap S times larger and S^3 times fewer, for
@@ -16,6 +16,8 @@ each in a fresh process so that each peak is its own:
   (:func:`imaging.chunked.to_zarr`), then segmented by
   :func:`imaging.chunked_segment.segment_chunked` on ``--workers`` dask threads, step by step;
   with ``--local`` also on a ``dask.distributed.LocalCluster`` of ``--workers`` processes.
+
+With ``--classifier`` both take the classifier path of the default model (in memory: one step).
 
 Peak memory is the largest resident set (``resource.getrusage``, ``ru_maxrss``) of the process
 and, on the cluster, of each worker process, against the resident set after the imports (the
@@ -99,12 +101,23 @@ def _steps():
     return rows, step
 
 
-def _warm_up():
+def _classifier(args):
+    """The default classifier where ``--classifier`` asks for its path, else None."""
+    if not args.classifier:
+        return None
+    from ml.train_default import load_default_model
+
+    return load_default_model()
+
+
+def _warm_up(classifier=None):
     """Compile the numba kernels (cached on disk) outside every measurement."""
     from imaging import make_phantom, segment
 
     ph = make_phantom((40, 40, 40), n_grains=8, size_range=(12, 16), seed=1)
     segment(ph.volume)
+    if classifier is not None:
+        segment(ph.volume, classifier=classifier, max_entropy=1.0)
 
 
 def child_phantom(args):
@@ -140,12 +153,17 @@ def child_phantom(args):
 def child_memory(args):
     from imaging import Volume, segment
 
-    _warm_up()
+    classifier = _classifier(args)
+    _warm_up(classifier)
     base = _rss_now()
     data = np.load(Path(args.tmp) / "scan.npy")
     rows, step = _steps()
     t0 = time.perf_counter()
-    seg = segment(Volume(data, spacing=1e-5), on_step=step)
+    if classifier is not None:  # the classifier path's steps are not reported one by one in memory
+        seg = segment(Volume(data, spacing=1e-5), classifier=classifier)
+        rows.append((f"all ({seg.path_used})", time.perf_counter() - t0))
+    else:
+        seg = segment(Volume(data, spacing=1e-5), on_step=step)
     total = time.perf_counter() - t0
     np.save(Path(args.tmp) / "labels.npy", seg.labels)
     return {"base_mb": base, "peak_mb": _maxrss(), "total_s": total, "steps": rows, "n_grains": seg.n_grains}
@@ -155,7 +173,8 @@ def child_chunked(args):
     from imaging.chunked import to_zarr
     from imaging.chunked_segment import segment_chunked
 
-    _warm_up()
+    classifier = _classifier(args)
+    _warm_up(classifier)
     client = None
     cluster = None
     if args.local:
@@ -163,7 +182,7 @@ def child_chunked(args):
 
         cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True, dashboard_address=None)
         client = Client(cluster)
-        client.run(_warm_up)
+        client.run(_warm_up, classifier)
     base = _rss_now()
     workers_base = client.run(_rss_now) if client is not None else {}
     data = np.load(Path(args.tmp) / "scan.npy", mmap_mode="r")
@@ -173,8 +192,9 @@ def child_chunked(args):
     rows, step = _steps()
     t0 = time.perf_counter()
     seg = segment_chunked(
-        store, Path(args.tmp) / "labels.zarr", halo=args.halo, client=client, n_workers=args.workers, on_step=step
-    )
+        store, Path(args.tmp) / "labels.zarr", halo=args.halo, client=client, n_workers=args.workers, on_step=step,
+        classifier=classifier,
+    )  # fmt: skip
     total = time.perf_counter() - t0
     out = {
         "base_mb": base,
@@ -183,6 +203,7 @@ def child_chunked(args):
         "total_s": total,
         "steps": rows,
         "n_grains": seg.n_grains,
+        "path": seg.path_used,
         "faces_differing": seg.info["chunked_faces_differing"],
     }
     if client is not None:
@@ -422,6 +443,7 @@ def _child(kind, args):
     cmd += ["--chunks", str(args.chunks), "--halo", str(args.halo), "--workers", str(args.workers)]
     cmd += ["--seed", str(args.seed), "--tile", str(args.tile), "--scale", str(args.scale)]
     cmd += ["--local"] if args.local and kind == "chunked-local" else []
+    cmd += ["--classifier"] if args.classifier else []
     done = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if done.returncode != 0:
         raise SystemExit(f"{kind} failed:\n{done.stderr[-3000:]}")
@@ -566,6 +588,9 @@ def main(argv=None):
         "--scale", type=float, default=1.0, help="grains SCALE times larger and SCALE^3 times fewer (same packing)"
     )
     parser.add_argument("--local", action="store_true", help="also run on a LocalCluster of worker processes")
+    parser.add_argument(
+        "--classifier", action="store_true", help="the classifier path (default model), in memory and block-wise"
+    )
     parser.add_argument(
         "--end-to-end",
         action="store_true",

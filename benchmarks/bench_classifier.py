@@ -11,12 +11,15 @@ Prints markdown:
    the feature bank alone and of :meth:`VoxelClassifier.predict_proba` (features + network), per
    volume size and block edge. Inference is blockwise with a halo, so memory depends on the block,
    not on the volume.
-3. Wall time of ``python -m ml.train_default`` (the default model's training), unless
+3. Wall time of the whole classical path and of the whole classifier path (probabilities, then
+   the segmentation from them) per voxel, side by side on one phantom per size (``--path-sizes``),
+   with the scores of both.
+4. Wall time of ``python -m ml.train_default`` (the default model's training), unless
    ``--no-train``.
 
     python benchmarks/bench_classifier.py [--size 128] [--grains 300] [--seeds 11]
                                           [--timing-sizes 128 256] [--blocks 96] [--no-train]
-                                          [--no-accuracy]
+                                          [--no-accuracy] [--path-sizes 128 256 512]
 
 The phantom seeds (default 11) are none of those the default model was trained on (0, 1, 2, 100).
 """
@@ -47,6 +50,10 @@ CONDITIONS = {
     "(b) noise 20% + blur 1.2 + rings 10%": {"noise": 0.20, "blur": 1.2, "rings": 0.10},
     "(c) noise 5% + blur 0.8": {"noise": 0.05, "blur": 0.8},
 }
+
+
+#: The imaging condition of the path timing's phantoms.
+PATH_CONDITION = "(a) noise 10% + blur 0.8 + rings 10%"
 
 
 class _Fixed:
@@ -143,6 +150,39 @@ def timing(sizes, blocks, clf):
     return rows
 
 
+def path_timing(sizes, clf):
+    """Wall time of the whole classical path and of the whole classifier path (probabilities,
+    then segmentation from them) on one noisy phantom per size, and the scores of both."""
+    rows = []
+    for n in sizes:
+        ph = make_phantom((n,) * 3, n_grains=int(300 * (n / 128) ** 3), seed=11, **CONDITIONS[PATH_CONDITION])
+        t0 = time.perf_counter()
+        classical = segment(ph.volume)
+        t_classical = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        proba = clf.predict_proba(ph.volume)
+        t_proba = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        seg = segment(ph.volume, _Fixed(proba))
+        t_seg = time.perf_counter() - t0
+        del proba
+        rows.append(
+            {
+                "size": n,
+                "classical": t_classical,
+                "proba": t_proba,
+                "seg": t_seg,
+                "path": seg.path_used,
+                "scores": (
+                    _row(compare_labels(classical.labels, ph.labels)),
+                    _row(compare_labels(seg.labels, ph.labels)),
+                ),
+            }
+        )
+        print(f"  path timing {n}^3 done", file=sys.stderr, flush=True)
+    return rows
+
+
 def train_time() -> float:
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
@@ -164,6 +204,13 @@ def main(argv=None):
     parser.add_argument("--blocks", type=int, nargs="+", default=[96])
     parser.add_argument("--no-train", action="store_true")
     parser.add_argument("--no-accuracy", action="store_true", help="timing only")
+    parser.add_argument(
+        "--path-sizes",
+        type=int,
+        nargs="*",
+        default=[128, 256],
+        help="sizes of the whole-path timing (e.g. 128 256 512)",
+    )
     args = parser.parse_args(argv)
 
     clf = load_default_model()
@@ -209,6 +256,25 @@ def main(argv=None):
             print(
                 f"| {r['size']}^3 | {r['block']} | {r['t_feat']:.1f} | {r['m_feat'] / 1e6:.0f} | {r['t_inf']:.1f} | "
                 f"{r['m_inf'] / 1e6:.0f} | {r['out'] / 1e6:.0f} |"
+            )
+    if args.path_sizes:
+        print(
+            f"\nWhole paths, wall time per voxel (phantom {PATH_CONDITION}, seed 11, 300 grains per 128^3; the "
+            "classifier path = probabilities + segmentation from them):\n"
+        )
+        print(
+            "| volume | classical s | us/voxel | classifier s (probabilities + segmentation) | us/voxel | ratio "
+            "| F1@0.9 classical / classifier | ARE classical / classifier |"
+        )
+        print("|---|---|---|---|---|---|---|---|")
+        for r in path_timing(args.path_sizes, clf):
+            n3 = r["size"] ** 3
+            total = r["proba"] + r["seg"]
+            a, b = r["scores"]
+            print(
+                f"| {r['size']}^3 | {r['classical']:.1f} | {1e6 * r['classical'] / n3:.2f} | {total:.1f} "
+                f"({r['proba']:.1f} + {r['seg']:.1f}, {r['path']}) | {1e6 * total / n3:.2f} | "
+                f"{total / r['classical']:.2f} | {a['f1_90']:.3f} / {b['f1_90']:.3f} | {a['are']:.3f} / {b['are']:.3f} |"
             )
     if not args.no_train:
         print(f"\nTraining the default model (`python -m ml.train_default`): {train_time():.0f} s wall")

@@ -56,8 +56,16 @@ step's halo ``H``, at about 22 bytes per voxel in the watershed step (17 in the 
 the speck and hole step, over its own halo), plus the crop of one grain pair or region in the
 repairs; the scheduler holds tables of a few numbers per grain (docs/large_scans.md).
 
-Only the classical path is block-wise: the classifier and probability-map paths, a region of
-interest (`mask`) and the preprocessing functions are not (yet).
+With a classifier, a first step classifies each chunk (its box reaches the features' halo,
+``classifier.config.halo``: exact by construction, as the feature bank's blocks) into a store of
+classes: pore, grain, grain core. The grey values are mapped to the classifier's range by the
+percentiles of the same strided sample as the threshold's, which is what the in-memory classifier
+reads too. The distance step then takes the distance of the cores and the levels of the grains,
+the marker step the h-maxima on the cores, with the same halo rules and checks; the repairs are
+the merge only, as in memory.
+
+The probability-map path, a region of interest (`mask`) and the preprocessing functions are not
+block-wise (yet).
 """
 
 from __future__ import annotations
@@ -78,16 +86,21 @@ from . import flood
 from .chunked import BlockGrid, _open_zarr, compute, create, mark_complete, scheduler, shared, store_attrs, to_zarr
 from .errors import ScanFormatError, SegmentationError
 from .segment import (
+    MAX_ENTROPY,
     Segmentation,
     above,
     absorb_table,
     classical_options,
+    classifier_confident,
+    classifier_entropy,
+    classifier_options,
     clean_mask,
     depth_in_levels,
     final_ids,
     groove,
     merge_candidates,
     merge_round,
+    path_reason,
     sample_step,
     solidity,
     split_region,
@@ -101,7 +114,7 @@ __all__ = ["ChunkedSegmentation", "segment_chunked", "DEFAULT_HALO"]
 DEFAULT_HALO = 32
 
 #: Working stores, in the work folder.
-_WORK = ("scan", "smooth", "mask", "levels", "markers", "watershed")
+_WORK = ("scan", "smooth", "mask", "classes", "levels", "markers", "watershed")
 
 #: Rounds of the fragment merge, as the in-memory classical path.
 _MERGE_ROUNDS = 4
@@ -238,6 +251,27 @@ def _mask_task(grey, mask, grid, index, halo, t, min_size, hole_size):
     return n_above, int(np.count_nonzero(inner))
 
 
+def _classify_task(scan, classes, grid, index, halo, classifier, intensity_range):
+    """Classes of the chunk from the classifier's probabilities, as the in-memory classifier path
+    reads them: 0 pore (background most likely), 1 grain, 2 grain core (interior more likely than
+    boundary); written to `classes`. Returns the chunk's summed class entropy and counts."""
+    box = grid.box(index, halo)
+    data = _read(scan, box.outer)
+    # beyond the scan's faces the features see its reflection, as on the whole scan
+    pad = [(halo - i.start, halo - (n - i.stop)) for i, n in zip(box.inner, data.shape)]
+    piece = np.pad(np.asarray(data, dtype=np.float32), pad, mode="symmetric")
+    p = classifier.predict_proba_padded(piece, halo, intensity_range)
+    background, interior, boundary = p
+    grain = ~((background >= interior) & (background >= boundary))
+    core = grain & (interior > boundary)
+    _open(classes, "r+")[box.chunk] = grain.view(np.uint8) + core.view(np.uint8)
+    return {
+        "entropy": classifier_entropy(p) * grain.size,
+        "grain": int(np.count_nonzero(grain)),
+        "core": int(np.count_nonzero(core)),
+    }
+
+
 def _reach(box, region, spacing) -> np.ndarray:
     """Physical distance (units of the smallest spacing) from each voxel of `region` (slices of
     the box) to the nearest box face that lies inside the scan; inf where there is none."""
@@ -258,12 +292,17 @@ def _reach(box, region, spacing) -> np.ndarray:
     return rho
 
 
-def _distance_task(mask, levels, grid, index, halo, radius, spacing, quantum):
+def _distance_task(mask, levels, grid, index, halo, radius, spacing, quantum, classes=False):
     """Smoothed distance transform of the chunk, after checking that the box holds the nearest
     pore voxel of every voxel the smoothing reads, as levels of `quantum` (written) and its
-    maximum (returned)."""
+    maximum (returned). With `classes`, `mask` holds the classes of :func:`_classify_task`: the
+    distance is that of the cores, kept on them, and the levels cover the grains (level 1 outside
+    the cores), as the in-memory classifier path."""
     box = grid.box(index, np.asarray(halo) + radius)
     binary = _read(mask, box.outer)
+    if classes:
+        grain = np.ascontiguousarray(binary[box.inner] >= 1)
+        binary = binary == 2
     d = edt.edt(binary, anisotropy=tuple(float(s) for s in spacing), black_border=False, parallel=1)
     region = tuple(
         slice(max(s.start - int(r), 0), min(s.stop + int(r), n)) for s, r, n in zip(box.inner, radius, box.shape)
@@ -278,19 +317,24 @@ def _distance_task(mask, levels, grid, index, halo, radius, spacing, quantum):
             return {"error": (index, at, worst)}
     ndimage.gaussian_filter(d, sigma=1.0 / np.asarray(spacing), output=d)
     inner = np.ascontiguousarray(d[box.inner])
+    if classes:
+        inner *= binary[box.inner]
     top = float(inner.max())
     if flood.quantum_for(top) > quantum:
         return {"max": top}  # the levels need a coarser quantum: the driver runs the step again
-    lv = flood.quantise(inner, np.ascontiguousarray(binary[box.inner]), quantum)
+    lv = flood.quantise(inner, grain if classes else np.ascontiguousarray(binary[box.inner]), quantum)
     _open(levels, "r+")[box.chunk] = lv
     return {"max": top, "levels": (int(lv.min()), int(lv.max()))}
 
 
-def _markers_task(levels, markers, grid, index, halo, h_levels):
+def _markers_task(levels, markers, grid, index, halo, h_levels, classes=None):
     """Seeds of the h-maxima meeting the chunk, each as 1 + the raster index of its first voxel,
-    after checking that the component deciding each of them lies inside the box."""
+    after checking that the component deciding each of them lies inside the box. With `classes`
+    (the store of :func:`_classify_task`), the h-maxima of the levels on the grain cores only."""
     box = grid.box(index, halo)
     lv = _read(levels, box.outer)
+    if classes is not None:
+        lv = np.where(_read(classes, box.outer) == 2, lv, 0).astype(np.uint16)
     seeds, tops, rec = flood.h_maxima_seeds(lv, h_levels)
     inner = seeds[box.inner]
     ids = np.unique(inner)
@@ -619,6 +663,8 @@ def segment_chunked(
     keep_work: bool = False,
     check_faces: bool = True,
     on_step=None,
+    classifier=None,
+    max_entropy: float = MAX_ENTROPY,
 ) -> ChunkedSegmentation:
     """Segment a chunked scan block by block, as the classical path of :func:`imaging.segment`.
 
@@ -652,8 +698,19 @@ def segment_chunked(
         Compare the watershed labels of neighbouring boxes on both sides of every chunk face and
         raise on a difference (default). False skips the check (for measuring the difference).
     on_step : callable, optional
-        ``on_step(name)`` after each step: "prepare", "threshold", "distance", "markers",
-        "watershed", "repairs", "finish".
+        ``on_step(name)`` after each step: "prepare", "classify" (with a classifier),
+        "threshold" (on the classical path), "distance", "markers", "watershed", "repairs",
+        "finish".
+    classifier : object, optional
+        A voxel classifier (:class:`ml.classifier.VoxelClassifier`: ``config.halo``,
+        ``intensity_range``, ``predict_proba_padded``, ``fingerprint``). Each chunk is classified
+        with the features' own halo (read around the chunk, so no voxel is classified twice),
+        and its classes stored; where the classifier is confident on the whole scan (mean class
+        entropy at most `max_entropy`) the classifier path of :func:`imaging.segment` follows
+        block by block (cores, their distance, markers, watershed within the grains, merge), the
+        classical path otherwise. The labels equal the in-memory path's either way.
+    max_entropy : float
+        As :func:`imaging.segment`.
 
     Returns
     -------
@@ -685,7 +742,7 @@ def segment_chunked(
     # a run that fails keeps its work folder: a rerun resumes from the blocks it finished
     result = _segment(
         scan, out, work, halo, threshold, smooth, h, min_size, hole_size, merge, interface_ratio, max_groove,
-        split, split_solidity, remove_border, chunks, client, n_workers, check_faces, step,
+        split, split_solidity, remove_border, chunks, client, n_workers, check_faces, step, classifier, max_entropy,
     )  # fmt: skip
     if not keep_work:
         for name in (*_WORK, "done"):  # only what this function wrote
@@ -697,7 +754,7 @@ def segment_chunked(
 
 def _segment(
     scan, out, work, halo, threshold, smooth, h, min_size, hole_size, merge, interface_ratio, max_groove,
-    split, split_solidity, remove_border, chunks, client, n_workers, check_faces, step,
+    split, split_solidity, remove_border, chunks, client, n_workers, check_faces, step, classifier, max_entropy,
 ):  # fmt: skip
     src, identity = _input_store(scan, work, chunks)
     resume = _Resume(work)
@@ -723,6 +780,11 @@ def _segment(
     keys["distance"] = _key(keys["threshold"], halo)
     keys["markers"] = _key(keys["distance"], h)
     keys["finish"] = _key(keys["markers"], merge, interface_ratio, max_groove, split, split_solidity, remove_border)
+    if classifier is not None:
+        if smooth > 0:
+            raise SegmentationError("smooth applies to the classical path's grey values; not with a classifier")
+        keys["classify"] = _key(keys["prepare"], classifier.fingerprint())
+        keys["finish"] = _key(keys["finish"], keys["classify"], max_entropy)
     # the result store first, incomplete: a run that stops early leaves no stale labels behind
     result_array = resume.store(
         out, keys["finish"], shape, np.uint32, chunk_shape, kind="labels", **geometry,
@@ -753,30 +815,62 @@ def _segment(
             finish(paths["smooth"])
             grey = paths["smooth"]
         t = threshold_value(np.concatenate([r["sample"] for r in res]), threshold)
+        if classifier is not None:  # the grey values the classifier maps to 0 and 1, from the same sample
+            value_range = classifier.intensity_range(np.concatenate([r["sample"] for r in res]))
         grey_min, grey_max = min(r["grey_min"] for r in res), max(r["grey_max"] for r in res)
         del res
         step("prepare")
 
-        # 2. grain mask: threshold, specks, holes
-        clean_halo = int(min_size) + int(hole_size)
-        resume.store(paths["mask"], keys["threshold"], shape, bool, chunk_shape, kind="mask", **geometry)
-        res = resume.run(
-            run, "threshold", keys["threshold"], _mask_task, blocks,
-            lambda b: (grey, paths["mask"], grid, b, clean_halo, t, min_size, hole_size),
-        )  # fmt: skip
-        n_above = sum(r[0] for r in res)
-        if n_above == 0:
-            raise SegmentationError(f"no grain found: no voxel above the threshold {t:g} (max {grey_max:g})")
-        if n_above == n_voxels:
-            raise SegmentationError(
-                f"every voxel is grain: all above the threshold {t:g} (min {grey_min:g}); no pore space"
-            )
-        if sum(r[1] for r in res) == 0:
-            raise SegmentationError(
-                f"no grain found: every region above the threshold {t:g} has at most {min_size} voxels"
-            )
-        finish(paths["mask"])
-        step("threshold")
+        # 2. the classifier's classes, if it is confident on the whole scan, or the grain mask
+        entropy = None
+        if classifier is not None:
+            feature_halo = int(classifier.config.halo)
+            resume.store(paths["classes"], keys["classify"], shape, np.uint8, chunk_shape, kind="classes", **geometry)
+            shared_classifier = shared(classifier)
+            res = resume.run(
+                run, "classify", keys["classify"], _classify_task, blocks,
+                lambda b: (src, paths["classes"], grid, b, feature_halo, shared_classifier, value_range),
+            )  # fmt: skip
+            finish(paths["classes"])
+            entropy = sum(r["entropy"] for r in res) / n_voxels
+            step("classify")
+        use_classes = entropy is not None and classifier_confident(entropy, max_entropy)
+        if use_classes:
+            n_grain, n_core = sum(r["grain"] for r in res), sum(r["core"] for r in res)
+            if n_grain == 0:
+                raise SegmentationError("no grain found: the classifier gives background as most likely everywhere")
+            if n_grain == n_voxels:
+                raise SegmentationError("every voxel is grain according to the classifier; no pore space")
+            if n_core == 0:
+                raise SegmentationError(
+                    "no grain found: no voxel where the classifier finds interior more likely than boundary"
+                )
+            keys["distance"] = _key(keys["classify"], halo)
+            keys["markers"] = _key(keys["distance"], h)
+            distance_source = paths["classes"]
+        else:
+            # 2. grain mask: threshold, specks, holes
+            clean_halo = int(min_size) + int(hole_size)
+            resume.store(paths["mask"], keys["threshold"], shape, bool, chunk_shape, kind="mask", **geometry)
+            res = resume.run(
+                run, "threshold", keys["threshold"], _mask_task, blocks,
+                lambda b: (grey, paths["mask"], grid, b, clean_halo, t, min_size, hole_size),
+            )  # fmt: skip
+            n_above = sum(r[0] for r in res)
+            if n_above == 0:
+                raise SegmentationError(f"no grain found: no voxel above the threshold {t:g} (max {grey_max:g})")
+            if n_above == n_voxels:
+                raise SegmentationError(
+                    f"every voxel is grain: all above the threshold {t:g} (min {grey_min:g}); no pore space"
+                )
+            if sum(r[1] for r in res) == 0:
+                raise SegmentationError(
+                    f"no grain found: every region above the threshold {t:g} has at most {min_size} voxels"
+                )
+            finish(paths["mask"])
+            step("threshold")
+
+            distance_source = paths["mask"]
 
         # 3. distance transform, smoothed, checked, as levels of the finest quantum (of a coarser one,
         # in a second pass, where a grain is more than 256 voxels thick)
@@ -786,7 +880,7 @@ def _segment(
         for _ in range(2):
             res = resume.run(
                 run, f"distance{quantum:g}", keys["distance"], _distance_task, blocks,
-                lambda b, q=quantum: (paths["mask"], paths["levels"], grid, b, halo, radius, spacing, q),
+                lambda b, q=quantum: (distance_source, paths["levels"], grid, b, halo, radius, spacing, q, use_classes),
             )  # fmt: skip
             bad = _errors(res)
             if bad:
@@ -803,7 +897,9 @@ def _segment(
         finish(paths["levels"])
         level_min = min(r["levels"][0] for r in res)
         level_max = max(r["levels"][1] for r in res)
-        info: dict[str, Any] = {"threshold": t, "distance_quantum": quantum}
+        info: dict[str, Any] = (
+            {"distance_quantum": quantum} if use_classes else {"threshold": t, "distance_quantum": quantum}
+        )
         step("distance")
 
         # 4. markers: the h-maxima, each identified by its first voxel
@@ -813,7 +909,7 @@ def _segment(
         resume.store(paths["markers"], keys["markers"], shape, np.uint64, chunk_shape, kind="markers", **geometry)
         res = resume.run(
             run, "markers", keys["markers"], _markers_task, blocks,
-            lambda b: (paths["levels"], paths["markers"], grid, b, halo, h_levels),
+            lambda b: (paths["levels"], paths["markers"], grid, b, halo, h_levels, paths["classes"] if use_classes else None),
         )  # fmt: skip
         bad = _errors(res)
         if bad:
@@ -870,7 +966,7 @@ def _segment(
         next_id = int(table.max()) + 1
         border_cur = np.zeros(next_id, dtype=bool)
         border_cur[table[np.flatnonzero(tables.border)]] = True
-        if split:
+        if split and not use_classes:  # the classifier path repairs by merging only, as in memory
             ids = [i for i in range(1, sizes_cur.size) if sizes_cur[i] > 2 * min_size]
             jobs = []
             for i in ids:
@@ -921,19 +1017,16 @@ def _segment(
         )  # fmt: skip
     if int(flags.size) - 1 == 0:
         raise SegmentationError("no grain left after removing the grains cut by the border")
-    options = classical_options(
-        threshold,
-        smooth,
-        h,
-        min_size,
-        hole_size,
-        merge,
-        interface_ratio,
-        max_groove,
-        split,
-        split_solidity,
-        remove_border,
-    )
+    path, reason = path_reason(classifier, entropy, max_entropy)
+    if use_classes:
+        options = classifier_options(h, min_size, merge, interface_ratio, max_groove, remove_border, max_entropy)
+    else:
+        options = classical_options(
+            threshold, smooth, h, min_size, hole_size, merge, interface_ratio, max_groove, split, split_solidity,
+            remove_border,
+        )  # fmt: skip
+    if entropy is not None:
+        info["classifier_entropy"] = entropy
     info.update(
         {
             "n_grains": int(flags.size - 1),
@@ -945,14 +1038,16 @@ def _segment(
                         "faces": n_faces, "resumed_blocks": resume.resumed, "computed_blocks": resume.computed},
         }
     )  # fmt: skip
-    reason = "no classifier given: threshold, distance transform, marker watershed (block-wise)"
+    reason += " (block-wise)"
+    if use_classes:
+        info["chunked"]["feature_halo"] = feature_halo
     mark_complete(
         result_array,
-        segmentation={"path_used": "classical", "reason": reason, "info": info},
+        segmentation={"path_used": path, "reason": reason, "info": info},
         cut_ids=np.flatnonzero(flags),
     )
     step("finish")
-    return ChunkedSegmentation(str(out), "classical", reason, flags, info)
+    return ChunkedSegmentation(str(out), path, reason, flags, info)
 
 
 def _tables(res, n) -> _Tables:

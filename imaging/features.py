@@ -6,17 +6,19 @@ magnitude, difference of Gaussians (sigma vs 1.6 sigma), the three eigenvalues o
 their products smoothed at sigma), descending, all float32.
 Features are computed blockwise with a halo wide enough for the largest filter, so a large volume
 never needs all its features in memory at once, and blockwise results equal whole-volume results.
+The filters are scipy's Gaussian derivative kernels applied in valid mode by
+:mod:`imaging.separable`, so a block's halo is filtered only by the passes that need it and one
+pass gives all the derivative orders the features of a scale use.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.ndimage as ndi
 
 from .errors import SegmentationError
+from .separable import JET_ORDERS, eigenvalues_sym3, gaussian_jet, gaussian_radius, gaussian_valid
 
 FEATURE_KINDS = ("gaussian", "log", "gradient", "dog", "hessian", "structure")
 _PER_KIND = {"gaussian": 1, "log": 1, "gradient": 1, "dog": 1, "hessian": 3, "structure": 3}
@@ -67,11 +69,8 @@ class FeatureConfig:
 
     @property
     def halo(self) -> int:
-        """Voxels of context a block needs on each side for exact results."""
-        widest = max(self.scales) * (DOG_RATIO if "dog" in self.kinds else 1.0)
-        if "structure" in self.kinds:
-            widest = max(widest, 2.0 * max(self.scales))  # inner + outer smoothing
-        return int(math.ceil(TRUNCATE * widest)) + 2
+        """Voxels of context a block needs on each side for exact results (:func:`scale_halo`)."""
+        return max(scale_halo(s, self.kinds) for s in self.scales)
 
     def to_dict(self) -> dict:
         return {"scales": list(self.scales), "kinds": list(self.kinds)}
@@ -96,37 +95,55 @@ def symmetric_eigenvalues(a11, a22, a33, a12, a13, a23) -> np.ndarray:
     return np.stack([e1, 3.0 * q - e1 - e3, e3])
 
 
-def _hessian(block, s):
-    d = lambda order: ndi.gaussian_filter(block, s, order=order, truncate=TRUNCATE)  # noqa: E731
-    return symmetric_eigenvalues(d((2, 0, 0)), d((0, 2, 0)), d((0, 0, 2)), d((1, 1, 0)), d((1, 0, 1)), d((0, 1, 1)))
+def _crop(piece: np.ndarray, halo: int, keep: int) -> np.ndarray:
+    """`piece` (with `halo` voxels around its inner region) cut down to `keep` voxels of halo."""
+    cut = halo - keep
+    return piece if cut == 0 else piece[cut:-cut, cut:-cut, cut:-cut]
 
 
-def _structure(block, s):
-    g = [ndi.gaussian_filter(block, s, order=o, truncate=TRUNCATE) for o in ((1, 0, 0), (0, 1, 0), (0, 0, 1))]
-    w = lambda a, b: ndi.gaussian_filter(a * b, s, truncate=TRUNCATE)  # noqa: E731
-    return symmetric_eigenvalues(
-        w(g[0], g[0]), w(g[1], g[1]), w(g[2], g[2]), w(g[0], g[1]), w(g[0], g[2]), w(g[1], g[2])
-    )
+def scale_halo(sigma: float, kinds) -> int:
+    """Voxels of context the features of `kinds` at one scale need on each side: the kernel radius
+    (scipy's ``int(4 sigma + 0.5)``), that of the wider Gaussian of a difference of Gaussians, and
+    twice the radius for the structure tensor (its gradients are smoothed again)."""
+    r = gaussian_radius(sigma, TRUNCATE)
+    need = r
+    if "dog" in kinds:
+        need = max(need, gaussian_radius(DOG_RATIO * sigma, TRUNCATE))
+    if "structure" in kinds:
+        need = 2 * r
+    return need
 
 
-def _features_of(block: np.ndarray, config: FeatureConfig) -> np.ndarray:
-    out = np.empty((config.n_features,) + block.shape, dtype=np.float32)
+def padded_features(piece: np.ndarray, config: FeatureConfig, halo: int) -> np.ndarray:
+    """Features of the inner region of `piece` (float32, `halo` voxels of context on each side).
+
+    Every filter runs in valid mode (:mod:`imaging.separable`), so each pass shrinks its input
+    towards the inner region and no voxel of the halo is filtered more often than its pass needs.
+    """
+    inner = tuple(n - 2 * halo for n in piece.shape)
+    out = np.empty((config.n_features, *inner), dtype=np.float32)
+    kinds = set(config.kinds)
     c = 0
     for s in config.scales:
-        smooth = ndi.gaussian_filter(block, s, truncate=TRUNCATE)
+        r = gaussian_radius(s, TRUNCATE)
+        jet = gaussian_jet(_crop(piece, halo, r), s, TRUNCATE) if kinds - {"structure"} else None
         for k in config.kinds:
             if k == "gaussian":
-                out[c] = smooth
+                out[c] = jet[0, 0, 0]
             elif k == "log":
-                out[c] = ndi.gaussian_laplace(block, s, truncate=TRUNCATE)
+                out[c] = jet[2, 0, 0] + jet[0, 2, 0] + jet[0, 0, 2]
             elif k == "gradient":
-                out[c] = ndi.gaussian_gradient_magnitude(block, s, truncate=TRUNCATE)
+                out[c] = np.sqrt(jet[1, 0, 0] ** 2 + jet[0, 1, 0] ** 2 + jet[0, 0, 1] ** 2)
             elif k == "dog":
-                out[c] = smooth - ndi.gaussian_filter(block, DOG_RATIO * s, truncate=TRUNCATE)
+                wide = gaussian_radius(DOG_RATIO * s, TRUNCATE)
+                out[c] = jet[0, 0, 0] - gaussian_valid(_crop(piece, halo, wide), DOG_RATIO * s, TRUNCATE)
             elif k == "hessian":
-                out[c : c + 3] = _hessian(block, s)
+                out[c : c + 3] = eigenvalues_sym3(*(jet[o] for o in JET_ORDERS[4:]))
             elif k == "structure":
-                out[c : c + 3] = _structure(block, s)
+                g = gaussian_jet(_crop(piece, halo, 2 * r), s, TRUNCATE, max_order=1)
+                gz, gy, gx = g[1, 0, 0], g[0, 1, 0], g[0, 0, 1]
+                products = (gz * gz, gy * gy, gx * gx, gz * gy, gz * gx, gy * gx)
+                out[c : c + 3] = eigenvalues_sym3(*(gaussian_valid(p, s, TRUNCATE) for p in products))
             c += _PER_KIND[k]
     return out
 
@@ -162,12 +179,11 @@ def feature_blocks(data: np.ndarray, config: FeatureConfig = FeatureConfig(), bl
     """
     data = _check(data, config)
     halo = config.halo
-    for inner, outer, local in iter_blocks(data.shape, int(block), halo):
+    for inner, outer, _ in iter_blocks(data.shape, int(block), halo):
         # reflect-pad blocks at the volume border so that they see what whole-volume filtering sees
         pad = [(halo - (i.start - o.start), halo - (o.stop - i.stop)) for i, o in zip(inner, outer)]
         piece = np.pad(np.asarray(data[outer], dtype=np.float32), pad, mode="symmetric")
-        local = tuple(slice(halo, halo + (i.stop - i.start)) for i in inner)
-        yield inner, _features_of(piece, config)[(slice(None),) + local]
+        yield inner, padded_features(piece, config, halo)
 
 
 def compute_features(data: np.ndarray, config: FeatureConfig = FeatureConfig(), block: int = 96) -> np.ndarray:

@@ -61,8 +61,6 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import ConvexHull, QhullError
 from skimage.filters import threshold_multiotsu, threshold_otsu
-from skimage.morphology import h_maxima
-from skimage.segmentation import watershed
 
 from lsdem.values import integer, number
 
@@ -1068,7 +1066,8 @@ def _with_classifier(p, spacing, h, min_size, mask, merge, interface_ratio, max_
     """Classifier path: grains where background is not the most likely class; markers are the
     h-maxima of the distance transform of their *cores* (interior more likely than boundary), so
     the boundary class separates touching grains before any marker is placed; watershed on that
-    distance within the grains, then the same fragment repair as the classical path."""
+    distance within the grains, then the same fragment repair as the classical path. The same
+    compiled distance, marker and watershed steps as the classical path (:mod:`imaging.flood`)."""
     background, interior, boundary = p
     grain = ~((background >= interior) & (background >= boundary))
     if mask is not None:
@@ -1082,15 +1081,23 @@ def _with_classifier(p, spacing, h, min_size, mask, merge, interface_ratio, max_
         raise SegmentationError(
             "no grain found: no voxel where the classifier finds interior more likely than boundary"
         )
-    distance = ndimage.distance_transform_edt(core, sampling=spacing)
-    ridge = ndimage.gaussian_filter(distance, sigma=1.0 / spacing) * core
-    markers, n_markers = ndimage.label(h_maxima(ridge, h) & core, structure=np.ones((3, 3, 3)))
-    labels = watershed(-ridge, markers, mask=grain)
+    distance = edt.edt(core, anisotropy=tuple(float(s) for s in spacing), black_border=False, parallel=1)
+    ndimage.gaussian_filter(distance, sigma=1.0 / spacing, output=distance)
+    distance *= core
+    quantum = flood.quantum_for(float(distance.max()))
+    # grain voxels outside the cores get the lowest level: flooded last, from the nearest core
+    levels = flood.quantise(distance, grain, quantum)
+    del distance, grain
+    labels, n_markers = flood.h_maxima_markers(np.where(core, levels, 0).astype(np.uint16), depth_in_levels(h, quantum))
+    del core
+    flood.watershed(levels, labels)
+    del levels
     labels, n_absorbed = _absorb_small(labels, min_size)
     n_merged = 0
     if merge:
-        labels, n_merged = merge_fragments(labels, spacing, interface_ratio=interface_ratio, max_groove=max_groove)
-    return labels, {"n_markers": int(n_markers), "n_absorbed": n_absorbed, "n_merged": n_merged}
+        labels, n_merged = _merge_inplace(labels, spacing, interface_ratio, max_groove, 4)
+    info = {"distance_quantum": quantum, "n_markers": int(n_markers), "n_absorbed": n_absorbed, "n_merged": n_merged}
+    return labels, info
 
 
 def _specimen(grey, mask, margin, classes):
@@ -1129,6 +1136,36 @@ def _mask_text(info) -> str:
     what = "specimen found in the scan" if info["source"] == "auto" else "mask given"
     peeled = f", rim of {info['margin']} voxels peeled" if info.get("margin") else ""
     return f"{what} ({info['voxels']} voxels{peeled})"
+
+
+def path_reason(classifier, entropy: float | None, max_entropy: float) -> tuple[str, str]:
+    """The path a segmentation takes, "classifier" or "classical", and why: the classifier's when
+    one is given (its mean class `entropy` measured) and :func:`classifier_confident`."""
+    if entropy is None:
+        return "classical", "no classifier given: threshold, distance transform, marker watershed"
+    name = type(classifier).__name__
+    if classifier_confident(entropy, max_entropy):
+        return "classifier", (
+            f"classifier {name} is confident on this scan (mean normalised entropy {entropy:.3f} <= "
+            f"{max_entropy}): markers in the cores of its interior class, watershed within its grain class"
+        )
+    return "classical", (
+        f"classifier {name} is not confident on this scan (mean normalised entropy {entropy:.3f} > "
+        f"{max_entropy}): fell back to threshold, distance transform, marker watershed"
+    )
+
+
+def classifier_options(h, min_size, merge, interface_ratio, max_groove, remove_border, max_entropy) -> dict:
+    """The options of the classifier path as :attr:`Segmentation.info` records them."""
+    return {
+        "h": h,
+        "min_size": min_size,
+        "merge": merge,
+        "interface_ratio": interface_ratio,
+        "max_groove": max_groove,
+        "remove_border": remove_border,
+        "max_entropy": max_entropy,
+    }
 
 
 def classical_options(
@@ -1342,34 +1379,13 @@ def segment(
         options = {**options, "threshold": probability_threshold, "probabilities": source}
         if source != "probabilities":
             options["channel"] = int(channel)
-    elif entropy is not None and classifier_confident(entropy, max_entropy):
-        labels, info = _with_classifier(proba, rel_spacing, h, min_size, mask, merge, interface_ratio, max_groove)
-        path = "classifier"
-        reason = (
-            f"classifier {type(classifier).__name__} is confident on this scan (mean normalised entropy "
-            f"{entropy:.3f} <= {max_entropy}): markers in the cores of its interior class, watershed "
-            "within its grain class"
-        )
-        options = {
-            "h": h,
-            "min_size": min_size,
-            "merge": merge,
-            "interface_ratio": interface_ratio,
-            "max_groove": max_groove,
-            "remove_border": remove_border,
-            "max_entropy": max_entropy,
-        }
     else:
-        labels, info = classical(grey, threshold)
-        path = "classical"
-        if entropy is None:
-            reason = "no classifier given: threshold, distance transform, marker watershed"
+        path, reason = path_reason(classifier, entropy, max_entropy)
+        if path == "classifier":
+            labels, info = _with_classifier(proba, rel_spacing, h, min_size, mask, merge, interface_ratio, max_groove)
+            options = classifier_options(h, min_size, merge, interface_ratio, max_groove, remove_border, max_entropy)
         else:
-            reason = (
-                f"classifier {type(classifier).__name__} is not confident on this scan (mean normalised "
-                f"entropy {entropy:.3f} > {max_entropy}): fell back to threshold, distance transform, "
-                "marker watershed"
-            )
+            labels, info = classical(grey, threshold)
     if entropy is not None:
         info["classifier_entropy"] = entropy
     if phase is not None and path == "classical":

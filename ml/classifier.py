@@ -8,6 +8,8 @@ the block size whatever the volume size.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import warnings
 from dataclasses import dataclass, field
@@ -19,8 +21,8 @@ import torch
 from torch import nn
 
 import lsdem
-from imaging.features import TRUNCATE, FeatureConfig, feature_blocks
-from imaging.segment import classifier_entropy
+from imaging.features import TRUNCATE, FeatureConfig, feature_blocks, iter_blocks, padded_features
+from imaging.segment import classifier_entropy, sample_step
 from lsdem.atomic import atomic_path
 from lsdem.errors import LsdemError
 from lsdem.values import integer
@@ -32,18 +34,31 @@ FORMAT_NAME = "lsdem.voxel_classifier"
 FORMAT_VERSION = 1
 #: Voxels passed through the network at a time in :meth:`VoxelClassifier.predict_proba`.
 MLP_CHUNK = 1 << 16
+#: Default block edge of inference, in voxels (memory: :meth:`VoxelClassifier.predict_proba`).
+BLOCK = 96
 
 
 class ModelError(LsdemError, ValueError):
     """A model file is corrupt, of another version, or does not match its input."""
 
 
-def normalise_intensity(data: np.ndarray) -> tuple[np.ndarray, tuple[float, float]]:
-    """Map grey values linearly so that the 1st and 99th percentiles become 0 and 1."""
-    lo, hi = np.percentile(np.asarray(data, dtype=np.float32), [1.0, 99.0])
+def intensity_range(sample: np.ndarray) -> tuple[float, float]:
+    """The 1st and 99th percentiles of grey values, which the classifier maps to 0 and 1."""
+    lo, hi = np.percentile(np.asarray(sample, dtype=np.float32), [1.0, 99.0])
     if not hi > lo:
         raise ModelError("volume is constant: nothing to classify")
-    return (np.asarray(data, dtype=np.float32) - lo) / (hi - lo), (float(lo), float(hi))
+    return float(lo), float(hi)
+
+
+def normalise_intensity(data: np.ndarray) -> tuple[np.ndarray, tuple[float, float]]:
+    """Map grey values linearly so that the 1st and 99th percentiles become 0 and 1.
+
+    The percentiles are those of every k-th voxel in raster order (:func:`imaging.segment.sample_step`:
+    all voxels up to 2e6 of them), the sample a block-wise run reads chunk by chunk.
+    """
+    data = np.asarray(data)
+    lo, hi = intensity_range(data.ravel()[:: sample_step(data.size)])
+    return (np.asarray(data, dtype=np.float32) - lo) / (hi - lo), (lo, hi)
 
 
 def filter_support(config: FeatureConfig) -> int:
@@ -117,20 +132,21 @@ class VoxelClassifier:
     feature_std: np.ndarray
     meta: dict = field(default_factory=dict)
 
-    def predict_proba(self, volume, block: int = 96) -> np.ndarray:
+    def predict_proba(self, volume, block: int = BLOCK) -> np.ndarray:
         """Class probabilities of every voxel, shape (3, z, y, x), float32.
 
         Parameters
         ----------
         volume : imaging.Volume or ndarray (z, y, x)
         block : int
-            Block edge in voxels. The features of one block and its halo are held at a time,
-            ``F * (block + 2 * halo)^3 * 4`` bytes (F = 30 channels and halo = 30 voxels for the
-            default features: 455 MB at the default block of 96) plus the filters' work arrays;
-            the network runs on :data:`MLP_CHUNK` voxels at a time. Measured peak of numpy
-            memory, output included: 0.5 GB at block 64, 0.9 GB at 96, 1.6 GB at 128 on a 128^3
-            scan. Larger blocks spend less time on halos (a 128^3 scan is classified twice as
-            fast in one block of 128 as in eight of 96).
+            Block edge in voxels. The features of one block are held at a time, ``F * block^3 * 4``
+            bytes (F = 30 channels for the default features: 106 MB at the default block of 96),
+            plus the block with its halo and the filters' work arrays (each separable pass
+            shrinks the block towards its inner region: :mod:`imaging.separable`); the network
+            runs on :data:`MLP_CHUNK` voxels at a time. Measured peak of numpy memory, output
+            included (benchmarks/bench_classifier.py): 132 MB at block 64 and 647 MB at 128 on a
+            128^3 scan, 367 and 882 MB on 256^3 (201 MB of it the output), where block 128 is
+            1.06-1.2 x faster than 64.
 
         Raises
         ------
@@ -142,19 +158,76 @@ class VoxelClassifier:
         self._check_voxel_size(getattr(volume, "spacing", None))
         data, _ = normalise_intensity(data)
         out = np.empty((len(CLASSES),) + data.shape, dtype=np.float32)
+        for inner, feats in feature_blocks(data, self.config, block):
+            out[(slice(None),) + inner] = self._network(feats)
+            del feats  # free this block's features before the next block's are computed
+        return out
+
+    def predict_proba_padded(
+        self, piece: np.ndarray, halo: int, intensity_range: tuple, block: int = BLOCK
+    ) -> np.ndarray:
+        """Class probabilities of the inner region of a block given with its context.
+
+        For block-wise classification of a scan too large to hold
+        (:func:`imaging.chunked_segment.segment_chunked`): the result equals the block's
+        :meth:`predict_proba` on the whole scan.
+
+        Parameters
+        ----------
+        piece : ndarray (z, y, x)
+            Grey values of the block and `halo` voxels around it: the scan's own where it has
+            them, its reflection (``numpy.pad`` mode "symmetric") beyond the scan's faces.
+        halo : int
+            At least ``self.config.halo``.
+        intensity_range : (float, float)
+            The grey values mapped to 0 and 1: :func:`intensity_range` of the whole scan's sample.
+        block : int
+            The inner region is classified in blocks of this edge, each from its own context
+            within `piece`, so memory is that of :meth:`predict_proba` at this block, whatever
+            the size of the piece.
+
+        Returns
+        -------
+        ndarray, shape (3, z - 2 halo, y - 2 halo, x - 2 halo), float32
+        """
+        if halo < self.config.halo:
+            raise ModelError(f"a halo of {halo} voxels is too small for the features; they need {self.config.halo}")
+        lo, hi = intensity_range
+        halo = int(halo)
+        piece = (np.asarray(piece, dtype=np.float32) - np.float32(lo)) / np.float32(hi - lo)
+        shape = tuple(n - 2 * halo for n in piece.shape)
+        out = np.empty((len(CLASSES),) + shape, dtype=np.float32)
+        for inner, _, _ in iter_blocks(shape, int(block), 0):
+            context = tuple(slice(i.start, i.stop + 2 * halo) for i in inner)
+            out[(slice(None),) + inner] = self._network(padded_features(piece[context], self.config, halo))
+        return out
+
+    def _network(self, feats: np.ndarray) -> np.ndarray:
+        """Probabilities (3, *block) from features (F, *block), :data:`MLP_CHUNK` voxels at a time."""
         mean = torch.from_numpy(self.feature_mean.astype(np.float32))
         std = torch.from_numpy(self.feature_std.astype(np.float32))
+        flat = feats.reshape(feats.shape[0], -1)
+        p = np.empty((len(CLASSES), flat.shape[1]), dtype=np.float32)
         self.model.eval()
         with torch.no_grad():
-            for inner, feats in feature_blocks(data, self.config, block):
-                flat = feats.reshape(feats.shape[0], -1)
-                p = np.empty((len(CLASSES), flat.shape[1]), dtype=np.float32)
-                for start in range(0, flat.shape[1], MLP_CHUNK):
-                    x = torch.from_numpy(np.ascontiguousarray(flat[:, start : start + MLP_CHUNK].T))
-                    p[:, start : start + MLP_CHUNK] = torch.softmax(self.model((x - mean) / std), dim=1).numpy().T
-                out[(slice(None),) + inner] = p.reshape((len(CLASSES),) + feats.shape[1:])
-                del feats, flat  # free this block's features before the next block's are computed
-        return out
+            for start in range(0, flat.shape[1], MLP_CHUNK):
+                x = torch.from_numpy(np.ascontiguousarray(flat[:, start : start + MLP_CHUNK].T))
+                p[:, start : start + MLP_CHUNK] = torch.softmax(self.model((x - mean) / std), dim=1).numpy().T
+        return p.reshape((len(CLASSES),) + feats.shape[1:])
+
+    #: The grey values a scan's sample maps to 0 and 1 (:func:`intensity_range`).
+    intensity_range = staticmethod(intensity_range)
+
+    def fingerprint(self) -> str:
+        """Digest of everything the probabilities depend on (features, weights, statistics): the
+        key by which a block-wise run knows whether its stored classes are this model's."""
+        digest = hashlib.sha256(json.dumps(self.config.to_dict(), sort_keys=True).encode())
+        for name, value in self.model.state_dict().items():
+            digest.update(name.encode())
+            digest.update(value.detach().cpu().numpy().tobytes())
+        for stat in (self.feature_mean, self.feature_std):
+            digest.update(np.asarray(stat, dtype=np.float64).tobytes())
+        return digest.hexdigest()[:20]
 
     def _check_voxel_size(self, spacing):
         trained = self.meta.get("voxel_size")

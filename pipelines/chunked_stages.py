@@ -8,6 +8,7 @@ dask and zarr are imported by the functions that use them.
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 
@@ -18,6 +19,8 @@ from .errors import PipelineError
 
 #: The steps of :func:`imaging.chunked_segment.segment_chunked`, in order.
 STEPS = ("prepare", "threshold", "distance", "markers", "watershed", "repairs", "finish")
+#: The step a classifier adds (before "threshold", which it replaces where it is confident).
+CLASSIFY_STEP = "classify"
 
 
 def is_store(path) -> bool:
@@ -159,8 +162,15 @@ def segment_scan_chunked(
     workers: int | None = None,
     reporter: Reporter | None = None,
     volume=None,
+    mode: str = "auto",
+    model: str | None = None,
 ):
-    """``lsdem segment --chunked``: the classical segmentation block by block, into a label store.
+    """``lsdem segment --chunked``: the segmentation block by block, into a label store.
+
+    In "auto" mode the default classifier (or `model`) classifies the scan block by block and its
+    path is taken where it is confident on the whole scan, the classical path otherwise, as
+    :func:`imaging.segment` decides; "classifier" takes it whatever its confidence, "classical"
+    loads none.
 
     Parameters
     ----------
@@ -181,6 +191,9 @@ def segment_scan_chunked(
     reporter : Reporter, optional
     volume : imaging.Volume, optional
         :func:`scan_header` of `scan`, where the caller has it (and has reported its voxel size).
+    mode : {"auto", "classifier", "classical"}
+    model : str, optional
+        Classifier model file (default the shipped one).
 
     Returns
     -------
@@ -190,10 +203,12 @@ def segment_scan_chunked(
     ------
     PipelineError
         A store given as the scan with --voxel-size, an output not ending in ``.zarr``, a
-        scheduler address that does not answer.
+        scheduler address that does not answer; "classifier" mode without a model.
     """
     from imaging.chunked_segment import segment_chunked
+    from imaging.segment import MAX_ENTROPY
 
+    from .segmentation import load_classifier
     from .stages import report_voxel_size
 
     reporter = reporter or Reporter(quiet=True)
@@ -207,10 +222,18 @@ def segment_scan_chunked(
         volume, note = scan_header(scan, voxel_size)
         report_voxel_size(reporter, volume, note)
     store = chunked_scan(scan, output, volume, chunks=chunks, reporter=reporter)
+    if mode not in ("auto", "classifier", "classical"):
+        raise PipelineError(f"segmentation mode must be auto, classifier or classical; got {mode!r}")
+    classifier, note = (None, "classical path requested") if mode == "classical" else load_classifier(model)
+    if classifier is None and mode == "classifier":
+        raise PipelineError(f"--classifier requested but {note}")
     where = "dask threads" if scheduler is None else "a local cluster" if scheduler == "local" else scheduler
-    reporter.choice("segmentation", "classical, block-wise", f"--chunked, halo {halo} voxels, on {where}")
+    path = "classical" if classifier is None else f"classifier where confident ({note})"
+    if mode == "classifier":
+        path = f"classifier, requested ({note})"
+    reporter.choice("segmentation", f"{path}, block-wise", f"--chunked, halo {halo} voxels, on {where}")
     started = {"t": time.perf_counter()}
-    with reporter.progress("segmenting block by block", total=len(STEPS)) as bar:
+    with reporter.progress("segmenting block by block", total=len(STEPS) + (classifier is not None)) as bar:
 
         def on_step(name):
             now = time.perf_counter()
@@ -226,7 +249,10 @@ def segment_scan_chunked(
             client=scheduler,
             n_workers=workers,
             on_step=on_step,
+            classifier=classifier,
+            max_entropy=math.inf if mode == "classifier" else MAX_ENTROPY,
         )
+    reporter.info(f"  {seg.path_used} path: {seg.reason}")
     resumed = seg.info.get("chunked", {}).get("resumed_blocks", 0)
     if resumed:
         reporter.info(f"  resumed: {resumed} blocks done by an earlier run were not computed again")

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import functools
 import json
+import math
 import sys
 from pathlib import Path
 from typing import Annotated
@@ -104,7 +105,9 @@ Crop = Annotated[str | None, typer.Option(help="Region z0:z1,y0:y1,x0:x1 in voxe
 Model = Annotated[str | None, typer.Option("--model", help="Classifier model file (default: the shipped model).")]
 Classical = Annotated[bool, typer.Option("--classical", help="Use the classical segmentation path (no classifier).")]
 Classifier = Annotated[bool, typer.Option("--classifier", help="Use the classifier whatever its confidence.")]
-ClassifierBudget = Annotated[float, typer.Option(help="Seconds the classifier may take in automatic mode.")]
+ClassifierBudget = Annotated[
+    float, typer.Option(help="Seconds the classifier may take in automatic mode (default: no limit).")
+]
 Threshold = Annotated[
     str | None, typer.Option(help="Classical threshold: iso50 (default), otsu, multiotsu or a grey value.")
 ]
@@ -205,6 +208,18 @@ def _on_sigterm(signum, frame):
     raise Terminated()
 
 
+def _quiet_about_terminated(hook):
+    """An unraisable hook that drops a :class:`Terminated` raised into a weakref callback or a
+    ``__del__`` (the timer of :func:`_on_sigterm` raises it again), instead of printing its
+    traceback, and passes everything else to `hook`."""
+
+    def quiet(unraisable):
+        if not isinstance(unraisable.exc_value, Terminated):
+            hook(unraisable)
+
+    return quiet
+
+
 def _stop_terminating() -> None:
     """Cancel the repeats of :func:`_on_sigterm`."""
     import signal
@@ -228,6 +243,9 @@ def guarded(func):
 
         main = threading.current_thread() is threading.main_thread()
         previous = signal.signal(signal.SIGTERM, _on_sigterm) if main else None
+        unraisable = sys.unraisablehook
+        if main:
+            sys.unraisablehook = _quiet_about_terminated(unraisable)
         try:
             with command_terminal(verbose=bool(kwargs.get("verbose")), quiet=bool(kwargs.get("quiet"))):
                 return func(*args, **kwargs)
@@ -245,6 +263,7 @@ def guarded(func):
             _fail("interrupted; run the same command again to resume", 130)
         finally:
             if main:
+                sys.unraisablehook = unraisable
                 signal.signal(signal.SIGTERM, previous)
                 if signal.getsignal(signal.SIGALRM) is _on_sigterm:
                     _stop_terminating()
@@ -285,7 +304,7 @@ def segment(
     model: Model = None,
     classical: Classical = False,
     classifier: Classifier = False,
-    classifier_budget: ClassifierBudget = 30.0,
+    classifier_budget: ClassifierBudget = math.inf,
     threshold: Threshold = None,
     crop: Crop = None,
     voxel_size: VoxelSize = None,
@@ -352,8 +371,6 @@ def segment(
         given = [
             name
             for name, value in (
-                ("--classifier", classifier),
-                ("--model", model),
                 ("--probabilities", probabilities),
                 ("--phase", phase),
                 ("--mask", mask),
@@ -363,7 +380,7 @@ def segment(
             if value
         ]
         if given:
-            _fail(f"{given[0]} is not available with --chunked (the block-wise path is classical, on the whole scan)")
+            _fail(f"{given[0]} is not available with --chunked (the block-wise path runs on the whole scan)")
         seg = segment_scan_chunked(
             scan,
             output,
@@ -374,6 +391,8 @@ def segment(
             scheduler=scheduler,
             workers=chunk_workers,
             reporter=_reporter(quiet, verbose),
+            mode=_segmentation_mode(classical, classifier),
+            model=model,
         )
         _out(f"{seg.n_grains} grains ({seg.path_used}, block-wise) written to {output}", quiet)
         return
@@ -686,7 +705,7 @@ def pipeline(
     classical: Classical = False,
     classifier: Classifier = False,
     model: Model = None,
-    classifier_budget: ClassifierBudget = 30.0,
+    classifier_budget: ClassifierBudget = math.inf,
     threshold: Threshold = None,
     crop: Crop = None,
     truth: Path | None = typer.Option(

@@ -24,6 +24,7 @@ from the grains built when it was interrupted. The library is the in-memory one.
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 
@@ -86,7 +87,7 @@ def run_pipeline(
     voxel_size: float | None = None,
     segmentation: str = "auto",
     model: str | None = None,
-    classifier_budget: float = 30.0,
+    classifier_budget: float = math.inf,
     threshold="iso50",
     crop=None,
     truth=None,
@@ -121,7 +122,7 @@ def run_pipeline(
     model : str, optional
         Classifier model file (default the shipped one).
     classifier_budget : float
-        Seconds the classifier may take on the whole scan in "auto" mode.
+        Seconds the classifier may take on the whole scan in "auto" mode (default no limit).
     threshold : str or float
         Classical-path threshold.
     crop : 3 (start, stop) pairs, optional
@@ -186,7 +187,7 @@ def run_pipeline(
     if chunked:
         from . import chunked_stages
 
-        _refuse_with_chunked(segmentation, model, crop, truth, phase, mask)
+        _refuse_with_chunked(crop, truth, phase, mask)
         options["chunked"] = True  # the block sizes and the halo change no result: not options
         chunks, halo = 128 if chunks is None else chunks, 32 if halo is None else halo
         chunked_stages.check_scheduler(scheduler)
@@ -220,7 +221,7 @@ def run_pipeline(
             if chunked:
                 seg = chunked_stages.segment_scan_chunked(
                     scan, labels, threshold=threshold, chunks=chunks, halo=halo, scheduler=scheduler,
-                    workers=workers, reporter=reporter, volume=volume,
+                    workers=workers, reporter=reporter, volume=volume, mode=segmentation, model=model,
                 )  # fmt: skip
                 outputs = ["labels.zarr"] + ([store.name] if store.parent == out else [])
             else:
@@ -299,14 +300,12 @@ def run_pipeline(
         }
 
 
-def _refuse_with_chunked(segmentation, model, crop, truth, phase, mask) -> None:
+def _refuse_with_chunked(crop, truth, phase, mask) -> None:
     """The options of the in-memory stages that the block-wise ones do not take, refused in one
     line naming the first given."""
     given = [
         name
         for name, value in (
-            ("segmentation (--classifier)", segmentation == "classifier"),
-            ("model (--model)", model is not None),
             ("crop (--crop)", crop is not None),
             ("truth (--truth)", truth is not None),
             ("phase (--phase)", phase is not None),
@@ -316,7 +315,7 @@ def _refuse_with_chunked(segmentation, model, crop, truth, phase, mask) -> None:
     ]
     if given:
         raise PipelineError(
-            f"{given[0]} is not available with chunked (--chunked): the block-wise path is classical, on the whole scan"
+            f"{given[0]} is not available with chunked (--chunked): the block-wise path runs on the whole scan"
         )
 
 

@@ -1,13 +1,14 @@
 """Choosing the segmentation path and running it.
 
-The pipelines use the default voxel classifier (``ml.train_default``) when it is available,
-confident and affordable, and the classical path (threshold, distance transform, marker
-watershed) otherwise. Whether it is confident and affordable is measured on a probe: a central
-block of :data:`PROBE_EDGE` voxels is classified, its mean normalised class entropy
-(:func:`imaging.segment.classifier_entropy`, 0 = certain, 1 = uniform) judged by
-:func:`imaging.segment.classifier_confident` (threshold :data:`imaging.segment.MAX_ENTROPY`, the
-one :func:`imaging.segment` falls back by), and the time it took scaled to the whole volume
-compared with the time budget.
+The pipelines use the default voxel classifier (``ml.train_default``) when it is available and
+confident, and the classical path (threshold, distance transform, marker watershed) otherwise.
+Whether it is confident is measured on a probe: a central block of :data:`PROBE_EDGE` voxels is
+classified and its mean normalised class entropy (:func:`imaging.segment.classifier_entropy`,
+0 = certain, 1 = uniform) judged by :func:`imaging.segment.classifier_confident` (threshold
+:data:`imaging.segment.MAX_ENTROPY`, the one :func:`imaging.segment` falls back by). The whole
+classifier path costs about twice the classical path (BENCHMARKS.md), so there is no time limit
+by default; a budget (``budget_s``, ``--classifier-budget``) compares the probe's time, scaled to
+the whole volume, with it.
 
 The path a segmentation took is the one :func:`imaging.segment` reports (``path_used``): a
 classifier confident on the probe but not on the whole scan falls back there, and the reason
@@ -38,11 +39,12 @@ from imaging.segment import MAX_ENTROPY, classifier_confident, classifier_entrop
 
 from .errors import PipelineError
 
-#: Edge (voxels) of the central block on which the classifier is probed.
-PROBE_EDGE = 32
+#: Edge (voxels) of the central block on which the classifier is probed: large enough that its
+#: time per voxel (halo included) is within about 20 % of a whole scan's.
+PROBE_EDGE = 48
 
-#: Default budget (s) for classifying the whole volume.
-CLASSIFIER_BUDGET_S = 30.0
+#: Default budget (s) for classifying the whole volume: none.
+CLASSIFIER_BUDGET_S = math.inf
 
 
 @dataclass(frozen=True)
@@ -119,7 +121,8 @@ def choose_segmentation(
     model : str, optional
         Model file, default the shipped one.
     budget_s : float
-        Largest estimated whole-volume classification time accepted in "auto" mode.
+        Largest estimated whole-volume classification time accepted in "auto" mode (default no
+        limit).
     phase : int or (float, float), optional
         The grain phase (``--phase``): it chooses grey values, so the classical path ("auto"), and
         a PipelineError with "classifier".

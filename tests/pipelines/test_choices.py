@@ -31,7 +31,7 @@ class FakeClassifier:
 
 @pytest.fixture
 def volume():
-    return imaging.Volume(np.zeros((48, 48, 48), np.uint16), 1e-5)
+    return imaging.Volume(np.zeros((64, 64, 64), np.uint16), 1e-5)
 
 
 def _use(monkeypatch, clf):
@@ -60,8 +60,10 @@ def test_uncertain_classifier_falls_back_to_classical(volume, monkeypatch):
 def test_slow_classifier_falls_back_to_classical(volume, monkeypatch):
     _use(monkeypatch, FakeClassifier([0.98, 0.01, 0.01], delay=0.05))
     choice = choose_segmentation(volume, "auto", budget_s=0.1)
-    # the probe is 32^3 of 48^3: the whole volume takes (48/32)^3 = 3.375 times the probe
-    assert choice.probe["estimated_seconds"] == pytest.approx(3.375 * choice.probe["probe_seconds"])
+    # the probe is PROBE_EDGE^3 of the volume: the whole volume takes proportionally longer
+    ratio = np.prod(volume.shape) / np.prod(np.minimum(volume.shape, PROBE_EDGE))
+    assert ratio > 1
+    assert choice.probe["estimated_seconds"] == pytest.approx(ratio * choice.probe["probe_seconds"])
     assert choice.classifier is None and "budget" in choice.reason
     assert choose_segmentation(volume, "classical").classifier is None
 
@@ -99,7 +101,7 @@ def _certainty_for(entropy):
 
 @pytest.fixture(scope="module")
 def phantom():
-    ph = make_phantom((48, 48, 48), n_grains=25, size_range=(8, 14), noise=0.05, seed=3)
+    ph = make_phantom((64, 64, 64), n_grains=50, size_range=(8, 14), noise=0.05, seed=3)
     meta = ph.volume.meta["phantom"]
     return ph.volume, 0.5 * (meta["pore_value"] + meta["grain_value"])
 

@@ -40,6 +40,7 @@ def test_chunked_segment_gives_the_in_memory_labels(scan, tmp_path):
     path, volume, reference = scan
     out = tmp_path / "labels.zarr"
     args = ["segment", str(path), "-o", str(out), "--chunked", "--chunks", "24", "--halo", "16", "--workers", "1"]
+    args.append("--classical")
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     assert f"{reference.n_grains} grains" in result.stdout
@@ -68,6 +69,22 @@ def test_chunked_segment_gives_the_in_memory_labels(scan, tmp_path):
     assert len(got) == len(expected) > 0
     assert np.array_equal(got.table()["label_id"], expected.table()["label_id"])
     assert np.allclose([s.volume for s in got.shapes], [s.volume for s in expected.shapes], rtol=1e-6)
+
+
+def test_chunked_segment_with_the_classifier_gives_its_in_memory_labels(scan, tmp_path):
+    from imaging.chunked_segment import ChunkedSegmentation
+    from ml.train_default import load_default_model
+
+    path, volume, _ = scan
+    reference = imaging.segment(volume, classifier=load_default_model())
+    out = tmp_path / "labels.zarr"
+    args = ["segment", str(path), "-o", str(out), "--chunked", "--chunks", "24", "--halo", "16", "--workers", "1"]
+    result = runner.invoke(app, [*args, "--verbose"])  # auto: the default model, confident here
+    assert result.exit_code == 0, result.output
+    assert reference.path_used == "classifier" and "(classifier, block-wise)" in result.stdout
+    assert "classifier path: classifier VoxelClassifier is confident" in result.stderr
+    seg = ChunkedSegmentation.from_store(out).to_segmentation()
+    assert seg.path_used == "classifier" and np.array_equal(seg.labels, reference.labels)
 
 
 def test_a_halo_too_small_is_one_line_naming_a_halo_that_suffices(scan, tmp_path):
@@ -110,7 +127,7 @@ def test_an_unreachable_scheduler_is_one_line_naming_its_address(scan, tmp_path)
     ("extra", "named"),
     [
         (["--halo", "16"], "--halo is an option of --chunked"),
-        (["--chunked", "--classifier"], "--classifier is not available with --chunked"),
+        (["--chunked", "--phase", "2"], "--phase is not available with --chunked"),
     ],
 )
 def test_options_out_of_place_are_one_line(scan, tmp_path, extra, named):
@@ -138,7 +155,8 @@ def test_chunked_pipeline_gives_the_library_of_the_in_memory_pipeline(tmp_path):
     memory, chunked = tmp_path / "memory", tmp_path / "chunked"
     result = runner.invoke(app, ["pipeline", str(path), "-o", str(memory), "--classical", *common])
     assert result.exit_code == 0, result.output
-    args = ["pipeline", str(path), "-o", str(chunked), "--chunked", "--chunks", "20", "--halo", "16", *common]
+    args = ["pipeline", str(path), "-o", str(chunked), "--chunked", "--chunks", "20", "--halo", "16", "--classical"]
+    args += common
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     assert (chunked / "report.html").is_file() and (chunked / "small.zarr").is_dir()
@@ -170,7 +188,7 @@ def test_chunked_pipeline_gives_the_library_of_the_in_memory_pipeline(tmp_path):
     ("extra", "named"),
     [
         (["--chunked", "--crop", "0:20,0:20,0:20"], "crop (--crop) is not available with chunked (--chunked)"),
-        (["--chunked", "--classifier"], "segmentation (--classifier) is not available with chunked"),
+        (["--chunked", "--phase", "2"], "phase (--phase) is not available with chunked"),
         (["--halo", "16"], "--halo is an option of --chunked"),
     ],
 )

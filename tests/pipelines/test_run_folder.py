@@ -69,3 +69,17 @@ def test_sigterm_ends_a_simulation_with_one_line_and_no_partial_file(tmp_path):
     assert lines[-1].startswith("error: terminated (SIGTERM)") and "Traceback" not in err
     assert not list(out.rglob(".*.tmp"))  # the trajectory being written was dropped
     assert not (out / "simulation.json").exists()
+
+
+def test_a_termination_raised_into_a_finaliser_is_dropped_not_printed():
+    # the SIGTERM handler's exception can land in a weakref callback or __del__, where Python
+    # would print its traceback; the handler's timer raises it again, so the hook drops it
+    import types
+
+    from pipelines.cli import Terminated, _quiet_about_terminated
+
+    passed_on = []
+    hook = _quiet_about_terminated(passed_on.append)
+    for exc in (Terminated(), ValueError("a real problem")):
+        hook(types.SimpleNamespace(exc_value=exc))
+    assert [type(u.exc_value) for u in passed_on] == [ValueError]
