@@ -5,7 +5,9 @@ batch of commands each under a file-size limit.
     Runs ``lsdem ARGS...``. With ``FAULT_HOLD=NAME`` in the environment, the command stops
     just before it renames a complete temporary file to ``NAME`` (in :func:`lsdem.atomic.atomic_path`,
     the moment at which a file is complete but not yet in place): it writes its process id to
-    ``FAULT_MARKER`` and waits until ``FAULT_GO`` exists (or forever, to be killed there).
+    ``FAULT_MARKER`` and waits until ``FAULT_GO`` exists (or forever, to be killed there). From then
+    on every other thread that places a file waits too, so that nothing more is finished while held
+    (a study's worker thread would otherwise finish its next run).
 
 ``python _child.py batch JOBS.json``
     Runs each job of the list in this one process, with SIGXFSZ ignored (a write past the limit
@@ -22,6 +24,7 @@ import os
 import resource
 import signal
 import sys
+import threading
 import time
 import traceback
 from pathlib import Path
@@ -33,14 +36,17 @@ def _hold_at(name: str, marker: str, go: str | None) -> None:
     import lsdem.atomic as atomic
 
     real = atomic.os
+    held = threading.Event()
 
     class _Os:
         def __getattr__(self, attr):
             return getattr(real, attr)
 
         def replace(self, src, dst):
-            if Path(dst).name == name:
-                Path(marker).write_text(str(os.getpid()))
+            if Path(dst).name == name or held.is_set():
+                if not held.is_set():
+                    held.set()
+                    Path(marker).write_text(str(os.getpid()))
                 deadline = time.monotonic() + HOLD_TIMEOUT_S
                 while not (go and Path(go).exists()):
                     if time.monotonic() > deadline:

@@ -4,6 +4,7 @@ Numba thread: bit for bit), and the temporary file the kill left is swept; a sec
 folder in use is refused."""
 
 import json
+import re
 import signal
 
 import h5py
@@ -59,7 +60,8 @@ def test_a_killed_study_resumes_keeping_its_finished_runs(tmp_path):
     resumed = lsdem(_args(study, out)[:-1])  # not quiet: it says what it swept
     assert resumed.returncode == 0, resumed.stderr
     assert "2 runs (1 made now, 0 failed)" in resumed.stdout
-    assert "removed 1 temporary files an interrupted study left" in resumed.stderr + resumed.stdout
+    # the study table's and, if the next run had got that far, that run's
+    assert re.search(r"removed [1-9]\d* temporary files an interrupted study left", resumed.stderr + resumed.stdout)
     assert finished[0].parent.joinpath("sim", "simulation.json").stat().st_mtime_ns == stamp
     rows = json.loads((out / "results.json").read_text())
     want = json.loads((reference / "results.json").read_text())
