@@ -15,7 +15,8 @@ Grains: a sphere, a 3:1 prolate ellipsoid (closed-form references for mass and d
 finest resolution). Resolutions: ``D/h`` in 10, 20, 40; 100, 300, 1000, 3000 nodes; ``t_c/dt``
 in 10, 25, 50, 100, 200. The measurements are those of :mod:`pipelines.resolution_study` (force and torque
 with the linear law, the engine's default, and the volumetric law; restitution with the linear
-law, eq. 1 damping, restitution 0.5).
+law, eq. 1 damping, restitution 0.5). ``--refinement K`` measures every contact with
+``options.contact_refinement = K`` (default 0: the deepest node, as sampled).
 
 Macroscopic part (CT grains only, to fit a shared 2-core machine): ``--settle-grains`` grains
 (200) drawn from the studied CT shapes, placed at random without overlap in a walled box 10 D50
@@ -65,7 +66,7 @@ GEOMETRY = ("volume", "inertia", "distance", "force_plane", "torque_plane", "for
 
 
 # ---------------------------------------------------------------------------------------- settling
-def settle(models, n_grains, steps_per_tc, seed, duration_factor=2.0):
+def settle(models, n_grains, steps_per_tc, seed, duration_factor=2.0, refinement=0):
     """The short settling protocol of the module notes; returns its measures."""
     pk = pack(models)
     d = (6.0 * pk.volume / math.pi) ** (1.0 / 3.0)
@@ -88,7 +89,7 @@ def settle(models, n_grains, steps_per_tc, seed, duration_factor=2.0):
         walls=(Wall("box", "g", lower=(0, 0, 0), upper=(width, width, 3 * height)),),
         gravity=(0, 0, -g),
         time_step=TimeStep(safety=1.0 / steps_per_tc),
-        options=EngineOptions(overlap_tolerance=0.2),
+        options=EngineOptions(overlap_tolerance=0.2, contact_refinement=refinement),
     )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -115,11 +116,11 @@ def settle(models, n_grains, steps_per_tc, seed, duration_factor=2.0):
     }
 
 
-def macroscopic(grains, combos, reference, n_grains, say):
+def macroscopic(grains, combos, reference, n_grains, say, refinement=0):
     out = []
     for c, n in list(combos) + [tuple(reference)]:
         models = [S.build_model(g, c, n, seed=0) for g in grains]
-        r = settle(models, n_grains, 25, seed=1)
+        r = settle(models, n_grains, 25, seed=1, refinement=refinement)
         r.update({"cells": c, "n_nodes": n, "seed": 1})
         out.append(r)
         say(
@@ -127,7 +128,7 @@ def macroscopic(grains, combos, reference, n_grains, say):
             f"E err {100 * r['energy_error']:.2f} % {r['us_per_step']:.1f} us/grain-step ({r['wall_s']:.0f} s)"
         )
     models = [S.build_model(g, reference[0], reference[1], seed=0) for g in grains]
-    r = settle(models, n_grains, 25, seed=2)
+    r = settle(models, n_grains, 25, seed=2, refinement=refinement)
     r.update({"cells": reference[0], "n_nodes": reference[1], "seed": 2})
     out.append(r)
     say(f"settle reference, seed 2: phi {r['packing_fraction']:.4f} Z {r['coordination']:.3f}")
@@ -138,11 +139,11 @@ def macroscopic(grains, combos, reference, n_grains, say):
     return out
 
 
-def energy_vs_dt(grains, steps, n_grains, cells, nodes, say):
+def energy_vs_dt(grains, steps, n_grains, cells, nodes, say, refinement=0):
     models = [S.build_model(g, cells, nodes, seed=0) for g in grains]
     out = []
     for s in steps:
-        r = settle(models, n_grains, s, seed=3)
+        r = settle(models, n_grains, s, seed=3, refinement=refinement)
         r.update({"steps_per_tc": s, "cells": cells, "n_nodes": nodes})
         out.append(r)
         say(f"energy t_c/dt={s}: {100 * r['energy_error']:.3f} % ({r['wall_s']:.0f} s)")
@@ -386,6 +387,12 @@ def main(argv=None):
     ap.add_argument("--settle-grains", type=int, default=200)
     ap.add_argument("--energy-grains", type=int, default=60)
     ap.add_argument("--skip-macro", action="store_true")
+    ap.add_argument(
+        "--refinement",
+        type=int,
+        default=0,
+        help="options.contact_refinement of every contact measured (0: the deepest node, as sampled).",
+    )
     ap.add_argument("--markdown", action="store_true", help="Print the markdown tables of OUTPUT/study.json and stop.")
     ap.add_argument("--replot", action="store_true", help="Redraw the plots from OUTPUT/study.json and stop.")
     ap.add_argument(
@@ -436,13 +443,14 @@ def main(argv=None):
             orientations=orientations,
             collisions=collisions,
             progress=say,
+            refinement=args.refinement,
         )
         print(f"\n## {kind} (reference {results[kind]['reference']})\n")
         print(format_table(results[kind]["rows"]))
     macro, energy = [], []
     if not args.skip_macro:
-        macro = macroscopic(ct, combos, macro_ref, settle_n, say)
-        energy = energy_vs_dt(ct, steps, energy_n, 20, 300, say)
+        macro = macroscopic(ct, combos, macro_ref, settle_n, say, args.refinement)
+        energy = energy_vs_dt(ct, steps, energy_n, 20, 300, say, args.refinement)
     out = args.output
     out.mkdir(parents=True, exist_ok=True)
     model = error_model(results, macro)
@@ -451,6 +459,7 @@ def main(argv=None):
         "machine": machine(load=True),
         "numba_threads": os.environ.get("NUMBA_NUM_THREADS", "default"),
         "quick": args.quick,
+        "contact_refinement": args.refinement,
         "seconds": time.perf_counter() - t_start,
         "grains": {k: [g.name for g in v] for k, v in kinds.items()},
         "results": {

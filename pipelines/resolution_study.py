@@ -349,9 +349,10 @@ def _material(law: str, kn: float = 1.0) -> Material:
     return Material("m", density=2650.0, kn=kn, normal_law=law)
 
 
-def contact_forces(model: GrainModel, conf: Configurations, law: str) -> dict:
+def contact_forces(model: GrainModel, conf: Configurations, law: str, refinement: int = 0) -> dict:
     """Force and torque (about the centre of mass) on the grain on the plane and on the first grain
-    of each pair, ``kn = 1``.
+    of each pair, ``kn = 1``, with ``refinement`` steps of the contact geometry
+    (``EngineOptions.contact_refinement``).
 
     Returns
     -------
@@ -359,7 +360,7 @@ def contact_forces(model: GrainModel, conf: Configurations, law: str) -> dict:
         ``plane_force``, ``plane_torque``, ``pair_force``, ``pair_torque``: arrays (K, 3).
     """
     pk = pack([model])
-    opts = EngineOptions(overlap_tolerance=1.0)
+    opts = EngineOptions(overlap_tolerance=1.0, contact_refinement=refinement)
     out = {k: np.zeros((len(conf.plane_z), 3)) for k in ("plane_force", "plane_torque", "pair_force", "pair_torque")}
     wall = (Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),)
     with warnings.catch_warnings():
@@ -426,7 +427,9 @@ def collision_kn(model: GrainModel, density: float = 2650.0) -> float:
     return mstar / (OVERLAP * d) ** 2
 
 
-def restitution(model: GrainModel, conf: Configurations, steps_per_tc: float, kn: float, count: int = 2) -> float:
+def restitution(
+    model: GrainModel, conf: Configurations, steps_per_tc: float, kn: float, count: int = 2, refinement: int = 0
+) -> float:
     """Mean restitution of collisions of two copies of the grain (relative speed 1 m/s along the
     line of centres of the first ``count`` pair poses, linear law, eq. 1 damping).
 
@@ -453,7 +456,8 @@ def restitution(model: GrainModel, conf: Configurations, steps_per_tc: float, kn
         )
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            sim = Simulation(Scene(parts, (mat,), time_step=TimeStep(dt=dt)), pk)
+            opts = EngineOptions(contact_refinement=refinement)
+            sim = Simulation(Scene(parts, (mat,), time_step=TimeStep(dt=dt), options=opts), pk)
             touched, quiet = False, 0
             chunk = max(1, int(steps_per_tc) // 10)
             for _ in range(int(40 * steps_per_tc / chunk) + 10):
@@ -476,7 +480,13 @@ def _kinetic(sim) -> float:
 
 # ---------------------------------------------------------------------------------------- cost
 def cluster_cost(
-    model: GrainModel, lattice: float, count: int = 125, steps: int = 50, seed: int = 0, repeats: int = 3
+    model: GrainModel,
+    lattice: float,
+    count: int = 125,
+    steps: int = 50,
+    seed: int = 0,
+    repeats: int = 3,
+    refinement: int = 0,
 ) -> float:
     """Microseconds per grain-step of a dense cluster: ``count`` copies (125: the fixed cost of a
     step, some 30 us of Python, is then a small part) on a cubic lattice of step
@@ -502,8 +512,9 @@ def cluster_cost(
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             t_c = collision_time(0.5 * 2650.0 * model.volume, kn, mat.alpha)
+            opts = EngineOptions(overlap_tolerance=1.0, contact_refinement=refinement)
             sim = Simulation(
-                Scene(parts, (mat,), time_step=TimeStep(dt=1e-6 * t_c), options=EngineOptions(overlap_tolerance=1.0)),
+                Scene(parts, (mat,), time_step=TimeStep(dt=1e-6 * t_c), options=opts),
                 pack([model]),
                 parallel=False,
             )
@@ -579,6 +590,7 @@ def sweep(
     laws=("linear", "volumetric"),
     cost_grains: int = 125,
     progress=None,
+    refinement: int = 0,
 ) -> dict:
     """Measure every resolution of ``cells x nodes x steps`` on ``grains`` (one kind).
 
@@ -586,6 +598,8 @@ def sweep(
     ``(cells, nodes)``; the restitution is measured for every combination; errors are RMS over
     the grains. The reference resolution is ``reference = (cells, nodes, steps)`` (default the
     largest of each) and, for grains without closed forms, is the reference of every error.
+    ``refinement`` is ``EngineOptions.contact_refinement`` of every contact measured (the
+    reference's too).
 
     Returns
     -------
@@ -607,11 +621,15 @@ def sweep(
         pts = band_points(grain, ref_model, seed=gi)
         phi_ref = reference_distance(grain, ref_model, pts)
         ref_forces = {
-            law: (sphere_reference_forces(grain, conf, law) if grain.sphere else contact_forces(ref_model, conf, law))
+            law: (
+                sphere_reference_forces(grain, conf, law)
+                if grain.sphere
+                else contact_forces(ref_model, conf, law, refinement)
+            )
             for law in laws
         }
         kn = collision_kn(ref_model)
-        e_ref = RESTITUTION if grain.sphere else restitution(ref_model, conf, ref[2], kn, collisions)
+        e_ref = RESTITUTION if grain.sphere else restitution(ref_model, conf, ref[2], kn, collisions, refinement)
         rest_ref.append(e_ref)
         for c in cells:
             for n in nodes:
@@ -620,17 +638,17 @@ def sweep(
                 model = build_model(grain, c, n, seed=0)
                 err = geometry_errors(grain, model, ref_model, pts, phi_ref)
                 for law in laws:
-                    fe = force_errors(grain, contact_forces(model, conf, law), ref_forces[law])
+                    fe = force_errors(grain, contact_forces(model, conf, law, refinement), ref_forces[law])
                     force_by_law[law].setdefault(f"{c}/{n}", []).append(fe)
                     if law == laws[0]:
                         err.update(fe)
                 per.setdefault((c, n), []).append(err)
                 if gi == 0:
                     lattice = float(np.median(np.linalg.norm(conf.pair_x, axis=1)))
-                    cost[(c, n)] = cluster_cost(model, lattice, cost_grains)
+                    cost[(c, n)] = cluster_cost(model, lattice, cost_grains, refinement=refinement)
                     mem[(c, n)] = memory_per_grain(model)
                 for s in steps:
-                    e = restitution(model, conf, s, kn, collisions)
+                    e = restitution(model, conf, s, kn, collisions, refinement)
                     rest.setdefault((c, n, s), []).append(abs(e / e_ref - 1.0))
                 say(f"{kind} {grain.name}: D/h = {c}, {n} nodes done")
     rows = []

@@ -66,7 +66,7 @@ from ..shapes.trilinear import phi_grad_at, phi_grad_central_at
 from .laws import damping_select, rolling_constant, tangential_select
 from .laws.normal import dispatcher, registry_key
 from .pair_table import P_ALPHA, P_ALPHA_T, P_DAMPING, P_ETA_T, P_KN, P_KT_RATIO, P_LAW, P_MU, P_MU_ROLL, P_PER_NODE
-from .refine import BAND, deepest_point
+from .refine import deepest_point
 
 #: Columns of the per-pair energy buffer.
 E_UN, E_UT, E_PDAMP, E_PTAN, E_PROLL, E_PWALL, E_DEPTH, E_PATCHES = range(8)
@@ -116,8 +116,6 @@ class ContactGeometry:
         Node areas in that order.
     node_spacing : ndarray, shape (n_shapes,)
         Typical distance between neighbouring nodes, ``sqrt(mean node area)``.
-    node_band : ndarray, shape (n_shapes,)
-        Candidate band of the contact refinement, :data:`lsdem.engine.refine.BAND` node spacings.
     max_nodes : int
         Largest node count of a shape.
     """
@@ -130,7 +128,6 @@ class ContactGeometry:
     cluster_xyz: np.ndarray
     cluster_area: np.ndarray
     node_spacing: np.ndarray
-    node_band: np.ndarray
     max_nodes: int
 
 
@@ -178,7 +175,6 @@ def build_geometry(packed: PackedLibrary, leaf_size: int = 24) -> ContactGeometr
         cluster_xyz=np.ascontiguousarray(packed.nodes[order], dtype=np.float64),
         cluster_area=np.ascontiguousarray(packed.node_areas[order], dtype=np.float64),
         node_spacing=np.asarray(spacing, dtype=np.float64),
-        node_band=BAND * np.asarray(spacing, dtype=np.float64),
         max_nodes=int(np.diff(packed.node_start).max()),
     )
 
@@ -208,6 +204,8 @@ def _collect_grid(
     sign,
     margin,
     band,
+    cl_band,
+    nd_band,
     phi,
     off,
     dims,
@@ -228,42 +226,48 @@ def _collect_grid(
     base,
     grown,
 ):
-    """Record the nodes of particle ``ps`` (shape ``src``) with ``phi_dst < band``: those inside
-    particle ``pd`` (shape ``dst``), and with ``band > 0`` those near enough for the surface
+    """Record the nodes of particle ``ps`` (shape ``src``) with ``phi_dst`` below their band:
+    those inside particle ``pd`` (shape ``dst``), and with bands those near enough for the surface
     between the nodes to reach inside (the candidates of :func:`lsdem.engine.refine.deepest_point`).
+    ``band`` is src's largest band, 0 for none; ``cl_band`` and ``nd_band`` those of each cluster and
+    node (:class:`lsdem.engine.refine.CandidateBands`), read only with ``band > 0``.
 
     ``q`` (9 entries, row-major) and ``t`` map src body coordinates to dst body coordinates.
     Normals are stored as the direction of the force on the pair's first particle: ``sign``
     is +1 when ``ps`` is that particle and -1 otherwise.
 
-    Returns the new record count and a lower bound of ``min phi_dst - band`` over the nodes of
-    src (the contact gap: a contact is possible only where it is negative; exact for the nodes
-    evaluated, a bound for the rest, up to the interpolation error). Rejections are widened by
-    ``max(margin, band)``, so a bound below ``margin - band`` always comes from an evaluated
-    node: with ``margin > 0`` the gap is known wherever it is below the margin.
+    Returns the new record count and a lower bound of ``min (phi_dst - band_node)`` over the
+    nodes of src (the contact gap: a contact is possible only where it is negative; exact for the
+    nodes evaluated, a bound for the rest, up to the interpolation error). Rejections are widened
+    by ``margin`` plus the band (per cluster its own), so a bound below ``margin`` always comes
+    from an evaluated node: with ``margin > 0`` the gap is known wherever it is below the margin.
 
     ``bound[base + c]`` (empty: not used) is the temporal memory of cluster ``c`` of src in this
-    pair, ``g + grown`` at its last evaluation with ``g`` a lower bound of its nodes' phi then:
-    with ``grown`` the pair's motion bound now (:mod:`lsdem.engine.coherence`), ``bound - grown``
-    is a lower bound of its nodes' phi now, and a cluster where it exceeds the widened margin
-    is skipped without a look; every cluster looked at stores its fresh bound.
+    pair, ``g + grown`` at its last evaluation with ``g`` a lower bound of its nodes'
+    ``phi - band_node`` then: with ``grown`` the pair's motion bound now
+    (:mod:`lsdem.engine.coherence`), ``bound - grown`` is a lower bound of it now, and a cluster
+    where it exceeds the margin is skipped without a look (a node far from its own band is not
+    looked at again because another node of its cluster has a wider one); every cluster looked at
+    stores its fresh bound.
     """
     temporal = bound.shape[0] > 0
+    banded = band > 0.0
     hd = h[dst]
     rd = brad[dst]
-    margin = max(margin, band)
     # proven rejection of every node of src at once
     value, _, _, _ = _phi(phi, off, dims, origin, h, dst, t[0], t[1], t[2])
-    if value > brad[src] + hd + margin:
+    if value > brad[src] + hd + margin + band:
         return m, value - brad[src] - hd - band
     gap = np.inf
     far2 = np.inf  # smallest squared distance of a node outside dst's bounding sphere
     for cl in range(c_start[src], c_start[src + 1]):
         slot = base + cl - c_start[src]
+        cb = cl_band[cl] if banded else 0.0
+        cm = margin + cb
         if temporal:
             since = bound[slot] - grown
             if since > margin:
-                # proven apart since its last look: no node of the cluster can be below the band
+                # proven apart since its last look: no node of the cluster can be below its band
                 gap = min(gap, since)
                 continue
         cx, cy, cz = c_centre[cl, 0], c_centre[cl, 1], c_centre[cl, 2]
@@ -271,20 +275,20 @@ def _collect_grid(
         yy = q[3] * cx + q[4] * cy + q[5] * cz + t[1]
         yz = q[6] * cx + q[7] * cy + q[8] * cz + t[2]
         rc = c_rad[cl]
-        reach = rd + rc + margin
+        reach = rd + rc + cm
         r2 = yx * yx + yy * yy + yz * yz
         if r2 > reach * reach:
             # outside dst's bounding sphere, where phi >= the distance to that sphere
-            g = math.sqrt(r2) - rc - rd
+            g = math.sqrt(r2) - rc - rd - cb
             gap = min(gap, g)
             if temporal:
                 bound[slot] = g + grown
             continue
         value, _, _, _ = _phi(phi, off, dims, origin, h, dst, yx, yy, yz)
-        if value > rc + hd + margin:
-            gap = min(gap, value - rc - hd)
+        if value > rc + hd + cm:
+            gap = min(gap, value - rc - hd - cb)
             if temporal:
-                bound[slot] = value - rc - hd + grown
+                bound[slot] = value - rc - hd - cb + grown
             continue
         g = np.inf
         for kk in range(cn_start[cl], cn_start[cl + 1]):
@@ -294,14 +298,15 @@ def _collect_grid(
             yy = q[3] * px + q[4] * py + q[5] * pz + t[1]
             yz = q[6] * px + q[7] * py + q[8] * pz + t[2]
             r2 = yx * yx + yy * yy + yz * yz
-            if r2 > (rd + margin) * (rd + margin):
+            nb_k = nd_band[kk] if banded else 0.0
+            if r2 > (rd + cm) * (rd + cm):
                 far2 = min(far2, r2)
-                g = min(g, math.sqrt(r2) - rd)
+                g = min(g, math.sqrt(r2) - rd - nb_k)
                 continue
             value, gx, gy, gz = _phi(phi, off, dims, origin, h, dst, yx, yy, yz)
-            gap = min(gap, value)
-            g = min(g, value)
-            if value >= band:
+            gap = min(gap, value - nb_k)
+            g = min(g, value - nb_k)
+            if value >= nb_k:
                 continue
             gn = math.sqrt(gx * gx + gy * gy + gz * gz)
             if gn <= 0.0:
@@ -321,8 +326,8 @@ def _collect_grid(
         if temporal:
             bound[slot] = g + grown
     if far2 < np.inf:
-        gap = min(gap, math.sqrt(far2) - rd)
-    return m, gap - band
+        gap = min(gap, math.sqrt(far2) - rd - band)
+    return m, gap
 
 
 @nb.njit(cache=True)
@@ -336,6 +341,8 @@ def _collect_wall(
     nz,
     offset,
     band,
+    cl_band,
+    nd_band,
     nodes,
     areas,
     brad,
@@ -348,8 +355,9 @@ def _collect_wall(
     sf,
     m,
 ):
-    """Record the nodes of particle ``i`` less than ``band`` above the plane ``n . x = offset``
-    (below it for ``band = 0``)."""
+    """Record the nodes of particle ``i`` less than their band above the plane ``n . x = offset``
+    (below it for ``band = 0``; the bands as in :func:`_collect_grid`)."""
+    banded = band > 0.0
     s0 = nx * pos[i, 0] + ny * pos[i, 1] + nz * pos[i, 2] - offset
     if s0 > brad[s] + band:
         return m
@@ -357,13 +365,15 @@ def _collect_wall(
     by = rot[i, 0, 1] * nx + rot[i, 1, 1] * ny + rot[i, 2, 1] * nz
     bz = rot[i, 0, 2] * nx + rot[i, 1, 2] * ny + rot[i, 2, 2] * nz
     for cl in range(c_start[s], c_start[s + 1]):
-        if bx * c_centre[cl, 0] + by * c_centre[cl, 1] + bz * c_centre[cl, 2] + s0 > c_rad[cl] + band:
+        if bx * c_centre[cl, 0] + by * c_centre[cl, 1] + bz * c_centre[cl, 2] + s0 > c_rad[cl] + (
+            cl_band[cl] if banded else 0.0
+        ):
             continue
         for kk in range(cn_start[cl], cn_start[cl + 1]):
             k = cn_nodes[kk]
             px, py, pz = nodes[kk, 0], nodes[kk, 1], nodes[kk, 2]
             d = bx * px + by * py + bz * pz + s0
-            if d >= band:
+            if d >= (nd_band[kk] if banded else 0.0):
                 continue
             si[m, 0] = k
             si[m, 1] = 2
@@ -461,6 +471,15 @@ def _collect_sphere(i, j, s_i, s_j, r_i, r_j, pos, rot, phi, off, dims, origin, 
         return 0, min(value, max(bound, 0.0))
     m = _sphere_entry(sf, si, side, px, py, pz, sign * nx, sign * ny, sign * nz, -value)
     return m, value
+
+
+@nb.njit(cache=True, inline="always")
+def _unit(gx, gy, gz, sign):
+    """``sign`` times the unit vector along (gx, gy, gz); zero for a zero vector."""
+    n = math.sqrt(gx * gx + gy * gy + gz * gz)
+    if n <= 0.0:
+        return 0.0, 0.0, 0.0
+    return sign * gx / n, sign * gy / n, sign * gz / n
 
 
 @nb.njit(cache=True)
@@ -692,6 +711,8 @@ def _pair_forces(
     cn_nodes,
     ell,
     band,
+    cl_band,
+    nd_band,
     sphere_r,
     pos,
     rot,
@@ -749,9 +770,10 @@ def _pair_forces(
     phi .. brad : packed library arrays, but ``nodes`` and ``areas`` in cluster order
         (:attr:`ContactGeometry.cluster_xyz`, :attr:`ContactGeometry.cluster_area`);
         c_start .. ell : :class:`ContactGeometry` arrays.
-    band (n_shapes,): candidate band of each shape for the per-patch laws (nodes with the
-        partner's phi below it are collected and refined), :attr:`ContactGeometry.node_band`;
-        zeros with ``refine = 0``.
+    band (n_shapes,), cl_band (n_clusters,), nd_band (total_nodes,): candidate bands of the
+        per-patch laws, largest per shape, per cluster and per node in cluster order (nodes with
+        the partner's phi below their band are collected and refined;
+        :class:`lsdem.engine.refine.CandidateBands`); zeros with ``refine = 0``.
     sphere_r (n_shapes,): radius of each shape that is an analytic sphere, 0 for level-set
         shapes: a pair with a sphere takes its one contact from the exact geometry
         (:func:`_collect_sphere`), without nodes.
@@ -846,6 +868,8 @@ def _pair_forces(
                     w_normal[w, 2],
                     w_offset[w],
                     band_i,
+                    cl_band,
+                    nd_band,
                     nodes,
                     areas,
                     brad,
@@ -911,6 +935,8 @@ def _pair_forces(
                         1.0,
                         margin,
                         band_i,
+                        cl_band,
+                        nd_band,
                         phi,
                         off,
                         dims,
@@ -951,6 +977,8 @@ def _pair_forces(
                         -1.0,
                         margin,
                         band_j,
+                        cl_band,
+                        nd_band,
                         phi,
                         off,
                         dims,
@@ -1064,13 +1092,21 @@ def _pair_forces(
                     if refined:
                         r_step = brad[s_i] if wall else brad[s_i] * brad[shape[j]] / (brad[s_i] + brad[shape[j]])
                     ax = ay = az = bx = by = bz = 0.0
+                    gax = gay = gaz = gbx = gby = gbz = 0.0
+                    if refined and kA >= 0 and kB >= 0:
+                        # one side is enough: the deepest point of either surface in the other
+                        # gives the same overlap, point and normal to first order in the depth
+                        if dA >= dB:
+                            kB, dB = -1, -np.inf
+                        else:
+                            kA, dA = -1, -np.inf
                     if kA >= 0:
                         ax, ay, az = sf[kA, _SX], sf[kA, _SX + 1], sf[kA, _SX + 2]
                         if refined:
                             wnx = wny = wnz = woff = 0.0
                             if wall:
                                 wnx, wny, wnz, woff = w_normal[w, 0], w_normal[w, 1], w_normal[w, 2], w_offset[w]
-                            ax, ay, az, dA = deepest_point(
+                            ax, ay, az, dA, gax, gay, gaz = deepest_point(
                                 phi,
                                 off,
                                 dims,
@@ -1090,13 +1126,14 @@ def _pair_forces(
                                 ax,
                                 ay,
                                 az,
-                                min(r_step, ell[s_i]),
+                                r_step,
+                                ell[s_i],
                                 refine,
                             )
                     if kB >= 0:
                         bx, by, bz = sf[kB, _SX], sf[kB, _SX + 1], sf[kB, _SX + 2]
                         if refined:
-                            bx, by, bz, dB = deepest_point(
+                            bx, by, bz, dB, gbx, gby, gbz = deepest_point(
                                 phi,
                                 off,
                                 dims,
@@ -1116,7 +1153,8 @@ def _pair_forces(
                                 bx,
                                 by,
                                 bz,
-                                min(r_step, ell[shape[j]]),
+                                r_step,
+                                ell[shape[j]],
                                 refine,
                             )
                     depth = max(dA, dB)
@@ -1128,6 +1166,8 @@ def _pair_forces(
                     if dA > 0.0:
                         if wall or analytic:  # the plane's normal, or the exact one of a sphere
                             gx, gy, gz = sf[kA, _SN], sf[kA, _SN + 1], sf[kA, _SN + 2]
+                        elif refined:
+                            gx, gy, gz = _unit(gax, gay, gaz, 1.0)
                         else:
                             gx, gy, gz = _central_normal(
                                 phi, off, dims, origin, h, shape[j], j, rot, pos, ax, ay, az, 1.0
@@ -1142,6 +1182,8 @@ def _pair_forces(
                     if dB > 0.0:
                         if analytic:
                             gx, gy, gz = sf[kB, _SN], sf[kB, _SN + 1], sf[kB, _SN + 2]
+                        elif refined:
+                            gx, gy, gz = _unit(gbx, gby, gbz, -1.0)
                         else:
                             gx, gy, gz = _central_normal(phi, off, dims, origin, h, s_i, i, rot, pos, bx, by, bz, -1.0)
                         nx += gx
@@ -1414,12 +1456,12 @@ def _source_key() -> str:
         import hashlib
         import inspect
 
-        from ..shapes import trilinear
+        from ..shapes import cubic, trilinear
         from . import pair_table, refine
         from .laws import damping, rolling, tangential
 
         h = hashlib.sha256()
-        for module in (pair_table, refine, trilinear, damping, rolling, tangential):
+        for module in (pair_table, refine, cubic, trilinear, damping, rolling, tangential):
             h.update(inspect.getsource(module).encode())
         _INLINED.append(h.hexdigest()[:12])
     return f"{registry_key()}{_INLINED[0]}"

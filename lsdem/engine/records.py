@@ -26,6 +26,7 @@ from ..shapes.packed import PackedLibrary
 from . import contact as C
 from .laws.normal import law_code
 from .pair_table import INDEX, N_PARAMS
+from .refine import candidate_bands
 from .scene import EngineOptions
 
 _GEOMETRY: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
@@ -123,7 +124,8 @@ def patch_records(
         with unit stiffness (``normal_force`` equals ``depth``).
     gap : ndarray, shape (P,)
         Contact gap of each pair (m): the smallest partner phi over the nodes of either
-        particle, less the refinement's candidate band (0 with ``refinement = 0``); a contact is
+        particle, each less its candidate band of the refinement (none with ``refinement = 0``;
+        :class:`lsdem.engine.refine.CandidateBands`); a contact is
         possible only where it is negative; a lower bound where not exhaustive and the pair is
         apart.
     """
@@ -184,7 +186,7 @@ def patch_records(
             g.cluster_node_start,
             g.cluster_nodes,
             g.node_spacing,
-            g.node_band if refinement > 0 else np.zeros(packed.n_shapes),
+            *candidate_bands(packed, g, refinement).arrays(),
             packed.sphere_radius,
             position,
             rotation,

@@ -9,30 +9,133 @@ point along its normal):
 
 1. the partner's gradient ``g`` (world frame) minus its component along the grain's own unit
    normal ``n`` gives the descent direction within the tangent plane, ``t = g - (g . n) n``;
-2. the point moves by ``-step t`` (at most ``step``), then back onto the grain's zero set by one
-   Newton step ``x -= phi x grad / |grad|^2``;
-3. a move that does not lower the partner's phi is undone and the step halved.
+2. the point moves by ``-step t``, then back onto the grain's zero set by one Newton step
+   ``x -= phi x grad / |grad|^2``;
+3. a move that does not lower the partner's phi is undone and the step halved; after an accepted
+   move the next step is the secant (Barzilai-Borwein) one, ``s . s / s . y`` from the last move
+   ``s`` and the change ``y`` of ``t``, the local radius of curvature of the pair.
 
 The first step is ``r_i r_j / (r_i + r_j)`` from the two bounding radii (a wall counts as flat),
-the Newton step of two touching spheres, capped at one node spacing, and the point stays within
-that distance of its start: the deepest point lies within about a node spacing of the deepest
-node, and a deep, non-convex overlap must not pull it into another patch. The result is never shallower than the
-node it started from; for two spheres it is the exact overlap ``R_i + R_j - |x_i - x_j|`` of the
-interpolated fields, whatever the orientation of their nodes.
+the Newton step of two touching spheres. The point stays within ``reach`` (one node spacing) of
+its start: the deepest point lies within about a node spacing of the deepest node, and a deep,
+non-convex overlap must not pull it into another patch. The search starts from the node's Newton
+projection onto the smooth surface (a node lies on the trilinear one), and the result is never
+shallower than that start.
+
+Both fields are read with the C1 cubic kernel of :mod:`lsdem.shapes.cubic`, not the trilinear
+one of the node loop: on a trilinear field the refined point follows the cell-wise ripple of the
+interpolated surface (a rolling sphere then still lost 1-3 % of its acceleration); the cubic
+field is the signed distance to third order, so the depth of two spheres is their exact overlap
+``R_i + R_j - |x_i - x_j|`` to about 1e-3 of a cell, whatever the orientation of their nodes.
 """
 
 from __future__ import annotations
 
 import math
+import weakref
+from dataclasses import dataclass
 
 import numba as nb
+import numpy as np
 
-from ..shapes.trilinear import phi_grad_at
+from ..shapes.cubic import phi_grad_cubic_at
 
-#: Candidate band of the refinement, in node spacings: nodes whose partner phi is below it start
-#: a search (the surface between nodes reaches up to about ``s^2 / 8 r`` below them, ``s`` the
-#: node spacing and ``r`` the radius of curvature; half a spacing covers ``r >= s / 4``).
-BAND = 0.5
+#: The candidate band of a node is this many times the sag of the surface it stands for: the sag
+#: covers a flat partner, twice the sag a partner as curved as the grain (two spheres).
+SAG_FACTOR = 2.0
+
+
+@dataclass(frozen=True, eq=False)
+class CandidateBands:
+    """How far above a partner a node starts a refinement: the surface between the nodes may
+    reach the partner before any node does, by the *sag* of the surface below the nodes.
+
+    For every point ``p`` of a grain's smooth surface (unit normal ``n``) the node that stands for
+    it is the one least far below its tangent plane, at ``n . (p - x_node)``: a partner whose
+    surface touches ``p`` (locally flat, normal ``-n``) has its phi at that node larger by about
+    that sag. A node's band is :data:`SAG_FACTOR` times the largest sag of the points it stands
+    for, so that a node whose partner phi exceeds its band cannot have a penetrating surface
+    point nearby. Flat faces get small bands and corners between nodes large ones; in a dense
+    bed a band of half a node spacing for every node made most neighbours candidates.
+
+    Attributes
+    ----------
+    shape : ndarray, shape (n_shapes,)
+        Largest band of each shape's nodes (m).
+    cluster : ndarray, shape (n_clusters,)
+        Largest band of each node cluster (m), :class:`lsdem.engine.contact.ContactGeometry` order.
+    node : ndarray, shape (total_nodes,)
+        Band of each node (m), in the geometry's cluster order (``cluster_nodes``).
+    """
+
+    shape: np.ndarray
+    cluster: np.ndarray
+    node: np.ndarray
+
+    def arrays(self) -> tuple:
+        """``(shape, cluster, node)``, the contact loop's ``band, cl_band, nd_band``."""
+        return self.shape, self.cluster, self.node
+
+    @classmethod
+    def zero(cls, geometry, n_shapes: int) -> CandidateBands:
+        """No candidates: only nodes inside the partner are recorded."""
+        return cls(np.zeros(n_shapes), np.zeros(len(geometry.cluster_radius)), np.zeros(len(geometry.cluster_nodes)))
+
+
+def node_sag(packed, s: int, neighbours: int = 8) -> np.ndarray:
+    """The largest sag (m) of the surface points each node of shape ``s`` stands for, shape (n,).
+
+    The surface points are the grid nodes within one spacing of the zero set, projected onto it
+    along the grid's gradient (several per cell face of the surface); a point's node is the one
+    of its ``neighbours`` nearest whose offset below the point's tangent plane is smallest.
+    """
+    from scipy.spatial import cKDTree
+
+    lo, hi = int(packed.node_start[s]), int(packed.node_start[s + 1])
+    nodes = packed.nodes[lo:hi]
+    dims = tuple(int(d) for d in packed.grid_dims[s])
+    h = float(packed.grid_spacing[s])
+    start = int(packed.grid_offset[s])
+    grid = packed.phi[start : start + int(np.prod(dims))].reshape(dims).astype(np.float64)
+    near = np.abs(grid) < h
+    grad = np.stack([g[near] for g in np.gradient(grid, h)], axis=1)
+    norm = np.linalg.norm(grad, axis=1)
+    ok = norm > 0.5  # away from the medial axis, where the gradient of a distance fades
+    normal = grad[ok] / norm[ok, None]
+    x = np.argwhere(near)[ok] * h + packed.grid_origin[s]
+    p = x - (grid[near][ok] / norm[ok])[:, None] * normal
+    _, idx = cKDTree(nodes).query(p, k=min(neighbours, len(nodes)))
+    idx = idx.reshape(len(p), -1)
+    below = np.einsum("pi,pki->pk", normal, p[:, None, :] - nodes[idx])
+    best = below.argmin(axis=1)
+    rows = np.arange(len(p))
+    sag = np.zeros(hi - lo)
+    np.maximum.at(sag, idx[rows, best], np.maximum(below[rows, best], 0.0))
+    return sag
+
+
+_BANDS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def candidate_bands(packed, geometry, refinement: int = 1) -> CandidateBands:
+    """The :class:`CandidateBands` a contact loop with ``refinement`` steps uses: none without
+    refinement, else those of the packed library (its analytic spheres: none), built once per
+    library object."""
+    if refinement <= 0:
+        return CandidateBands.zero(geometry, packed.n_shapes)
+    bands = _BANDS.get(packed)
+    if bands is not None:
+        return bands
+    sag = np.zeros(len(packed.nodes))
+    for s in range(packed.n_shapes):
+        if packed.sphere_radius[s] <= 0.0:
+            sag[packed.node_start[s] : packed.node_start[s + 1]] = node_sag(packed, s)
+    node = SAG_FACTOR * sag[geometry.cluster_nodes]
+    cs, ns = geometry.cluster_start, geometry.cluster_node_start
+    cluster = np.array([node[ns[c] : ns[c + 1]].max() for c in range(len(geometry.cluster_radius))])
+    shape = np.array([cluster[cs[s] : cs[s + 1]].max() for s in range(packed.n_shapes)])
+    bands = _BANDS[packed] = CandidateBands(shape, cluster, node)
+    return bands
 
 
 @nb.njit(cache=True, inline="always")
@@ -42,7 +145,7 @@ def _world_phi(phi, off, dims, origin, h, s, rot, pos, b, x, y, z):
     bx = rot[b, 0, 0] * dx + rot[b, 1, 0] * dy + rot[b, 2, 0] * dz
     by = rot[b, 0, 1] * dx + rot[b, 1, 1] * dy + rot[b, 2, 1] * dz
     bz = rot[b, 0, 2] * dx + rot[b, 1, 2] * dy + rot[b, 2, 2] * dz
-    v, gx, gy, gz = phi_grad_at(
+    v, gx, gy, gz = phi_grad_cubic_at(
         phi, off[s], dims[s, 0], dims[s, 1], dims[s, 2], origin[s, 0], origin[s, 1], origin[s, 2], h[s], bx, by, bz
     )
     return (
@@ -55,7 +158,28 @@ def _world_phi(phi, off, dims, origin, h, s, rot, pos, b, x, y, z):
 
 @nb.njit(cache=True)
 def deepest_point(
-    phi, off, dims, origin, h, rot, pos, s_a, a, s_b, b, wall, wnx, wny, wnz, woff, x, y, z, step, iterations
+    phi,
+    off,
+    dims,
+    origin,
+    h,
+    rot,
+    pos,
+    s_a,
+    a,
+    s_b,
+    b,
+    wall,
+    wnx,
+    wny,
+    wnz,
+    woff,
+    x,
+    y,
+    z,
+    step,
+    reach,
+    iterations,
 ):
     """The point of grain ``a``'s surface deepest in ``b`` (or below a wall plane), near (x, y, z).
 
@@ -68,56 +192,94 @@ def deepest_point(
     wall : bool
         The partner is the plane ``wn . x = woff`` (unit normal ``wn`` into the domain).
     x, y, z : float
-        Start, a node of ``a`` inside the partner (world frame).
+        Start, a node of ``a`` inside the partner (world frame); it is first projected onto the
+        smooth surface.
     step : float
-        First step length (m); the point stays within ``step`` of the start.
+        First step length (m): the move along the tangent is ``step`` times the tangential part
+        of the partner's unit gradient.
+    reach : float
+        The point stays within ``reach`` (m) of the start.
     iterations : int
+        At most this many moves; fewer once a move is below ``1e-4 reach``, or when a start
+        outside the partner (a candidate of the band) cannot reach inside: a move at four times
+        the gain a quadratic model of the partner's phi along it predicts would not.
 
     Returns
     -------
     x, y, z, depth : float
         The point and its depth in the partner (``-phi_b``, or the distance below the plane),
-        at least the start's depth.
+        at least the projected start's depth.
+    gx, gy, gz : float
+        The partner's gradient of phi there (world frame; the wall's normal for a wall): the
+        normal of the contact, the exact gradient of the field its depth is read from.
     """
+    # the node lies on the trilinear surface, up to its ripple off the smooth one: start from
+    # its Newton projection onto the smooth surface, so that every depth is one of that surface
+    va, ax, ay, az = _world_phi(phi, off, dims, origin, h, s_a, rot, pos, a, x, y, z)
+    g2 = ax * ax + ay * ay + az * az
+    if g2 > 0.0:
+        x -= va * ax / g2
+        y -= va * ay / g2
+        z -= va * az / g2
     if wall:
         best = woff - (wnx * x + wny * y + wnz * z)
+        gx, gy, gz = wnx, wny, wnz  # the plane's phi is wn . x - woff
     else:
-        vb, _, _, _ = _world_phi(phi, off, dims, origin, h, s_b, rot, pos, b, x, y, z)
+        vb, gx, gy, gz = _world_phi(phi, off, dims, origin, h, s_b, rot, pos, b, x, y, z)
         best = -vb
     x0, y0, z0 = x, y, z
-    reach2 = step * step
+    reach2 = reach * reach
+    # the previous accepted point and its tangential residual, for the secant step
+    px_ = py_ = pz_ = qx = qy = qz = 0.0
+    secant = False
+    # two evaluations per iteration: the grain's phi where a move lands (for the Newton step back
+    # onto its surface) and the partner's phi where that step ends, whose gradient is the next
+    # descent direction; the grain's own normal is taken where the move landed, off the new
+    # point by the Newton correction only
     for _ in range(iterations):
-        if wall:
-            gx, gy, gz = wnx, wny, wnz  # the plane's phi is wn . x - woff
-        else:
-            _, gx, gy, gz = _world_phi(phi, off, dims, origin, h, s_b, rot, pos, b, x, y, z)
-        _, ax, ay, az = _world_phi(phi, off, dims, origin, h, s_a, rot, pos, a, x, y, z)
         an = math.sqrt(ax * ax + ay * ay + az * az)
         if an <= 0.0:
             break
-        ax, ay, az = ax / an, ay / an, az / an
-        d = gx * ax + gy * ay + gz * az
-        tx, ty, tz = gx - d * ax, gy - d * ay, gz - d * az
+        nx, ny, nz = ax / an, ay / an, az / an
+        d = gx * nx + gy * ny + gz * nz
+        tx, ty, tz = gx - d * nx, gy - d * ny, gz - d * nz
         tn = math.sqrt(tx * tx + ty * ty + tz * tz)
         if tn <= 1e-12:
             break
-        move = min(step, step * tn) / tn
+        if secant:
+            # Barzilai-Borwein: the step that the last move's change of the residual implies
+            # (the local radius of curvature of the pair, where the sphere step assumed R)
+            sx, sy, sz = x - px_, y - py_, z - pz_
+            sr = sx * (tx - qx) + sy * (ty - qy) + sz * (tz - qz)
+            if sr > 0.0:
+                step = (sx * sx + sy * sy + sz * sz) / sr
+        px_, py_, pz_, qx, qy, qz = x, y, z, tx, ty, tz
+        move = min(step, reach / tn)
+        if best + 2.0 * move * tn * tn < 0.0:
+            break  # the move gains at most tn^2 step / 2 on a quadratic model: it stays outside
         px, py, pz = x - move * tx, y - move * ty, z - move * tz
-        va, ax, ay, az = _world_phi(phi, off, dims, origin, h, s_a, rot, pos, a, px, py, pz)
-        g2 = ax * ax + ay * ay + az * az
+        va, cx, cy, cz = _world_phi(phi, off, dims, origin, h, s_a, rot, pos, a, px, py, pz)
+        g2 = cx * cx + cy * cy + cz * cz
         if g2 <= 0.0:
             break
-        px -= va * ax / g2
-        py -= va * ay / g2
-        pz -= va * az / g2
+        px -= va * cx / g2
+        py -= va * cy / g2
+        pz -= va * cz / g2
         if wall:
             depth = woff - (wnx * px + wny * py + wnz * pz)
+            ex, ey, ez = wnx, wny, wnz
         else:
-            vb, _, _, _ = _world_phi(phi, off, dims, origin, h, s_b, rot, pos, b, px, py, pz)
+            vb, ex, ey, ez = _world_phi(phi, off, dims, origin, h, s_b, rot, pos, b, px, py, pz)
             depth = -vb
         if depth > best and (px - x0) ** 2 + (py - y0) ** 2 + (pz - z0) ** 2 <= reach2:
             best = depth
             x, y, z = px, py, pz
+            gx, gy, gz = ex, ey, ez
+            ax, ay, az = cx, cy, cz
+            secant = True
+            if move * tn < 1e-4 * reach:
+                break  # converged: what is left moves the depth by (1e-4 reach)^2 / r
         else:
             step *= 0.5
-    return x, y, z, best
+            secant = False
+    return x, y, z, best, gx, gy, gz

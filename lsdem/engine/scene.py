@@ -441,12 +441,14 @@ class EngineOptions:
         Largest fraction of audited skipped pairs found in contact before the surrogate is
         switched off for the run.
     contact_refinement : int
-        Projected-gradient steps that move a per-patch contact from its deepest node to the
-        deepest point of the smooth surface (:mod:`lsdem.engine.refine`), so its depth and point
-        do not jump as grains roll over their nodes; nodes within half a node spacing of the
-        partner are candidates. 0 (default): the deepest node's depth, as sampled (the node
-        sampling then acts as surface roughness). The depth is then that of the level set's
-        zero set, which lies inside the analytic surface by the grid's interpolation bias.
+        Projected-gradient steps that move a per-patch contact (linear and Hertz laws) from its
+        deepest node to the deepest point of the smooth surface (:mod:`lsdem.engine.refine`), so
+        its depth and point do not jump as grains roll over their nodes, and the grid sets no
+        floor on the force; nodes within their candidate band (twice the sag of the surface they
+        stand for) start a search. 0 (default): the deepest node's depth, as sampled (the node
+        sampling then acts as surface roughness). The refined depth, point and normal are read
+        from the cubic interpolant of the grid (:mod:`lsdem.shapes.cubic`). 4 is enough for
+        every case measured (docs/resolution.md); it costs about 2 x per step in a settled bed.
     """
 
     skin: float | None = None

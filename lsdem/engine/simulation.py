@@ -29,6 +29,7 @@ from .laws import TANGENTIAL_LAWS, normal_law
 from .loaded_box import LoadedBox, boundary_stress
 from .pairs import PairArrays
 from .records import geometry_of, unpack_records
+from .refine import candidate_bands
 from .scene import Scene
 from .servo import StressServo
 from .state import angular_velocity, build_state
@@ -171,7 +172,7 @@ class Simulation:
         self.link = float(opts.link)
         self.w_reg = float(opts.rolling_regularization)
         self.refine = int(opts.contact_refinement)
-        self.band = self.geometry.node_band if self.refine > 0 else np.zeros(packed.n_shapes)
+        self.bands = candidate_bands(packed, self.geometry, self.refine)
         self.neighbours = NeighbourList(self.radius, self.skin)
         self.coherence = self._new_coherence() if opts.coherence else None
         self.gate = self._make_gate(surrogate)
@@ -746,7 +747,7 @@ class Simulation:
             g.cluster_node_start,
             g.cluster_nodes,
             g.node_spacing,
-            self.band,
+            *self.bands.arrays(),
             pk.sphere_radius,
             *bodies,
             *constants,

@@ -12,6 +12,7 @@ from lsdem.engine.scene import EngineOptions, Material, Particles, Scene, TimeSt
 from lsdem.engine.simulation import Simulation
 from lsdem.engine.state import random_quaternions, rotation_matrices
 from lsdem.engine.walls import Wall
+from lsdem.shapes.cubic import phi_grad_cubic_at
 
 R = 0.01
 RHO = 2500.0
@@ -38,7 +39,7 @@ def test_the_deepest_point_of_a_sphere_pair_is_the_overlap_whatever_the_node_ori
         world = pk.nodes_of(0) @ rot[0].T
         phi, _ = pk.evaluate(0, (world - pos[1]) @ rot[1])
         k = int(np.argmin(phi))
-        *_, d = deepest_point(
+        _, _, _, d, *_ = deepest_point(
             pk.phi,
             pk.grid_offset,
             pk.grid_dims,
@@ -56,16 +57,25 @@ def test_the_deepest_point_of_a_sphere_pair_is_the_overlap_whatever_the_node_ori
             0.0,
             0.0,
             *world[k],
+            R,
             0.2 * R,
             4,
         )
+        # the start: the node projected onto the smooth surface of its own grain (body 0)
+        grid = (pk.phi, 0, *pk.grid_dims[0], *pk.grid_origin[0], pk.grid_spacing[0])
+        own = pk.nodes_of(0)[k]
+        v, *g = phi_grad_cubic_at(*grid, *own)
+        start_body = own - v * np.array(g) / np.dot(g, g)
+        start = start_body @ rot[0].T + pos[0]
+        depth0 = -phi_grad_cubic_at(*grid, *((start - pos[1]) @ rot[1]))[0]
+        assert d >= depth0 - 1e-15  # never shallower than its start, on the smooth field
         node.append(-phi[k] / delta)
         refined.append(d / delta)
     node, refined = np.array(node), np.array(refined)
-    assert (refined >= node - 1e-12).all()  # never shallower than its start
-    # the sampled depth scatters by a tenth of the overlap; the refined one by the grid's ripple
-    assert node.std() > 0.1 and refined.std() < 0.03
-    assert abs(refined.mean() - 1) < 0.01  # the grids are compensated for the interpolation bias
+    # the sampled depth scatters by a tenth of the overlap; the refined one, read on the smooth
+    # cubic field of the compensated grid, by its ripple of 5e-4 h (1 % of this overlap)
+    assert node.std() > 0.1 and refined.std() < 0.005
+    assert abs(refined.mean() - 1) < 0.003
 
 
 def _incline(quaternion, refinement, theta=math.radians(10.0), duration=0.2):
@@ -95,12 +105,12 @@ def _incline(quaternion, refinement, theta=math.radians(10.0), duration=0.2):
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_a_level_set_sphere_rolls_down_an_incline_nearly_at_five_sevenths_g_sin_theta(seed):
     """Sampled at its deepest node the contact rolls over the nodes like a polygon (12-16 % slow
-    at 300 nodes); refined on the surface, within 3 % (the rest is the grid's ripple)."""
+    at 300 nodes); refined on the smooth surface, within 1 % (measured: 0.03-0.04 %, as the analytic sphere)."""
     q = random_quaternions(1, np.random.default_rng(seed))[0]
     sampled, _ = _incline(q, refinement=0)
     refined, sim = _incline(q, refinement=4)
-    assert abs(refined - 1.0) < 0.03
-    assert abs(refined - 1.0) < 0.3 * abs(sampled - 1.0)
+    assert abs(sampled - 1.0) > 0.1
+    assert abs(refined - 1.0) < 0.01
     w = sim.angular_velocity()[0, 1]
     assert w * R == pytest.approx(sim.state.velocity[0, 0], rel=0.01)  # without slip
 
@@ -127,6 +137,68 @@ def test_an_elastic_head_on_collision_of_level_set_spheres_rebounds_near_its_app
     sim = Simulation(scene, pk, parallel=False)
     sim.run(gap / v + 3 * sim.t_c)
     rel = sim.state.velocity[1] - sim.state.velocity[0]
-    assert rel[2] / v == pytest.approx(1.0, abs=0.01)
-    assert np.hypot(rel[0], rel[1]) < 0.05 * v
+    assert rel[2] / v == pytest.approx(1.0, abs=0.005)
+    assert np.hypot(rel[0], rel[1]) < 0.02 * v
     assert sim.energy().relative_error < 1e-2
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_an_ellipsoid_rolling_down_an_incline_keeps_its_energy_ledger_refined_as_sampled(seed):
+    """Semi-axes 12, 10, 8 mm, grid 1 mm, 300 nodes, no damping, friction 0.8, 15 degrees, 0.3 s:
+    the ledger closes to 0.02-0.17 % sampled and 0.007-0.15 % refined (the force along the smooth
+    normal at the deepest point of the smooth surface is the gradient of the pair's energy)."""
+    pk = pack([Shape.from_level_set(LevelSet.ellipsoid((0.012, 0.010, 0.008), 0.001), 300, seed=1)])
+    theta = math.radians(15.0)
+    q = random_quaternions(1, np.random.default_rng(seed))[0]
+    mat = Material("m", density=RHO, kn=1e4, damping_ratio=0.0, friction=0.8, kt_ratio=0.5)
+    scene = Scene(
+        Particles.at(0, [[0, 0, 0.0125]], orientation=[q], material="m"),
+        (mat,),
+        walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
+        gravity=(G * math.sin(theta), 0.0, -G * math.cos(theta)),
+        time_step=TimeStep(safety=0.02),
+        options=EngineOptions(contact_refinement=4),
+    )
+    sim = Simulation(scene, pk, parallel=False)
+    sim.run(0.3)
+    energy = sim.energy()
+    # it fell onto the plane and slid or rolled there (seed 3 comes to rest on a flat side)
+    assert energy.dissipated_friction > 1e-5
+    assert energy.relative_error < 0.003
+
+
+@pytest.mark.parametrize("law", ["linear", "hertz"])
+@pytest.mark.parametrize("cells", [10, 20])
+def test_refined_forces_of_a_pressed_sphere_have_no_grid_floor(cells, law):
+    """A level-set sphere of diameter D pressed 2 % of D into a plane and into a copy of itself,
+    random orientations: sampled, the force errs by the grid's and the nodes' error (10-20 % at
+    300 nodes); refined, the law's closed form (``kn delta``, ``kn delta^1.5``) to 1 % at ``D/10``
+    and 0.3 % at ``D/20`` (measured for the linear law: 0.12-0.32 % and 0.02-0.05 %)."""
+    diameter, kn = 2 * R, 1.0
+    pk = pack([Shape.from_level_set(LevelSet.sphere(R, diameter / cells), 300, seed=1)])
+    delta = 0.02 * diameter
+    rng = np.random.default_rng(cells)
+    mat = Material("m", density=RHO, kn=kn, normal_law=law)
+    f_ref = kn * delta if law == "linear" else kn * delta**1.5
+    # the Hertz force's relative error is 1.5 times the depth's
+    tol = (0.01 if cells == 10 else 0.002) * (1.0 if law == "linear" else 1.5)
+    for q in random_quaternions(4, rng):
+        plane = Scene(
+            Particles.at(0, [[0, 0, R - delta]], orientation=[q], material="m"),
+            (mat,),
+            walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
+            options=EngineOptions(overlap_tolerance=1.0, contact_refinement=4),
+        )
+        f = Simulation(plane, pk, parallel=False).force[0]
+        assert f[2] == pytest.approx(f_ref, rel=tol)
+        assert np.hypot(f[0], f[1]) < tol * f_ref
+        u = rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        qs = random_quaternions(2, rng)
+        pair = Scene(
+            Particles.at(0, [[0, 0, 0], (2 * R - delta) * u], orientation=qs, material="m"),
+            (mat,),
+            options=EngineOptions(overlap_tolerance=1.0, contact_refinement=4),
+        )
+        f = Simulation(pair, pk, parallel=False).force[0]
+        np.testing.assert_allclose(f, -f_ref * u, atol=tol * f_ref)

@@ -1,0 +1,241 @@
+"""Contact geometry between the nodes (``options.contact_refinement``): what it fixes and what it costs.
+
+Usage::
+
+    python benchmarks/bench_refinement.py                        # every section
+    python benchmarks/bench_refinement.py --sections physics     # the closed-form checks only
+    python benchmarks/bench_refinement.py --sections cost --repeats 3
+
+Sections (markdown tables on stdout):
+
+- ``physics``: level-set spheres (radius 10 mm, grid R/10 compensated, 300 nodes), five random
+  orientations each, with the contact at the deepest node (``k = 0``) and refined (``k = 4``):
+  rolling without slip down 10 degrees (mu 0.5) against ``5/7 g sin(theta)``; an elastic head-on
+  collision (rebound over approach speed, and the sideways relative speed, against 1 and 0); a
+  damped one with restitution 0.5 for eqs. 1, 3 and 5 (normal rebound against 0.5, the linear
+  law's closed form), each beside an analytic sphere (``lsdem.Shape.sphere``, exact contact) with
+  the same step, whose error is the time step's alone; an ellipsoid (semi-axes 12, 10, 8 mm,
+  grid 1 mm, 300 nodes, no damping, friction 0.8) rolling 0.3 s down 15 degrees: the energy
+  ledger's relative error.
+- ``cost``: microseconds per grain-step, one thread, of the sample deposit (the deposit scene of
+  ``pipelines/scenes/deposit.toml`` on ``data_samples/sample_library.h5``: 109 grains, 200 nodes,
+  the scene's stiffness and step) from the drop until its settling cap, ``k = 0`` and ``k = 4``
+  advanced in alternate chunks so that a change of the machine's load falls on both; the bed's
+  contacts per grain and the largest overlap at the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import math
+import time
+import warnings
+from pathlib import Path
+
+import numba
+import numpy as np
+from _machine import machine
+
+from lsdem import LevelSet, Shape, pack
+from lsdem.engine.scene import EngineOptions, Material, Particles, Scene, TimeStep
+from lsdem.engine.simulation import Simulation
+from lsdem.engine.state import random_quaternions
+from lsdem.engine.walls import Wall
+
+ROOT = Path(__file__).resolve().parents[1]
+R = 0.01
+RHO = 2500.0
+G = 9.81
+MASS = RHO * 4 / 3 * math.pi * R**3
+ORIENTATIONS = (1, 2, 3, 4, 5)
+LEVELS = (0, 4)
+
+
+def sphere():
+    return pack([Shape.from_level_set(LevelSet.sphere(R, R / 10), 300, seed=1)])
+
+
+def incline(pk, q, mat, z0, theta, k):
+    """One grain at height ``z0`` on a plane tilted by ``theta`` (gravity tilted instead)."""
+    scene = Scene(
+        Particles.at(0, [[0, 0, z0]], orientation=[q], material="m"),
+        (mat,),
+        walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
+        gravity=(G * math.sin(theta), 0.0, -G * math.cos(theta)),
+        time_step=TimeStep(safety=0.02),
+        options=EngineOptions(contact_refinement=k),
+    )
+    return Simulation(scene, pk, parallel=False)
+
+
+def rolling(pk, q, k, theta=math.radians(10.0), duration=0.2):
+    """Acceleration of a sphere rolling down an incline over 5/7 g sin(theta)."""
+    kn = 1e4
+    mat = Material("m", density=RHO, kn=kn, damping_ratio=0.5, friction=0.5, kt_ratio=0.5, tangential_damping_ratio=0.5)
+    sim = incline(pk, q, mat, R - MASS * G * math.cos(theta) / kn, theta, k)
+    sim.run(0.02)
+    t, x = [], []
+    for _ in range(60):
+        sim.run(duration / 60)
+        t.append(sim.time)
+        x.append(sim.state.position[0, 0])
+    return 2.0 * np.polyfit(t, x, 2)[0] / (5.0 / 7.0 * G * math.sin(theta))
+
+
+def head_on(pk, q, k, restitution=None, damping="eq1"):
+    """Normal rebound over approach speed and sideways relative speed over approach speed."""
+    v, gap = 0.1, 0.01 * R
+    extra = {} if restitution is None else {"restitution": restitution, "damping": damping}
+    mat = Material("m", density=RHO, kn=1e5, **extra)
+    scene = Scene(
+        Particles.at(
+            [0, 0],
+            [[0, 0, 0], [0, 0, 2 * R + gap]],
+            orientation=q,
+            velocity=[[0, 0, v / 2], [0, 0, -v / 2]],
+            material="m",
+        ),
+        (mat,),
+        time_step=TimeStep(safety=0.02),
+        options=EngineOptions(contact_refinement=k),
+    )
+    sim = Simulation(scene, pk, parallel=False)
+    sim.run(gap / v + 3 * sim.t_c)
+    rel = sim.state.velocity[1] - sim.state.velocity[0]
+    return rel[2] / v, math.hypot(rel[0], rel[1]) / v
+
+
+def ellipsoid_ledger(q, k):
+    pk = pack([Shape.from_level_set(LevelSet.ellipsoid((0.012, 0.010, 0.008), 0.001), 300, seed=1)])
+    mat = Material("m", density=RHO, kn=1e4, damping_ratio=0.0, friction=0.8, kt_ratio=0.5)
+    sim = incline(pk, q, mat, 0.0125, math.radians(15.0), k)
+    sim.run(0.3)
+    return sim.energy().relative_error
+
+
+def _span(values, fmt="{:.4f}"):
+    values = np.asarray(values, dtype=float)
+    return f"{fmt.format(values.min())}-{fmt.format(values.max())}"
+
+
+def section_physics(args):
+    pk, exact = sphere(), pack([Shape.sphere(R)])
+    still = np.array([[1.0, 0, 0, 0], [1.0, 0, 0, 0]])
+    qs = {s: random_quaternions(2, np.random.default_rng(s)) for s in ORIENTATIONS}
+    rows = []
+    res = {k: [rolling(pk, qs[s][0], k) for s in ORIENTATIONS] for k in LEVELS}
+    ref = f"{rolling(exact, still[0], 0):.4f}"
+    rows.append(("rolling: acceleration / (5/7 g sin theta)", *(_span(res[k]) for k in LEVELS), ref, "1 +- 0.01"))
+    el = {k: [head_on(pk, qs[s], k) for s in ORIENTATIONS] for k in LEVELS}
+    ref = head_on(exact, still, 0)
+    rows.append(
+        (
+            "elastic head-on: rebound / approach",
+            *(_span([e[0] for e in el[k]]) for k in LEVELS),
+            f"{ref[0]:.4f}",
+            "1 +- 0.005",
+        )
+    )
+    rows.append(
+        ("elastic head-on: sideways / approach", *(_span([e[1] for e in el[k]]) for k in LEVELS), f"{ref[1]:.4f}", "0")
+    )
+    for eq in ("eq1", "eq3", "eq5"):
+        d = {k: [head_on(pk, qs[s], k, 0.5, eq)[0] for s in ORIENTATIONS] for k in LEVELS}
+        err = {k: 100 * np.abs(np.array(d[k]) / 0.5 - 1) for k in LEVELS}
+        ref = 100 * abs(head_on(exact, still, 0, 0.5, eq)[0] / 0.5 - 1)
+        rows.append(
+            (
+                f"restitution 0.5, {eq}: error of the rebound (%)",
+                *(_span(err[k], "{:.2f}") for k in LEVELS),
+                f"{ref:.2f}",
+                "0",
+            )
+        )
+    led = {
+        k: [100 * ellipsoid_ledger(random_quaternions(1, np.random.default_rng(s))[0], k) for s in (1, 2, 3)]
+        for k in LEVELS
+    }
+    rows.append(
+        ("ellipsoid rolling: ledger error (%), 3 orientations", *(_span(led[k], "{:.3f}") for k in LEVELS), "-", "-")
+    )
+    print(f"\n## Physics ({machine()}, {datetime.date.today()})\n")
+    print(
+        "| quantity (5 orientations) | k = 0 (deepest node) | k = 4 (refined) | analytic sphere, same step "
+        "| closed form |"
+    )
+    print("| --- | --- | --- | --- | --- |")
+    for r in rows:
+        print("| " + " | ".join(r) + " |")
+
+
+def deposit_setup():
+    from lsdem import ParticleLibrary
+    from pipelines import builders as B
+    from pipelines.scene_spec import load_scene_file
+
+    library_path = ROOT / "data_samples" / "sample_library.h5"
+    spec = load_scene_file(ROOT / "pipelines" / "scenes" / "deposit.toml", library=library_path)
+    library = ParticleLibrary.load(library_path)
+    return B.setup(spec, library, B.deposit_layout), library
+
+
+def section_cost(args):
+    s, library = deposit_setup()
+    base = s.scene()
+    numba.set_num_threads(1)
+    sims = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for k in LEVELS:
+            scene = dataclasses.replace(base, options=dataclasses.replace(base.options, contact_refinement=k))
+            sims[k] = Simulation(scene, library.packed, parallel=False)
+            sims[k].step(2)  # compiled
+    n = len(sims[0].state.position)
+    duration = s.settle_time if args.duration is None else args.duration
+    chunks = 20
+    spent = {k: 0.0 for k in LEVELS}
+    steps = {k: 0 for k in LEVELS}
+    for c in range(chunks):
+        for k in LEVELS if c % 2 == 0 else LEVELS[::-1]:
+            sim = sims[k]
+            n0 = sim.step_count
+            t0 = time.process_time()
+            sim.run(duration / chunks)
+            spent[k] += time.process_time() - t0
+            steps[k] += sim.step_count - n0
+    print(
+        f"\n## Cost: sample deposit, {n} grains, {duration:.3g} s simulated ({machine(load=True)}, {datetime.date.today()})\n"
+    )
+    print(
+        "| contact_refinement | us per grain-step (CPU, 1 thread) | ratio | steps | contacts per grain at the end "
+        "| largest overlap / D50 |"
+    )
+    print("| --- | --- | --- | --- | --- | --- |")
+    us0 = 1e6 * spent[0] / (steps[0] * n)
+    for k in LEVELS:
+        us = 1e6 * spent[k] / (steps[k] * n)
+        z = 2.0 * sims[k].contact_count() / n
+        depth = sims[k].max_depth() / s.scales.d50
+        print(f"| {k} | {us:.2f} | {us / us0:.3f} | {steps[k]} | {z:.2f} | {depth:.4f} |")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--sections", nargs="+", default=["physics", "cost"], choices=["physics", "cost"])
+    ap.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="Simulated time of the cost section (s; default the scene's settling cap).",
+    )
+    args = ap.parse_args()
+    if "physics" in args.sections:
+        section_physics(args)
+    if "cost" in args.sections:
+        section_cost(args)
+
+
+if __name__ == "__main__":
+    main()
