@@ -62,7 +62,7 @@ def test_node_gap_falls_by_at_most_the_paths():
     assert checked >= 30
 
 
-def _scene(coherence: bool):
+def _scene(coherence: bool, refinement: int = 0):
     placed = place_random(lib().bounding_radius, 14, (0, 0, 0), (0.14, 0.14, 0.14), seed=3, material="m")
     vel = 8.0 * (placed.position.mean(0) - placed.position)
     parts = Particles.at(
@@ -76,15 +76,19 @@ def _scene(coherence: bool):
     return Scene(
         parts,
         (Material("m", kn=2e4, restitution=0.5, friction=0.3),),
-        options=EngineOptions(overlap_tolerance=10.0, coherence=coherence),
+        options=EngineOptions(overlap_tolerance=10.0, coherence=coherence, contact_refinement=refinement),
         time_step=TimeStep(safety=0.05),
     )
 
 
-@pytest.mark.parametrize("margin", [0.0, 0.01, 0.2])
-def test_skipping_proven_pairs_changes_nothing(margin):
-    ref = Simulation(_scene(False), lib())
-    sc = _scene(True)
+@pytest.mark.parametrize(
+    "margin, refinement",
+    # refined, the near misses of the candidate bands are skipped by their search's proof
+    [(0.0, 0), (0.01, 0), (0.2, 0), (0.0, 4), (0.2, 4)],
+)
+def test_skipping_proven_pairs_changes_nothing(margin, refinement):
+    ref = Simulation(_scene(False, refinement), lib())
+    sc = _scene(True, refinement)
     sim = Simulation(dataclasses.replace(sc, options=dataclasses.replace(sc.options, coherence_margin=margin)), lib())
     contacts = 0
     clusters_skipped = []
