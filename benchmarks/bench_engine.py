@@ -383,7 +383,7 @@ def section_memory(args):
             v.nbytes for v in vars(sim.pairs).values() if isinstance(v, np.ndarray) and v.ndim and len(v) == n_pairs
         )
         co = sim.coherence
-        bounds = co.cluster_bound.nbytes + co.cluster_start.nbytes + co.cluster_grown.nbytes
+        bounds = co.cluster_bound.nbytes + co.cluster_proof.nbytes + co.cluster_start.nbytes + co.cluster_grown.nbytes
         print(
             f"| {kind} | {grid:.0f} ({'x'.join(map(str, pk.grid_dims[0].tolist()))} float32) | {nodes:.0f} | {state:.0f} "
             f"| {buffers / n_pairs:.0f} | {bounds / n_pairs:.0f} | {n_pairs / n:.1f} |"

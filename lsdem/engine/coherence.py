@@ -123,12 +123,16 @@ class Coherence:
         (``-inf``: never looked at). Written by the contact loop.
     cluster_grown : ndarray, shape (P,)
         :data:`CLUSTER_GROWTH` times each pair's paths at this step (:meth:`decide`).
+    cluster_proof : ndarray, shape (cluster_start[-1], 2)
+        Per cluster slot, the refined contact's last near miss proved apart from one of its
+        nodes (``cl_proof`` of :func:`lsdem.engine.contact.pair_forces`; bound ``-inf``: none).
     """
 
     def __init__(self, position, quaternion, radius, clusters=None):
         self.clusters = None if clusters is None else np.asarray(clusters, dtype=np.int64)
         self.cluster_start = np.zeros(1, np.int64)
         self.cluster_bound = np.zeros(0)
+        self.cluster_proof = np.zeros((0, 2))
         self.cluster_grown = np.zeros(0)
         self.radius = np.asarray(radius, dtype=np.float64)
         self.previous_position = np.array(position, dtype=np.float64)
@@ -168,9 +172,19 @@ class Coherence:
         start = np.zeros(n_pairs + 1, np.int64)
         np.cumsum(count, out=start[1:])
         bound = np.full(int(start[-1]), -np.inf)
+        proof = np.full((int(start[-1]), 2), -np.inf)
         if where is not None and len(self.cluster_bound):
             carry_cluster_bounds(self.cluster_start, self.cluster_bound, start, bound, where, hit)
-        self.cluster_start, self.cluster_bound = start, bound
+            carry_cluster_bounds(self.cluster_start, self.cluster_proof, start, proof, where, hit)
+        self.cluster_start, self.cluster_bound, self.cluster_proof = start, bound, proof
+
+    def cluster_memory(self, copy: bool = False) -> tuple:
+        """``(cluster_grown, cluster_start, cluster_bound, cluster_proof)``, the contact loop's
+        ``pair_grown, cl_start, cl_bound, cl_proof`` (which it updates: ``copy`` for a rerun that
+        must leave them as they are)."""
+        if copy:
+            return self.cluster_grown, self.cluster_start, self.cluster_bound.copy(), self.cluster_proof.copy()
+        return self.cluster_grown, self.cluster_start, self.cluster_bound, self.cluster_proof
 
     def skipped_cluster_fraction(self, margin: float) -> float:
         """Share of the remembered clusters that the loop would skip now (after :meth:`decide`)."""

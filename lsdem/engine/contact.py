@@ -88,9 +88,14 @@ N_RECORD = 11
 #: compiled with the dispatcher of the laws registered when it is first asked for
 #: (:func:`contact_kernel`).
 normal_force = dispatcher()
-#: Scratch columns (float): x(3), unit normal n(3), depth, area, |grad phi|.
-_SX, _SN, _SD, _SA, _SG = 0, 3, 6, 7, 8
-N_SCRATCH = 9
+#: Scratch columns (float): x(3), unit normal n(3), depth, area, |grad phi|, and the slot of the
+#: node's cluster in the temporal memory (-1: none).
+_SX, _SN, _SD, _SA, _SG, _SK = 0, 3, 6, 7, 8, 9
+N_SCRATCH = 10
+
+#: A near miss proven apart by ``g`` (:func:`lsdem.engine.refine.deepest_point`) is not searched
+#: again from the same node while the pair has moved by less than this fraction of ``g``.
+PROOF_SHARE = 0.5
 
 
 @dataclass(frozen=True, eq=False)
@@ -322,6 +327,7 @@ def _collect_grid(
             sf[m, _SD] = -value
             sf[m, _SA] = areas[kk]
             sf[m, _SG] = gn
+            sf[m, _SK] = slot if temporal else -1.0
             m += 1
         if temporal:
             bound[slot] = g + grown
@@ -507,6 +513,32 @@ def _central_normal(phi, off, dims, origin, h, s, b, rot, pos, x, y, z, sign):
         rot[b, 1, 0] * gx + rot[b, 1, 1] * gy + rot[b, 1, 2] * gz,
         rot[b, 2, 0] * gx + rot[b, 2, 1] * gy + rot[b, 2, 2] * gz,
     )
+
+
+@nb.njit(cache=True, inline="always")
+def _proven_apart(proof, sf, si, k, depth, grown):
+    """Whether the patch whose search would start from record ``k`` (node depth ``depth``) is a
+    near miss that a search from the same node proved apart by more than the pair has moved
+    since (``proof[slot] = (key, bound)`` of the node's cluster slot, ``grown`` the pair's grown
+    paths now; ``grown < 0``: no memory)."""
+    if grown < 0.0 or depth > 0.0:
+        return False
+    slot = int(sf[k, _SK])
+    return slot >= 0 and proof[slot, 0] == 2.0 * si[k, 0] + si[k, 1] and proof[slot, 1] > grown
+
+
+@nb.njit(cache=True, inline="always")
+def _remember_proof(proof, sf, si, k, depth, reachable, grown):
+    """After the search from record ``k``: keep its proof in the node's cluster slot where it
+    ended outside the partner, by :data:`PROOF_SHARE` of the gap it proved; else forget it."""
+    slot = int(sf[k, _SK])
+    if slot < 0:
+        return
+    if depth <= 0.0 and reachable < 0.0:
+        proof[slot, 0] = 2.0 * si[k, 0] + si[k, 1]
+        proof[slot, 1] = grown - PROOF_SHARE * reachable
+    else:
+        proof[slot, 1] = -np.inf
 
 
 @nb.njit(cache=True, inline="always")
@@ -733,6 +765,7 @@ def _pair_forces(
     pair_grown,
     cl_start,
     cl_bound,
+    cl_proof,
     params,
     hk_in,
     hx_in,
@@ -790,6 +823,10 @@ def _pair_forces(
         and for a pair of level-set grains, from ``cl_start[p]``, one bound per cluster of i then
         one per cluster of j, read and written by :func:`_collect_grid`. Empty ``cl_bound``:
         every cluster is looked at.
+    cl_proof (T, 2) or (0, 2): per cluster slot, the last near miss proved apart from a node of
+        that cluster, ``(2 node + side, grown paths + PROOF_SHARE gap)``; its patch is not
+        searched again from the same node while the pair's grown paths stay below the bound.
+        Read and written with refinement only; empty: every near miss is searched.
     params (M, M, N_PARAMS): law parameters per material pair.
     hk_in, hx_in, hp_in (P, K), (P, K, 3), (P, K, 3): springs of the previous step (K may be 0).
     hk_out, hx_out, hp_out: same shapes, written.
@@ -840,6 +877,7 @@ def _pair_forces(
             mat_j = w_mat[w] if wall else mat[j]
             per_node = params[mat_i, mat_j, P_PER_NODE] != 0.0
             band_i = 0.0 if per_node else band[s_i]
+            proof_grown = -1.0  # the pair's grown paths where it keeps proofs of near misses, else < 0
             m = 0
             analytic = sphere_r[s_i] > 0.0
             if wall and analytic:
@@ -904,6 +942,8 @@ def _pair_forces(
                 else:
                     base = cl_start[p] if cl_bound.shape[0] > 0 else 0
                     grown = pair_grown[p] if cl_bound.shape[0] > 0 else 0.0
+                    if cl_proof.shape[0] > 0:
+                        proof_grown = grown
                     # q = Rj^T Ri maps i-body to j-body; t = Rj^T (xi - xj)
                     q = (
                         rot[j, 0, 0] * rot[i, 0, 0] + rot[j, 1, 0] * rot[i, 1, 0] + rot[j, 2, 0] * rot[i, 2, 0],
@@ -1093,6 +1133,7 @@ def _pair_forces(
                         r_step = brad[s_i] if wall else brad[s_i] * brad[shape[j]] / (brad[s_i] + brad[shape[j]])
                     ax = ay = az = bx = by = bz = 0.0
                     gax = gay = gaz = gbx = gby = gbz = 0.0
+                    reachable = np.inf
                     if refined and kA >= 0 and kB >= 0:
                         # one side is enough: the deepest point of either surface in the other
                         # gives the same overlap, point and normal to first order in the depth
@@ -1102,11 +1143,13 @@ def _pair_forces(
                             kA, dA = -1, -np.inf
                     if kA >= 0:
                         ax, ay, az = sf[kA, _SX], sf[kA, _SX + 1], sf[kA, _SX + 2]
+                        if refined and _proven_apart(cl_proof, sf, si, kA, dA, proof_grown):
+                            continue  # a near miss its last search proved apart: it still is
                         if refined:
                             wnx = wny = wnz = woff = 0.0
                             if wall:
                                 wnx, wny, wnz, woff = w_normal[w, 0], w_normal[w, 1], w_normal[w, 2], w_offset[w]
-                            ax, ay, az, dA, gax, gay, gaz = deepest_point(
+                            ax, ay, az, dA, gax, gay, gaz, reachable = deepest_point(
                                 phi,
                                 off,
                                 dims,
@@ -1132,8 +1175,10 @@ def _pair_forces(
                             )
                     if kB >= 0:
                         bx, by, bz = sf[kB, _SX], sf[kB, _SX + 1], sf[kB, _SX + 2]
+                        if refined and _proven_apart(cl_proof, sf, si, kB, dB, proof_grown):
+                            continue
                         if refined:
-                            bx, by, bz, dB, gbx, gby, gbz = deepest_point(
+                            bx, by, bz, dB, gbx, gby, gbz, reachable = deepest_point(
                                 phi,
                                 off,
                                 dims,
@@ -1158,6 +1203,8 @@ def _pair_forces(
                                 refine,
                             )
                     depth = max(dA, dB)
+                    if refined and proof_grown >= 0.0:
+                        _remember_proof(cl_proof, sf, si, kA if kA >= 0 else kB, depth, reachable, proof_grown)
                     if depth <= 0.0:
                         continue  # candidates only: the surfaces do not reach each other
                     nx = ny = nz = 0.0

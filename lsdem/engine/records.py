@@ -207,6 +207,7 @@ def patch_records(
             np.zeros(0),  # no temporal cluster memory: every cluster is looked at
             np.zeros(1, np.int64),
             np.zeros(0),
+            np.zeros((0, 2)),
             params,
             *springs,
             *outputs,

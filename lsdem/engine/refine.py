@@ -212,6 +212,11 @@ def deepest_point(
     gx, gy, gz : float
         The partner's gradient of phi there (world frame; the wall's normal for a wall): the
         normal of the contact, the exact gradient of the field its depth is read from.
+    reachable : float
+        Where a search of a candidate ends outside the partner by the quadratic model of its phi
+        after a secant step (the pair's measured curvature), the largest depth that model lets
+        the surface reach near the start (four times its predicted gain; negative then: the
+        surfaces are about ``-reachable`` apart there); ``inf`` otherwise (not known).
     """
     # the node lies on the trilinear surface, up to its ripple off the smooth one: start from
     # its Newton projection onto the smooth surface, so that every depth is one of that surface
@@ -232,6 +237,7 @@ def deepest_point(
     # the previous accepted point and its tangential residual, for the secant step
     px_ = py_ = pz_ = qx = qy = qz = 0.0
     secant = False
+    reachable = np.inf
     # two evaluations per iteration: the grain's phi where a move lands (for the Newton step back
     # onto its surface) and the partner's phi where that step ends, whose gradient is the next
     # descent direction; the grain's own normal is taken where the move landed, off the new
@@ -256,6 +262,8 @@ def deepest_point(
         px_, py_, pz_, qx, qy, qz = x, y, z, tx, ty, tz
         move = min(step, reach / tn)
         if best + 2.0 * move * tn * tn < 0.0:
+            if secant:
+                reachable = best + 2.0 * move * tn * tn
             break  # the move gains at most tn^2 step / 2 on a quadratic model: it stays outside
         px, py, pz = x - move * tx, y - move * ty, z - move * tz
         va, cx, cy, cz = _world_phi(phi, off, dims, origin, h, s_a, rot, pos, a, px, py, pz)
@@ -282,4 +290,4 @@ def deepest_point(
         else:
             step *= 0.5
             secant = False
-    return x, y, z, best, gx, gy, gz
+    return x, y, z, best, gx, gy, gz, reachable

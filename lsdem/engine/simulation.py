@@ -42,7 +42,7 @@ WALL_CHECK_STEPS = 1000
 #: Candidate pairs from which the contact loop runs multi-threaded by default.
 PARALLEL_MIN_PAIRS = 256
 #: The contact loop's cluster memory when coherence is off (none).
-_NO_CLUSTERS = (np.zeros(0), np.zeros(1, np.int64), np.zeros(0))
+_NO_CLUSTERS = (np.zeros(0), np.zeros(1, np.int64), np.zeros(0), np.zeros((0, 2)))
 
 
 @dataclass(frozen=True)
@@ -719,7 +719,7 @@ class Simulation:
         pairs = self.pairs
         if clusters is None:
             co = self.coherence
-            clusters = (co.cluster_grown, co.cluster_start, co.cluster_bound) if co is not None else _NO_CLUSTERS
+            clusters = co.cluster_memory() if co is not None else _NO_CLUSTERS
         if self.bodies is None:
             bodies = (st.position, self.rot, self.vel_h, self.omega_h, self.vel_p, self.omega_p)
             constants = (st.shape_id, st.material_id, st.mass)
@@ -843,7 +843,7 @@ class Simulation:
             records = np.zeros((n_pairs, capacity, C.N_RECORD))
             count = np.zeros(n_pairs, np.int64)
             co = self.coherence  # the rerun must leave the cluster memory as the step left it
-            clusters = (co.cluster_grown, co.cluster_start, co.cluster_bound.copy()) if co is not None else None
+            clusters = co.cluster_memory(copy=True) if co is not None else None
             self._kernel(n_pairs)(*self._loop_arguments(springs, outputs, records, count, self._spring_dt, clusters))
             if not len(count) or count.max() <= capacity:
                 break

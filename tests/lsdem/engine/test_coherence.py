@@ -92,15 +92,18 @@ def test_skipping_proven_pairs_changes_nothing(margin, refinement):
     sim = Simulation(dataclasses.replace(sc, options=dataclasses.replace(sc.options, coherence_margin=margin)), lib())
     contacts = 0
     clusters_skipped = []
+    proofs = 0  # near misses of the refined contact proved apart, kept in the memory
     for _ in range(40):
         ref.step(10)
         sim.step(10)
         contacts += ref.contact_count()
+        proofs = max(proofs, int(np.isfinite(sim.coherence.cluster_proof[:, 1]).sum()))
         clusters_skipped.append(sim.coherence.skipped_cluster_fraction(sim.margin))
         np.testing.assert_array_equal(sim.state.position, ref.state.position)
         np.testing.assert_array_equal(sim.state.angular_momentum, ref.state.angular_momentum)
         np.testing.assert_array_equal(sim.force, ref.force)
     assert contacts > 0
+    assert (proofs > 0) == (refinement > 0)
     assert sim.coherence.skipped > 0.2 * (sim.coherence.skipped + sim.coherence.checked)
     # inside the pairs that were checked, clusters proven apart were skipped too
     assert max(clusters_skipped) > 0.2

@@ -78,6 +78,34 @@ def test_the_deepest_point_of_a_sphere_pair_is_the_overlap_whatever_the_node_ori
     assert abs(refined.mean() - 1) < 0.003
 
 
+def test_a_search_from_a_candidate_of_two_spheres_apart_proves_them_apart_by_at_most_their_gap():
+    # the contact loop does not search a near miss again until the pair has moved by a share of
+    # this proof, so it must not exceed the true gap (the smooth field's error aside: 5e-4 h)
+    pk = sphere()
+    h = float(pk.grid_spacing[0])
+    rng = np.random.default_rng(1)
+    gap = 0.003 * R
+    proofs = []
+    for _ in range(100):
+        rot = np.zeros((2, 3, 3))
+        rotation_matrices(random_quaternions(2, rng), rot)
+        pos = np.array([[0, 0, 0], [0, 0, 2 * R + gap]])
+        world = pk.nodes_of(0) @ rot[0].T
+        phi, _ = pk.evaluate(0, (world - pos[1]) @ rot[1])
+        k = int(np.argmin(phi))
+        out = deepest_point(
+            pk.phi, pk.grid_offset, pk.grid_dims, pk.grid_origin, pk.grid_spacing, rot, pos,
+            0, 0, 0, 1, False, 0.0, 0.0, 0.0, 0.0, *world[k], R / 2, 0.2 * R, 4,
+        )  # fmt: skip
+        depth, reachable = out[3], out[7]
+        assert depth < 0.0 and depth <= reachable  # apart, and the proof bounds what was found
+        proofs.append(-reachable)
+    proofs = np.array(proofs)
+    assert np.all(proofs <= gap + 1e-3 * h)
+    # and it is close to the gap, else it would rarely save a search
+    assert np.isfinite(proofs).mean() > 0.9 and np.median(proofs[np.isfinite(proofs)]) > 0.9 * gap
+
+
 def _incline(quaternion, refinement, theta=math.radians(10.0), duration=0.2):
     kn = 1e4
     g = (G * math.sin(theta), 0.0, -G * math.cos(theta))
