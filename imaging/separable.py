@@ -40,7 +40,7 @@ def gaussian_kernels(sigma: float, orders, truncate: float) -> np.ndarray:
     return np.stack([rows[o][::-1] for o in orders]).astype(np.float32)
 
 
-@numba.njit(parallel=True, cache=True, fastmath=True)
+@numba.njit(parallel=True, cache=True)
 def _correlate_axis0(src, weights, out):
     m, k = weights.shape
     nz, ny, nx = out.shape[1:]
@@ -58,7 +58,7 @@ def _correlate_axis0(src, weights, out):
                         out[c, i, j, x] += w * src[i + t, j, x]
 
 
-@numba.njit(parallel=True, cache=True, fastmath=True)
+@numba.njit(parallel=True, cache=True)
 def _correlate_axis1(src, weights, out):
     m, k = weights.shape
     nz, ny, nx = out.shape[1:]
@@ -73,7 +73,7 @@ def _correlate_axis1(src, weights, out):
                         out[c, i, j, x] += w * src[i, j + t, x]
 
 
-@numba.njit(parallel=True, cache=True, fastmath=True)
+@numba.njit(parallel=True, cache=True)
 def _correlate_axis2(src, weights, out):
     m, k = weights.shape
     nz, ny, nx = out.shape[1:]
@@ -166,7 +166,7 @@ def gaussian_jet(src: np.ndarray, sigma: float, truncate: float, max_order: int 
     return out
 
 
-@numba.njit(parallel=True, cache=True, fastmath=True)
+@numba.njit(parallel=True, cache=True)
 def _eigenvalues_sym3(a11, a22, a33, a12, a13, a23, out):
     flat = a11.size
     third = 2.0 * math.pi / 3.0
