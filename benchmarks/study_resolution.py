@@ -8,7 +8,10 @@ Usage::
 Writes ``study.json`` (every measurement, atomically), ``pareto_<kind>.png`` (error of every
 quantity against run time, Pareto front marked), ``force_vs_nodes.png``, ``macro.png`` and
 ``accuracy_model.json`` (the compact table :mod:`lsdem.engine.accuracy` interpolates; copy it to
-``lsdem/engine/data/`` to ship it) into the output folder, and prints the tables.
+``lsdem/engine/data/`` to ship it) into the output folder, and prints the tables. With ``--merge
+MODEL`` the table is that model with this study's part replaced: its ``kinds`` (the sampled
+contact) without ``--refinement``, its ``refined`` section with it, so the shipped model keeps
+both (``--merge lsdem/engine/data/accuracy_model.json``).
 
 Grains: a sphere, a 3:1 prolate ellipsoid (closed-form references for mass and distance) and
 ``--ct-grains`` grains drawn from ``data_samples/sample_library.h5`` (every reference at the
@@ -151,8 +154,10 @@ def energy_vs_dt(grains, steps, n_grains, cells, nodes, say, refinement=0):
 
 
 # ---------------------------------------------------------------------------------------- model
-def error_model(results: dict, macro: list) -> dict:
-    """The compact table :mod:`lsdem.engine.accuracy` interpolates."""
+def error_model(results: dict, macro: list, refinement: int = 0, merge: Path | None = None) -> dict:
+    """The compact table :mod:`lsdem.engine.accuracy` interpolates: its ``kinds`` (sampled
+    contact), or with ``refinement > 0`` its ``refined`` section; ``merge``: a model file whose
+    other part is kept."""
     kinds = {}
     for kind, res in results.items():
         rows = res["rows"]
@@ -175,15 +180,20 @@ def error_model(results: dict, macro: list) -> dict:
             **{q: table[q].tolist() for q in GEOMETRY},
             "restitution": rest.tolist(),
         }
-    return {
-        "version": 1,
+    part = {
         "date": datetime.date.today().isoformat(),
         "machine": machine(load=True),
-        "source": "benchmarks/study_resolution.py",
+        "source": "benchmarks/study_resolution.py" + (f" --refinement {refinement}" if refinement else ""),
         "overlap": S.OVERLAP,
         "law": "linear",
         "kinds": kinds,
     }
+    model = json.loads(merge.read_text()) if merge is not None else {"version": 1}
+    if refinement:
+        model["refined"] = {"refinement": int(refinement), **part}
+    else:
+        model.update(part)
+    return model
 
 
 # ---------------------------------------------------------------------------------------- plots
@@ -300,7 +310,14 @@ def plots(results, macro, energy, out):
 
 def _row(d: dict) -> S.Row:
     return S.Row(
-        d["grain"], d["cells"], d["n_nodes"], d["steps_per_tc"], d["errors"], d["us_per_step"], d["bytes_per_grain"]
+        d["grain"],
+        d["cells"],
+        d["n_nodes"],
+        d["steps_per_tc"],
+        d["errors"],
+        d["us_per_step"],
+        d["bytes_per_grain"],
+        d.get("refinement", 0),
     )
 
 
@@ -386,6 +403,12 @@ def main(argv=None):
     ap.add_argument("--ct-grains", type=int, default=4)
     ap.add_argument("--settle-grains", type=int, default=200)
     ap.add_argument("--energy-grains", type=int, default=60)
+    ap.add_argument(
+        "--merge",
+        type=Path,
+        default=None,
+        help="An accuracy model whose other part (sampled or refined) the written one keeps.",
+    )
     ap.add_argument("--skip-macro", action="store_true")
     ap.add_argument(
         "--refinement",
@@ -453,7 +476,7 @@ def main(argv=None):
         energy = energy_vs_dt(ct, steps, energy_n, 20, 300, say, args.refinement)
     out = args.output
     out.mkdir(parents=True, exist_ok=True)
-    model = error_model(results, macro)
+    model = error_model(results, macro, args.refinement, args.merge)
     doc = {
         "date": datetime.date.today().isoformat(),
         "machine": machine(load=True),

@@ -2,8 +2,9 @@
 
 :func:`advise` runs a short version of the resolution study (:mod:`pipelines.resolution_study`,
 whose module notes define the quantities and their references) on a sample of the library's
-grains; :func:`suggest` picks the cheapest candidate (run time per collision time) whose errors
-all meet the target; :func:`format_table` and :func:`plot_error_vs_time` show the measured table.
+grains, each resolution with the contact at the deepest node and refined on the smooth surface
+(``EngineOptions.contact_refinement``); :func:`suggest` picks the cheapest candidate (run time
+per collision time) whose errors all meet the target; :func:`format_table` and :func:`plot_error_vs_time` show the measured table.
 """
 
 from __future__ import annotations
@@ -48,14 +49,16 @@ def suggest(rows: list, target: float, quantities=QUANTITIES, reference=None) ->
     """The cheapest row (run time per collision time) whose errors all meet ``target``.
 
     The reference resolution itself is excluded for grains measured against it (its errors are
-    zero by construction). None if no row meets the target.
+    zero by construction; ``reference`` is ``(cells, nodes, steps)``, and with a fourth number,
+    the refinement, only that refinement's row is excluded). None if no row meets the target.
     """
-    ok = [
-        r
-        for r in rows
-        if worst_error(r, quantities) <= target
-        and (reference is None or (r.cells, r.n_nodes, r.steps_per_tc) != tuple(float(x) for x in reference))
-    ]
+    ref = None if reference is None else tuple(float(x) for x in reference)
+
+    def is_reference(r):
+        own = (r.cells, r.n_nodes, r.steps_per_tc, float(r.refinement))
+        return ref is not None and own[: len(ref)] == ref
+
+    ok = [r for r in rows if worst_error(r, quantities) <= target and not is_reference(r)]
     return min(ok, key=lambda r: (r.us_per_tc, worst_error(r, quantities))) if ok else None
 
 
@@ -73,8 +76,13 @@ def blocking(rows: list, target: float, quantities=QUANTITIES) -> dict:
 
 
 #: Default target error of ``lsdem advise`` (fraction): what the candidate grids reach for every
-#: contact quantity on scanned grains (the pair force is grid-limited at 14-16 % at D/20).
+#: contact quantity on scanned grains with the sampled contact (its pair force is grid-limited at
+#: 14-16 % at D/20; refined, 4-8 %).
 DEFAULT_TARGET = 0.2
+
+#: Refinements ``lsdem advise`` measures every candidate with: the contact at the deepest node,
+#: and refined on the smooth surface (docs/resolution.md); the reference takes the last.
+REFINEMENTS = (0, 4)
 
 
 def advise(
@@ -88,6 +96,7 @@ def advise(
     reference=(30, 2000, 200),
     orientations: int = 4,
     progress=None,
+    refinements=REFINEMENTS,
 ) -> dict:
     """Short version of the study on ``grains`` grains of a library file.
 
@@ -96,7 +105,10 @@ def advise(
     The reference is the finest of the grid spacings and node counts (``reference``), against
     which the candidate resolutions ``cells x nodes x steps`` are measured (volume, inertia,
     distance, linear-law force and torque on a plane and in a pair, restitution), with the run
-    time per grain-step of a dense cluster.
+    time per grain-step of a dense cluster, once per contact refinement of ``refinements``; the
+    reference's contacts take the last of them (the refined contact, by default: the closest to
+    the smooth grain, so that the sampled candidates' errors include what their node sampling
+    costs).
 
     Returns
     -------
@@ -127,13 +139,15 @@ def advise(
         collisions=1,
         cost_grains=64,
         progress=progress,
+        refinement=int(refinements[-1]),
+        candidate_refinements=refinements,
     )
     result.update(
         {
             "library": str(library_path),
             "grains": [g.name for g in sample],
             "target": float(target),
-            "suggestion": suggest(result["rows"], target, reference=reference),
+            "suggestion": suggest(result["rows"], target, reference=(*reference, refinements[-1])),
             "library_resolution": own,
         }
     )
@@ -142,10 +156,10 @@ def advise(
 
 def format_table(rows: list, quantities=QUANTITIES) -> str:
     """A plain-text table of errors (per cent) and run time."""
-    head = ["D/h", "nodes", "tc/dt"] + list(quantities) + ["us/step", "us/tc", "kB/grain"]
+    head = ["D/h", "nodes", "tc/dt", "refinement"] + list(quantities) + ["us/step", "us/tc", "kB/grain"]
     lines = ["  ".join(f"{h:>12}" for h in head)]
     for r in rows:
-        cells = [f"{r.cells:g}", f"{r.n_nodes}", f"{r.steps_per_tc:g}"]
+        cells = [f"{r.cells:g}", f"{r.n_nodes}", f"{r.steps_per_tc:g}", f"{r.refinement}"]
         cells += [f"{100 * r.errors[q]:.3g} %" for q in quantities]
         cells += [f"{r.us_per_step:.1f}", f"{r.us_per_tc:.0f}", f"{r.bytes_per_grain / 1024:.0f}"]
         lines.append("  ".join(f"{c:>12}" for c in cells))
@@ -172,10 +186,16 @@ def plot_error_vs_time(rows: list, path, quantities=QUANTITIES, title: str = "",
         ax = axes[k // ncol, k % ncol]
         err = np.array([r.errors[q] for r in rows])
         cells = np.array([r.cells for r in rows])
+        refined = np.array([r.refinement > 0 for r in rows])
         shown = err > 0  # zero: the reference's own grid (errors against it vanish), not plotted
         for c, marker in zip(sorted(set(cells)), "ovs^D"):
-            sel = (cells == c) & shown
-            ax.scatter(cost[sel], err[sel], s=10, marker=marker, alpha=0.6, label=f"D/h={c:g}")
+            for k, (fill, what) in enumerate((("C0", "sampled"), ("none", "refined"))):
+                sel = (cells == c) & shown & (refined == bool(k))
+                if sel.any():
+                    ax.scatter(
+                        cost[sel], err[sel], s=12, marker=marker, alpha=0.7, facecolors=fill,
+                        edgecolors="C0" if k else None, label=f"D/h={c:g}, {what}",
+                    )  # fmt: skip
         idx = np.flatnonzero(shown)
         if len(idx):
             front = idx[pareto_front(cost[idx], err[idx])]

@@ -863,8 +863,9 @@ def advise(
     """Measure error against run time of candidate resolutions on a sample of a library's grains,
     and suggest the cheapest that meets a target error.
 
-    Candidates: D/h 10 and 20, 100 / 300 / 1000 nodes, dt = t_c/25, t_c/50, t_c/100, against the
-    same grains at D/h 30, 2000 nodes, t_c/200 (docs/resolution.md).
+    Candidates: D/h 10 and 20, 100 / 300 / 1000 nodes, dt = t_c/25, t_c/50, t_c/100, each with
+    the contact at the deepest node and refined on the smooth surface (contact_refinement 0 and
+    4), against the same grains at D/h 30, 2000 nodes, t_c/200, refined (docs/resolution.md).
 
     Examples:
 
@@ -893,7 +894,7 @@ def advise(
         result = run_advise(library, grains=grains, target=target_error, seed=seed)
     typer.echo(
         f"{len(result['grains'])} grains of {library}: {', '.join(result['grains'])}; reference D/h, nodes, "
-        f"t_c/dt = {tuple(result['reference'])}"
+        f"t_c/dt = {tuple(result['reference'])}, contact_refinement {max(r.refinement for r in result['rows'])}"
     )
     typer.echo("errors (RMS over the grains) and run time per grain-step / per collision time:")
     typer.echo(format_table(result["rows"]))
@@ -904,11 +905,9 @@ def advise(
         closest = min(rows, key=lambda r: worst_error(r, QUANTITIES))
         typer.echo(f"no candidate meets the target error {100 * target_error:g} %, because of:")
         for q, (error, row) in blocked.items():
-            typer.echo(
-                f"  {q}: at best {100 * error:.2g} % (D/h {row.cells:g}, {row.n_nodes} nodes, t_c/{row.steps_per_tc:g})"
-            )
+            typer.echo(f"  {q}: at best {100 * error:.2g} % ({_resolution(row)})")
         typer.echo(
-            f"the closest candidate, D/h {closest.cells:g}, {closest.n_nodes} nodes, t_c/{closest.steps_per_tc:g}, "
+            f"the closest candidate, {_resolution(closest)}, "
             f"has a largest error of {100 * worst_error(closest, QUANTITIES):.2g} %: a target of that or more is met; "
             f"below it, grids finer than D/h {max(r.cells for r in rows):g} (the forces and torques are grid-limited) "
             f"or more than {max(r.n_nodes for r in rows)} nodes"
@@ -916,7 +915,8 @@ def advise(
     else:
         typer.echo(
             f"suggested: D/h = {best.cells:g} (grid spacing D/{best.cells:g}), {best.n_nodes} nodes per grain, "
-            f"dt = t_c/{best.steps_per_tc:g} (time_step.safety = {1 / best.steps_per_tc:.3g}): largest error "
+            f"dt = t_c/{best.steps_per_tc:g} (time_step.safety = {1 / best.steps_per_tc:.3g}), "
+            f"options.contact_refinement = {best.refinement}: largest error "
             f"{100 * worst_error(best, QUANTITIES):.2g} % <= {100 * target_error:g} %, "
             f"{best.us_per_tc:.0f} us per grain per t_c"
         )
@@ -928,6 +928,12 @@ def advise(
     if as_json is not None:
         save_table(result, as_json)
         typer.echo(f"table: {as_json}")
+
+
+def _resolution(row) -> str:
+    """A candidate of ``lsdem advise`` in words."""
+    contact = f"contact_refinement {row.refinement}" if row.refinement else "sampled contact"
+    return f"D/h {row.cells:g}, {row.n_nodes} nodes, t_c/{row.steps_per_tc:g}, {contact}"
 
 
 def _advise_element_tests(result: dict, best) -> None:
@@ -954,7 +960,8 @@ def _advise_element_tests(result: dict, best) -> None:
     for line in describe({**own, **loading}, model):
         typer.echo("  " + line)
     if best is not None:
-        typer.echo("the suggested resolution in the element-test scenes:")
+        sampled = " (measured with the sampled contact)" if best.refinement else ""
+        typer.echo(f"the suggested resolution in the element-test scenes{sampled}:")
         choice = {"cells": best.cells, "nodes": best.n_nodes, "steps_per_tc": best.steps_per_tc}
         for line in describe({**choice, "inertial_number": loading["inertial_number"]}, model)[2:]:
             typer.echo("  " + line)

@@ -551,6 +551,8 @@ class Row:
         Packed template bytes per grain shape.
     us_per_tc : float
         Run time per grain per collision time: ``us_per_step * steps_per_tc``.
+    refinement : int
+        ``EngineOptions.contact_refinement`` of the contacts measured (0: sampled).
     """
 
     grain: str
@@ -560,6 +562,7 @@ class Row:
     errors: dict
     us_per_step: float
     bytes_per_grain: float
+    refinement: int = 0
 
     @property
     def us_per_tc(self) -> float:
@@ -575,6 +578,7 @@ class Row:
             "us_per_step": self.us_per_step,
             "us_per_tc": self.us_per_tc,
             "bytes_per_grain": self.bytes_per_grain,
+            "refinement": self.refinement,
         }
 
 
@@ -591,6 +595,7 @@ def sweep(
     cost_grains: int = 125,
     progress=None,
     refinement: int = 0,
+    candidate_refinements=None,
 ) -> dict:
     """Measure every resolution of ``cells x nodes x steps`` on ``grains`` (one kind).
 
@@ -598,17 +603,18 @@ def sweep(
     ``(cells, nodes)``; the restitution is measured for every combination; errors are RMS over
     the grains. The reference resolution is ``reference = (cells, nodes, steps)`` (default the
     largest of each) and, for grains without closed forms, is the reference of every error.
-    ``refinement`` is ``EngineOptions.contact_refinement`` of every contact measured (the
-    reference's too).
+    ``refinement`` is ``EngineOptions.contact_refinement`` of the reference's contacts and, unless
+    ``candidate_refinements`` lists others (each a row of its own), of the candidates'.
 
     Returns
     -------
     dict
-        ``kind``, ``reference`` (3 numbers), ``rows`` (list of :class:`Row`), ``linear`` and
-        ``volumetric``: per ``(cells, nodes)`` key ``"c/n"`` the force and torque errors of that
-        law, ``restitution_reference`` per grain.
+        ``kind``, ``reference`` (3 numbers), ``rows`` (list of :class:`Row`), ``laws``: per law,
+        per key ``"c/n"`` of the cells and nodes (``"c/n/k"`` with several candidate refinements
+        ``k``) the force and torque errors of that law, ``restitution_reference`` per grain.
     """
     ref = tuple(reference) if reference is not None else (max(cells), max(nodes), max(steps))
+    levels = (int(refinement),) if candidate_refinements is None else tuple(int(k) for k in candidate_refinements)
     say = progress or (lambda message: None)
     per = {}  # (cells, nodes) -> list over grains of dict of errors
     force_by_law = {law: {} for law in laws}
@@ -636,29 +642,33 @@ def sweep(
                 # candidates sample their nodes with another seed than the reference: at the
                 # reference resolution the errors are those of the node sampling alone
                 model = build_model(grain, c, n, seed=0)
-                err = geometry_errors(grain, model, ref_model, pts, phi_ref)
-                for law in laws:
-                    fe = force_errors(grain, contact_forces(model, conf, law, refinement), ref_forces[law])
-                    force_by_law[law].setdefault(f"{c}/{n}", []).append(fe)
-                    if law == laws[0]:
-                        err.update(fe)
-                per.setdefault((c, n), []).append(err)
+                shape_errors = geometry_errors(grain, model, ref_model, pts, phi_ref)
                 if gi == 0:
                     lattice = float(np.median(np.linalg.norm(conf.pair_x, axis=1)))
-                    cost[(c, n)] = cluster_cost(model, lattice, cost_grains, refinement=refinement)
                     mem[(c, n)] = memory_per_grain(model)
-                for s in steps:
-                    e = restitution(model, conf, s, kn, collisions, refinement)
-                    rest.setdefault((c, n, s), []).append(abs(e / e_ref - 1.0))
+                for k in levels:
+                    err = dict(shape_errors)
+                    for law in laws:
+                        fe = force_errors(grain, contact_forces(model, conf, law, k), ref_forces[law])
+                        force_by_law[law].setdefault(_key(c, n, k, levels), []).append(fe)
+                        if law == laws[0]:
+                            err.update(fe)
+                    per.setdefault((c, n, k), []).append(err)
+                    if gi == 0:
+                        cost[(c, n, k)] = cluster_cost(model, lattice, cost_grains, refinement=k)
+                    for s in steps:
+                        e = restitution(model, conf, s, kn, collisions, k)
+                        rest.setdefault((c, n, s, k), []).append(abs(e / e_ref - 1.0))
                 say(f"{kind} {grain.name}: D/h = {c}, {n} nodes done")
     rows = []
-    for c in cells:
-        for n in nodes:
-            base = _rms(per[(c, n)])
-            for s in steps:
-                errors = dict(base)
-                errors["restitution"] = float(np.sqrt(np.mean(np.square(rest[(c, n, s)]))))
-                rows.append(Row(kind, float(c), int(n), float(s), errors, cost[(c, n)], float(mem[(c, n)])))
+    for k in levels:
+        for c in cells:
+            for n in nodes:
+                base = _rms(per[(c, n, k)])
+                for s in steps:
+                    errors = dict(base)
+                    errors["restitution"] = float(np.sqrt(np.mean(np.square(rest[(c, n, s, k)]))))
+                    rows.append(Row(kind, float(c), int(n), float(s), errors, cost[(c, n, k)], float(mem[(c, n)]), k))
     return {
         "kind": kind,
         "reference": list(ref),
@@ -666,6 +676,12 @@ def sweep(
         "laws": {law: {k: _rms(v) for k, v in d.items()} for law, d in force_by_law.items()},
         "restitution_reference": rest_ref,
     }
+
+
+def _key(cells, nodes, refinement, levels) -> str:
+    """The key of a resolution in a sweep's ``laws`` table: ``"c/n"``, and ``"c/n/k"`` where
+    several refinements were measured."""
+    return f"{cells}/{nodes}" if len(levels) == 1 else f"{cells}/{nodes}/{refinement}"
 
 
 def _rms(dicts: list) -> dict:

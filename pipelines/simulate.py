@@ -285,5 +285,7 @@ def check_scene(path, library=None) -> dict:
     expected = None
     if scene.time_step.dt is None:
         cells, nodes = library_resolution(packed, scene.particles.shape_id)
-        expected = expected_errors(cells, nodes, 1.0 / scene.time_step.safety)
+        expected = expected_errors(
+            cells, nodes, 1.0 / scene.time_step.safety, refinement=scene.options.contact_refinement
+        )
     return {"scene": scene, "packed": packed, "findings": findings, "expected": expected}

@@ -16,6 +16,11 @@ a resolution coarser than the coarsest studied gets the coarsest's errors (a low
 error) and a finer one the finest's; the clamped coordinates are listed in
 ``ExpectedError.clamped``. Errors of the CT-like grains are relative to the finest studied
 resolution, where they are zero by construction; they are floored at :data:`FLOOR`.
+
+The table holds two studies: the contact at the deepest node (``kinds``, the engine's default)
+and the refined contact (``refined``: ``options.contact_refinement`` of its ``refinement``, 4,
+its CT-like grains measured against a refined reference); a run with the refinement on takes the
+second. The refined one is measured at one refinement only, so every ``refinement > 0`` gets it.
 """
 
 from __future__ import annotations
@@ -54,6 +59,8 @@ class ExpectedError:
         Quantity -> relative error (fraction), see the module notes.
     clamped : tuple of str
         Coordinates outside the study's range (clamped to it).
+    refinement : int
+        ``options.contact_refinement`` of the study the errors come from (0: sampled contact).
     """
 
     kind: str
@@ -62,6 +69,7 @@ class ExpectedError:
     steps_per_tc: float
     errors: dict
     clamped: tuple
+    refinement: int = 0
 
     def beyond(self, threshold: float) -> dict:
         """The quantities whose expected error exceeds ``threshold`` (fraction), largest first."""
@@ -73,7 +81,8 @@ class ExpectedError:
         e = self.errors
         text = (
             f"resolution D/h = {self.cells:.3g}, {self.n_nodes:.0f} nodes per grain, "
-            f"dt = t_c/{self.steps_per_tc:.3g}; expected error ({self.kind} grains): volume "
+            f"dt = t_c/{self.steps_per_tc:.3g}{', refined contact' if self.refinement else ''}; "
+            f"expected error ({self.kind} grains): volume "
             f"{100 * e['volume']:.2g} %, distance {100 * e['distance']:.2g} % of D, normal force "
             f"{100 * e['force_pair']:.2g} % (pair) / {100 * e['force_plane']:.2g} % (plane), torque "
             f"{100 * e['torque_pair']:.2g} %, restitution {100 * e['restitution']:.2g} %"
@@ -129,7 +138,9 @@ def _interp(table: np.ndarray, brackets: list) -> float:
     return float(math.exp(out))
 
 
-def expected_errors(cells: float, n_nodes: float, steps_per_tc: float, kind: str = "ct", model=None) -> ExpectedError:
+def expected_errors(
+    cells: float, n_nodes: float, steps_per_tc: float, kind: str = "ct", model=None, refinement: int = 0
+) -> ExpectedError:
     """Expected errors of a resolution (module notes).
 
     Parameters
@@ -144,13 +155,19 @@ def expected_errors(cells: float, n_nodes: float, steps_per_tc: float, kind: str
         Which grains of the study to take the errors from.
     model : dict or path, optional
         A table other than the shipped one.
+    refinement : int
+        ``options.contact_refinement``: above 0 the errors of the refined contact's study.
 
     Returns
     -------
     ExpectedError
     """
     data = model if isinstance(model, dict) else load_model(model)
-    kinds = data["kinds"]
+    refined = int(refinement) > 0
+    if refined and "refined" not in data:
+        raise LsdemError("accuracy model: it has no 'refined' table, for a contact_refinement above 0")
+    study = data["refined"] if refined else data
+    kinds = study["kinds"]
     if kind not in kinds:
         raise LsdemError(f"accuracy model: kind {kind!r} not in the study (known: {sorted(kinds)})")
     for name, v in (("cells", cells), ("n_nodes", n_nodes), ("steps_per_tc", steps_per_tc)):
@@ -163,7 +180,8 @@ def expected_errors(cells: float, n_nodes: float, steps_per_tc: float, kind: str
     errors = {q: _interp(np.asarray(k[q], dtype=np.float64), [bc, bn]) for q in GEOMETRY}
     errors["restitution"] = _interp(np.asarray(k["restitution"], dtype=np.float64), [bc, bn, bs])
     clamped = tuple(name for name, b in (("cells", bc), ("n_nodes", bn), ("steps_per_tc", bs)) if b[3])
-    return ExpectedError(kind, float(cells), float(n_nodes), float(steps_per_tc), errors, clamped)
+    level = int(study["refinement"]) if refined else 0
+    return ExpectedError(kind, float(cells), float(n_nodes), float(steps_per_tc), errors, clamped, level)
 
 
 def library_resolution(packed, shape_ids=None) -> tuple[float, float]:
@@ -183,9 +201,9 @@ def library_resolution(packed, shape_ids=None) -> tuple[float, float]:
 
 def simulation_expected_error(sim, kind: str = "ct") -> ExpectedError:
     """Expected errors of a :class:`lsdem.Simulation`'s resolution: its shapes' median ``D / h``
-    and node count, and its ``t_c / dt``."""
+    and node count, its ``t_c / dt`` and its contact refinement."""
     cells, nodes = library_resolution(sim.packed, sim.state.shape_id)
-    return expected_errors(cells, nodes, sim.t_c / sim.dt, kind=kind)
+    return expected_errors(cells, nodes, sim.t_c / sim.dt, kind=kind, refinement=sim.refine)
 
 
 def report(expected: ExpectedError, file=None) -> None:

@@ -134,7 +134,7 @@ def preflight(scene: Scene, packed: PackedLibrary, *, simulation=None) -> list[F
     if math.isfinite(t_c) and dt * COARSE_STEPS > t_c:
         steps = t_c / dt
         severity = "error" if dt * UNSTABLE_STEPS > t_c else "warning"
-        expected = _expected_restitution_error(packed, state, steps)
+        expected = _expected_restitution_error(packed, state, steps, scene.options.contact_refinement)
         pair = f" of material pair {where}" if where else ""
         message = (
             f"dt = {dt:.4g} s is t_c/{steps:.3g} of the collision time t_c = {t_c:.4g} s{pair} (eq. 6)"
@@ -250,13 +250,13 @@ def preflight(scene: Scene, packed: PackedLibrary, *, simulation=None) -> list[F
     return findings
 
 
-def _expected_restitution_error(packed, state, steps_per_tc):
+def _expected_restitution_error(packed, state, steps_per_tc, refinement=0):
     from ..errors import LsdemError
     from .accuracy import expected_errors, library_resolution
 
     try:
         cells, nodes = library_resolution(packed, state.shape_id)
-        return expected_errors(cells, nodes, steps_per_tc).errors["restitution"]
+        return expected_errors(cells, nodes, steps_per_tc, refinement=refinement).errors["restitution"]
     except LsdemError:
         return None
 

@@ -40,9 +40,9 @@ def short():
 
 def test_structure_of_the_short_study(short):
     rows = short["rows"]
-    assert len(rows) == 2 * 2 * 2 and len(short["grains"]) == 2
-    assert {(r.cells, r.n_nodes, r.steps_per_tc) for r in rows} == {
-        (c, n, s) for c in (10.0, 20.0) for n in (100, 300) for s in (10.0, 50.0)
+    assert len(rows) == 2 * 2 * 2 * 2 and len(short["grains"]) == 2
+    assert {(r.cells, r.n_nodes, r.steps_per_tc, r.refinement) for r in rows} == {
+        (c, n, s, k) for c in (10.0, 20.0) for n in (100, 300) for s in (10.0, 50.0) for k in A.REFINEMENTS
     }
     for r in rows:
         assert set(r.errors) == set(S.QUANTITIES)
@@ -52,7 +52,7 @@ def test_structure_of_the_short_study(short):
 
 
 def test_errors_fall_with_resolution(short):
-    by = {(r.cells, r.n_nodes, r.steps_per_tc): r.errors for r in short["rows"]}
+    by = {(r.cells, r.n_nodes, r.steps_per_tc): r.errors for r in short["rows"] if r.refinement == 0}
     for n in (100, 300):
         for q in ("volume", "distance"):
             assert by[(20.0, n, 10.0)][q] < by[(10.0, n, 10.0)][q], q
@@ -61,6 +61,19 @@ def test_errors_fall_with_resolution(short):
     # finer grids cost more memory, more nodes more time per step
     mem = {(r.cells, r.n_nodes): r.bytes_per_grain for r in short["rows"]}
     assert mem[(20.0, 100)] > mem[(10.0, 100)]
+
+
+def test_the_refined_contact_moves_the_front_of_the_contact_forces(short):
+    # both against the same refined reference: the sampled candidates' errors include their node
+    # sampling's, which the refined contact removes (docs/resolution.md: 39 -> 7.9 % at D/20, 300
+    # nodes); the shape errors do not depend on the contact
+    by = {(r.cells, r.n_nodes, r.steps_per_tc, r.refinement): r for r in short["rows"]}
+    for n in (100, 300):
+        sampled, refined = by[(20.0, n, 50.0, 0)], by[(20.0, n, 50.0, 4)]
+        assert refined.errors["force_pair"] < 0.5 * sampled.errors["force_pair"], n
+        assert refined.errors["force_plane"] < sampled.errors["force_plane"], n
+        for q in ("volume", "inertia", "distance"):
+            assert refined.errors[q] == sampled.errors[q]
 
 
 def test_suggestion_is_the_cheapest_row_meeting_the_target(short):
@@ -113,7 +126,8 @@ def test_cli_advise_prints_the_table_suggests_and_plots(tmp_path):
     assert res.exit_code == 0, res.output
     assert "D/h" in res.output and "us/tc" in res.output
     doc = json.loads(table.read_text())
-    assert len(doc["rows"]) == 2 * 3 * 3
+    assert len(doc["rows"]) == 2 * 3 * 3 * 2
+    assert {r["refinement"] for r in doc["rows"]} == {0, 4}
     if doc["suggestion"] is not None:
         assert "suggested: D/h" in res.output
         assert max(doc["suggestion"]["errors"].values()) <= 0.5

@@ -2,6 +2,7 @@
 clamping outside, the study's sphere mass error against the analytic volume, and the expected
 error every simulation reports."""
 
+import dataclasses
 import json
 import math
 
@@ -26,14 +27,15 @@ from lsdem.shapes.mass import level_set_mass_properties
 MODEL = load_model()
 
 
+@pytest.mark.parametrize("refinement", [0, 4])
 @pytest.mark.parametrize("kind", sorted(MODEL["kinds"]))
-def test_table_values_at_table_nodes(kind):
-    k = MODEL["kinds"][kind]
+def test_table_values_at_table_nodes(kind, refinement):
+    k = (MODEL["refined"] if refinement else MODEL)["kinds"][kind]
     for i, c in enumerate(k["cells"]):
         for j, n in enumerate(k["nodes"]):
             for s_idx, s in enumerate(k["steps_per_tc"]):
-                e = expected_errors(c, n, s, kind=kind)
-                assert e.clamped == ()
+                e = expected_errors(c, n, s, kind=kind, refinement=refinement)
+                assert e.clamped == () and e.refinement == refinement
                 for q in GEOMETRY:
                     assert e.errors[q] == pytest.approx(max(k[q][i][j], 1e-6), rel=1e-9)
                 assert e.errors["restitution"] == pytest.approx(max(k["restitution"][i][j][s_idx], 1e-6), rel=1e-9)
@@ -83,6 +85,19 @@ def test_errors_fall_with_nodes_for_the_force():
         assert f[0, -1] < f[0, 0], kind  # more nodes, smaller pair-force error (coarsest grid)
 
 
+def test_the_refined_study_has_no_grid_floor_on_the_force():
+    # docs/resolution.md: sphere and ellipsoid pair and plane forces at D/20 within 3 %, at D/10
+    # within 10 %, for every node count, where the sampled contact's stay above them at 300 nodes
+    assert MODEL["refined"]["refinement"] == 4
+    for kind in ("sphere", "ellipsoid"):
+        for cells, bound in ((10.0, 0.10), (20.0, 0.03)):
+            for q in ("force_plane", "force_pair"):
+                for n in (300, 1000, 3000):
+                    e = expected_errors(cells, n, 25, kind=kind, refinement=4).errors[q]
+                    assert e <= bound, (kind, cells, q, n)
+            assert expected_errors(cells, 300, 25, kind=kind).errors["force_pair"] > bound
+
+
 def test_simulation_reports_its_resolution_and_expected_error(capsys):
     r, h, n = 0.01, 0.001, 300
     shape = Shape.from_level_set(LevelSet.sphere(r, h), n)
@@ -105,6 +120,12 @@ def test_simulation_reports_its_resolution_and_expected_error(capsys):
     assert set(sim.expected_error.errors) == set(QUANTITIES)
     Simulation(scene, packed, quiet=True)
     assert capsys.readouterr().err == ""
+    # with the refined contact, the refined study's errors
+    options = dataclasses.replace(scene.options, contact_refinement=4)
+    refined = Simulation(dataclasses.replace(scene, options=options), packed, quiet=False)
+    assert refined.expected_error == expected_errors(cells, n, sim.t_c / sim.dt, refinement=4)
+    assert refined.expected_error.errors["force_pair"] < sim.expected_error.errors["force_pair"]
+    assert "refined contact" in capsys.readouterr().err
 
 
 def test_bad_model_and_arguments_name_the_fault(tmp_path):
@@ -119,3 +140,6 @@ def test_bad_model_and_arguments_name_the_fault(tmp_path):
         expected_errors(20, -3, 25)
     with pytest.raises(LsdemError, match="kind 'cube'"):
         expected_errors(20, 300, 25, kind="cube")
+    bad.write_text(json.dumps({k: v for k, v in MODEL.items() if k != "refined"}))
+    with pytest.raises(LsdemError, match="no 'refined' table, for a contact_refinement above 0"):
+        expected_errors(20, 300, 25, model=bad, refinement=4)
