@@ -4,7 +4,8 @@
 whose module notes define the quantities and their references) on a sample of the library's
 grains, each resolution with the contact at the deepest node and refined on the smooth surface
 (``EngineOptions.contact_refinement``); :func:`suggest` picks the cheapest candidate (run time
-per collision time) whose errors all meet the target; :func:`format_table` and :func:`plot_error_vs_time` show the measured table.
+per collision time) whose errors all meet the target, among the sampled ones (the engine's
+default) and, shown beside it with :data:`REFINED_CAUTION`, among the refined ones; :func:`format_table` and :func:`plot_error_vs_time` show the measured table.
 """
 
 from __future__ import annotations
@@ -84,6 +85,14 @@ DEFAULT_TARGET = 0.2
 #: and refined on the smooth surface (docs/resolution.md); the reference takes the last.
 REFINEMENTS = (0, 4)
 
+#: What ``lsdem advise`` says of a refined candidate that meets the target for less run time
+#: than the suggestion (sampled), from BENCHMARKS.md ("Contact geometry between the nodes").
+REFINED_CAUTION = (
+    "its searches can miss an overlap where a corner of an angular grain sticks out between its nodes, until "
+    "it is deep: the energy ledger of the sample deposit stays at 2.2 % (1.9 % sampled), but the consolidation of "
+    "a 200-grain triaxial cell reached 30 % (1.4 % sampled); use it where sim.energy() stays small"
+)
+
 
 def advise(
     library_path,
@@ -114,8 +123,9 @@ def advise(
     -------
     dict
         ``library``, ``grains`` (names), ``target``, ``reference``, ``rows`` (list of :class:`Row`),
-        ``suggestion`` (:class:`Row` or None), ``laws`` (force errors of both laws),
-        ``library_resolution`` (the library's median ``cells`` D/h and ``nodes``).
+        ``suggestion`` (the cheapest sampled :class:`Row` that meets the target, or None),
+        ``refined_suggestion`` (the cheapest refined one, or None), ``laws`` (force errors of both
+        laws), ``library_resolution`` (the library's median ``cells`` D/h and ``nodes``).
     """
     from lsdem import ParticleLibrary
 
@@ -147,7 +157,12 @@ def advise(
             "library": str(library_path),
             "grains": [g.name for g in sample],
             "target": float(target),
-            "suggestion": suggest(result["rows"], target, reference=(*reference, refinements[-1])),
+            "suggestion": suggest(
+                [r for r in result["rows"] if r.refinement == 0], target, reference=(*reference, refinements[-1])
+            ),
+            "refined_suggestion": suggest(
+                [r for r in result["rows"] if r.refinement > 0], target, reference=(*reference, refinements[-1])
+            ),
             "library_resolution": own,
         }
     )
@@ -233,9 +248,10 @@ def save_table(result: dict, path) -> None:
 
     from lsdem.atomic import atomic_path
 
-    doc = {k: v for k, v in result.items() if k not in ("rows", "suggestion")}
+    doc = {k: v for k, v in result.items() if k not in ("rows", "suggestion", "refined_suggestion")}
     doc["rows"] = [r.as_dict() for r in result["rows"]]
-    best = result["suggestion"]
-    doc["suggestion"] = best.as_dict() if best is not None else None
+    for key in ("suggestion", "refined_suggestion"):
+        best = result.get(key)
+        doc[key] = best.as_dict() if best is not None else None
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(doc, indent=1, default=float))

@@ -26,6 +26,7 @@ library, m50: mass of a grain of volume-equivalent diameter D50, g: the gravity'
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -258,9 +259,13 @@ def box_scene(
     particles=None,
     walls=(),
     overlap_tolerance: float | None = None,
+    refinement: int = 0,
 ) -> Scene:
-    """A scene of the layout's particles (or ``particles``) in its box, plus extra ``walls``."""
-    opts = EngineOptions() if overlap_tolerance is None else EngineOptions(overlap_tolerance=overlap_tolerance)
+    """A scene of the layout's particles (or ``particles``) in its box, plus extra ``walls``;
+    ``refinement``: :attr:`lsdem.EngineOptions.contact_refinement`."""
+    opts = EngineOptions(contact_refinement=int(refinement))
+    if overlap_tolerance is not None:
+        opts = dataclasses.replace(opts, overlap_tolerance=overlap_tolerance)
     box = Wall("box", MATERIAL, lower=tuple(layout.lower), upper=tuple(layout.upper), name="box")
     return Scene(
         particles if particles is not None else layout.particles,
@@ -309,6 +314,8 @@ class Setup:
         Of :func:`settle_caps` (s).
     chosen : dict
         The choices made, for ``simulation.json`` (the phases add theirs).
+    refinement : int
+        ``[contact] refinement``: :attr:`lsdem.EngineOptions.contact_refinement` of every phase.
     """
 
     spec: object
@@ -322,6 +329,7 @@ class Setup:
     frame_interval: float
     fall_time: float
     chosen: dict
+    refinement: int = 0
 
     @property
     def box(self) -> tuple[np.ndarray, np.ndarray]:
@@ -346,6 +354,7 @@ class Setup:
             particles=particles,
             walls=walls,
             overlap_tolerance=overlap_tolerance,
+            refinement=self.refinement,
         )
 
 
@@ -391,6 +400,7 @@ def setup(spec, library, layout, stiffness=None) -> Setup:
         interval,
         fall,
         chosen,
+        int(spec.sections["contact"]["refinement"]),
     )
 
 

@@ -877,6 +877,7 @@ def advise(
 
     from .advise import (
         QUANTITIES,
+        REFINED_CAUTION,
         SURROGATE_ADVICE,
         blocking,
         format_table,
@@ -915,10 +916,18 @@ def advise(
     else:
         typer.echo(
             f"suggested: D/h = {best.cells:g} (grid spacing D/{best.cells:g}), {best.n_nodes} nodes per grain, "
-            f"dt = t_c/{best.steps_per_tc:g} (time_step.safety = {1 / best.steps_per_tc:.3g}), "
-            f"options.contact_refinement = {best.refinement}: largest error "
-            f"{100 * worst_error(best, QUANTITIES):.2g} % <= {100 * target_error:g} %, "
+            f"dt = t_c/{best.steps_per_tc:g} (time_step.safety = {1 / best.steps_per_tc:.3g}), sampled contact: "
+            f"largest error {100 * worst_error(best, QUANTITIES):.2g} % <= {100 * target_error:g} %, "
             f"{best.us_per_tc:.0f} us per grain per t_c"
+        )
+    refined = result.get("refined_suggestion")
+    if refined is not None and (best is None or refined.us_per_tc < best.us_per_tc):
+        typer.echo(
+            f"refined contact ([contact] refinement = {refined.refinement} in a scene file, "
+            f"options.contact_refinement): {_resolution(refined)} meets the target too, largest error "
+            f"{100 * worst_error(refined, QUANTITIES):.2g} %, {refined.us_per_tc:.0f} us per grain per t_c"
+            + (f" ({best.us_per_tc / refined.us_per_tc:.1f} x less run time)" if best is not None else "")
+            + f"; but {REFINED_CAUTION}"
         )
     _advise_element_tests(result, best)
     typer.echo(SURROGATE_ADVICE)
@@ -960,8 +969,7 @@ def _advise_element_tests(result: dict, best) -> None:
     for line in describe({**own, **loading}, model):
         typer.echo("  " + line)
     if best is not None:
-        sampled = " (measured with the sampled contact)" if best.refinement else ""
-        typer.echo(f"the suggested resolution in the element-test scenes{sampled}:")
+        typer.echo("the suggested resolution in the element-test scenes:")
         choice = {"cells": best.cells, "nodes": best.n_nodes, "steps_per_tc": best.steps_per_tc}
         for line in describe({**choice, "inertial_number": loading["inertial_number"]}, model)[2:]:
             typer.echo("  " + line)

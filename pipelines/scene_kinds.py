@@ -24,6 +24,10 @@ from .errors import PipelineError
 
 #: ``[time_step]``: ``dt = safety t_c`` (every kind).
 TIME_STEP = {"safety": 0.04}
+#: ``[contact]``: ``refinement``, the steps of :attr:`lsdem.EngineOptions.contact_refinement`
+#: (0: the contact at the deepest node; 4: refined on the smooth surface, what ``lsdem advise``
+#: may suggest; every kind).
+CONTACT = {"refinement": 0}
 #: ``[deposit]``: random placement without overlap in a box (:func:`pipelines.builders.deposit_layout`).
 DEPOSIT = {"count": "auto", "box_width": "auto", "seed": 0}
 #: ``[settle]``: settling under gravity (:func:`pipelines.scene_phases.settle`).
@@ -129,7 +133,8 @@ def builtin_scenes() -> tuple[str, ...]:
 
 
 def all_sections() -> dict:
-    """Every section of the registry with its defaults: those of the kinds, then ``time_step``.
+    """Every section of the registry with its defaults: those of the kinds, then ``time_step``
+    and ``contact``.
 
     Raises
     ------
@@ -143,4 +148,5 @@ def all_sections() -> dict:
                 raise PipelineError(f"scene kind {k.name!r}: section [{name}] has other defaults than another kind's")
             out[name] = dict(defaults)
     out["time_step"] = dict(TIME_STEP)
+    out["contact"] = dict(CONTACT)
     return out

@@ -13,6 +13,9 @@ A scene file is TOML. Top level:
     The fields of one :class:`lsdem.Material` (without ``name``); ``kn = "auto"`` is allowed.
 ``[time_step]``
     ``safety`` (dt = safety t_c).
+``[contact]``
+    ``refinement``: ``options.contact_refinement`` of every phase (0, the default: the contact
+    at the deepest node; 4: refined on the smooth surface, docs/resolution.md).
 ``[deposit]``, ``[replay]``, ``[settle]``, ``[oedometer]``
     Options of each phase (the sections of the registry, with their defaults); see the templates
     for every key and its meaning.

@@ -78,7 +78,12 @@ def test_the_refined_contact_moves_the_front_of_the_contact_forces(short):
 
 def test_suggestion_is_the_cheapest_row_meeting_the_target(short):
     target = short["target"]
-    ok = [r for r in short["rows"] if max(r.errors.values()) <= target]
+    refined = short["refined_suggestion"]
+    ok = [r for r in short["rows"] if max(r.errors.values()) <= target and r.refinement > 0]
+    assert (refined is None) == (not ok)
+    if ok:
+        assert refined.refinement > 0 and refined.us_per_tc == min(r.us_per_tc for r in ok)
+    ok = [r for r in short["rows"] if max(r.errors.values()) <= target and r.refinement == 0]
     best = short["suggestion"]
     if not ok:
         assert best is None

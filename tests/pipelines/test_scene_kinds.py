@@ -25,9 +25,10 @@ def test_every_template_is_a_scene_of_its_kind_with_known_sections(name):
     data = tomllib.loads(path.read_text())
     assert data["kind"] == name
     sections = {k for k, v in data.items() if isinstance(v, dict)} - {"material"}
-    assert sections <= set(kind.sections) | {"time_step"}
+    common = {"time_step": K.TIME_STEP, "contact": K.CONTACT}
+    assert sections <= set(kind.sections) | set(common)
     for section in sections:
-        defaults = kind.sections.get(section, K.TIME_STEP)
+        defaults = kind.sections.get(section, common.get(section))
         assert set(data[section]) == set(defaults), section  # every key of the section, with its meaning
     spec = load_scene_file(path, library=LIBRARY)
     assert spec.kind == name and set(spec.sections) == set(K.all_sections())
@@ -41,6 +42,12 @@ def test_the_registry_lists_the_kinds_of_the_messages():
         template_path("custom")
     with pytest.raises(PipelineError, match="unknown scene kind 'shear'"):
         K.scene_kind("shear")
+
+
+@pytest.mark.parametrize("bad", [-1, 1.5, "four"])
+def test_a_bad_contact_refinement_names_its_field(bad, tmp_path):
+    with pytest.raises(PipelineError, match=r"s\.toml: contact\.refinement"):
+        spec_from_dict({"kind": "deposit", "contact": {"refinement": bad}}, tmp_path / "s.toml", library=LIBRARY)
 
 
 def test_scene_files_accept_every_material_field_and_nothing_else(tmp_path):
@@ -73,7 +80,8 @@ def test_check_builds_the_scene_the_simulation_settles(name, tmp_path, monkeypat
     monkeypatch.setattr(scene_phases, "make_sim", record)
     monkeypatch.setattr(scene_phases, "run_phase", lambda *args, **kwargs: None)
     small = tmp_path / "scene.toml"
-    small.write_text(template_path(name).read_text().replace('count = "auto"', "count = 12"))
+    text = template_path(name).read_text().replace('count = "auto"', "count = 12")
+    small.write_text(text.replace("refinement = 0", "refinement = 4"))  # [contact], in every phase
     spec = load_scene_file(small, library=LIBRARY)
     with pytest.raises(Built):
         simulate(spec, tmp_path / "run")
@@ -87,6 +95,7 @@ def test_check_builds_the_scene_the_simulation_settles(name, tmp_path, monkeypat
     assert checked.materials == settling.materials
     assert checked.walls == settling.walls
     assert checked.gravity == settling.gravity and checked.time_step == settling.time_step
+    assert all(s.options.contact_refinement == 4 for s in built) and checked.options.contact_refinement == 4
 
 
 @pytest.mark.parametrize("name", ["triaxial", "simple_shear"])
@@ -94,8 +103,10 @@ def test_check_builds_the_periodic_cell_the_consolidation_starts_with(name, tmp_
     from pipelines.simulate import scene_for_check
 
     small = tmp_path / "scene.toml"
-    small.write_text(template_path(name).read_text().replace('count = "auto"', "count = 300"))
+    text = template_path(name).read_text().replace('count = "auto"', "count = 300")
+    small.write_text(text.replace("refinement = 0", "refinement = 4"))
     scene, packed = scene_for_check(small, LIBRARY)
+    assert scene.options.contact_refinement == 4
     assert scene.cell is not None and scene.walls == () and scene.gravity == (0.0, 0.0, 0.0)
     assert scene.cell.stress == {"xx": 1e5, "yy": 1e5, "zz": 1e5}
     assert scene.particles.n == 300
