@@ -88,9 +88,10 @@ REFINEMENTS = (0, 4)
 #: What ``lsdem advise`` says of a refined candidate that meets the target for less run time
 #: than the suggestion (sampled), from BENCHMARKS.md ("Contact geometry between the nodes").
 REFINED_CAUTION = (
-    "its searches can miss an overlap where a corner of an angular grain sticks out between its nodes, until "
-    "it is deep: the energy ledger of the sample deposit stays at 2.2 % (1.9 % sampled), but the consolidation of "
-    "a 200-grain triaxial cell reached 30 % (1.4 % sampled); use it where sim.energy() stays small"
+    "where a corner of an angular grain meets a face, the two sides of the contact measure different depths "
+    "and the refined contact, which searches one side, switches between them, so the elastic energy jumps: the "
+    "energy ledger of the sample deposit stays at 2.2 % (1.9 % sampled), but the consolidation of a 200-grain "
+    "triaxial cell reached 30 % (1.4 % sampled); use it where sim.energy() stays small"
 )
 
 
