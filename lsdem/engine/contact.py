@@ -63,6 +63,7 @@ import numpy as np
 from ..jit import variant
 from ..shapes.packed import PackedLibrary
 from ..shapes.trilinear import phi_grad_at, phi_grad_central_at
+from .frames import body_point, world_vector
 from .laws import damping_select, rolling_constant, tangential_select
 from .laws.normal import dispatcher, registry_key
 from .pair_table import P_ALPHA, P_ALPHA_T, P_DAMPING, P_ETA_T, P_KN, P_KT_RATIO, P_LAW, P_MU, P_MU_ROLL, P_PER_NODE
@@ -497,22 +498,18 @@ def _central_normal(phi, off, dims, origin, h, s, b, rot, pos, x, y, z, sign):
     lines); a single contact normal per patch is worth the six extra evaluations
     (:func:`lsdem.shapes.trilinear.phi_grad_central_at`).
     """
-    dx, dy, dz = x - pos[b, 0], y - pos[b, 1], z - pos[b, 2]
-    bx = rot[b, 0, 0] * dx + rot[b, 1, 0] * dy + rot[b, 2, 0] * dz
-    by = rot[b, 0, 1] * dx + rot[b, 1, 1] * dy + rot[b, 2, 1] * dz
-    bz = rot[b, 0, 2] * dx + rot[b, 1, 2] * dy + rot[b, 2, 2] * dz
+    bx, by, bz = body_point(rot, pos, b, x, y, z)
     gx, gy, gz = phi_grad_central_at(
         phi, off[s], dims[s, 0], dims[s, 1], dims[s, 2], origin[s, 0], origin[s, 1], origin[s, 2], h[s], bx, by, bz
     )
-    n = math.sqrt(gx * gx + gy * gy + gz * gz)
-    if n <= 0.0:
-        return 0.0, 0.0, 0.0
-    gx, gy, gz = sign * gx / n, sign * gy / n, sign * gz / n
-    return (
-        rot[b, 0, 0] * gx + rot[b, 0, 1] * gy + rot[b, 0, 2] * gz,
-        rot[b, 1, 0] * gx + rot[b, 1, 1] * gy + rot[b, 1, 2] * gz,
-        rot[b, 2, 0] * gx + rot[b, 2, 1] * gy + rot[b, 2, 2] * gz,
-    )
+    ux, uy, uz = _unit(gx, gy, gz, sign)
+    return world_vector(rot, b, ux, uy, uz)
+
+
+@nb.njit(cache=True, inline="always")
+def _proof_key(si, k):
+    """The key of record ``k`` in the memory of near misses: its node and side."""
+    return 2.0 * si[k, 0] + si[k, 1]
 
 
 @nb.njit(cache=True, inline="always")
@@ -524,7 +521,7 @@ def _proven_apart(proof, sf, si, k, depth, grown):
     if grown < 0.0 or depth > 0.0:
         return False
     slot = int(sf[k, _SK])
-    return slot >= 0 and proof[slot, 0] == 2.0 * si[k, 0] + si[k, 1] and proof[slot, 1] > grown
+    return slot >= 0 and proof[slot, 0] == _proof_key(si, k) and proof[slot, 1] > grown
 
 
 @nb.njit(cache=True, inline="always")
@@ -535,7 +532,7 @@ def _remember_proof(proof, sf, si, k, depth, reachable, grown):
     if slot < 0:
         return
     if depth <= 0.0 and reachable < 0.0:
-        proof[slot, 0] = 2.0 * si[k, 0] + si[k, 1]
+        proof[slot, 0] = _proof_key(si, k)
         proof[slot, 1] = grown - PROOF_SHARE * reachable
     else:
         proof[slot, 1] = -np.inf

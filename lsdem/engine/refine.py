@@ -39,6 +39,7 @@ import numba as nb
 import numpy as np
 
 from ..shapes.cubic import phi_grad_cubic_at
+from .frames import body_point, world_vector
 
 #: The candidate band of a node is this many times the sag of the surface it stands for: the sag
 #: covers a flat partner, twice the sag a partner as curved as the grain (two spheres).
@@ -141,19 +142,12 @@ def candidate_bands(packed, geometry, refinement: int = 1) -> CandidateBands:
 @nb.njit(cache=True, inline="always")
 def _world_phi(phi, off, dims, origin, h, s, rot, pos, b, x, y, z):
     """phi of body ``b`` (shape ``s``) at world (x, y, z) and its world-frame gradient."""
-    dx, dy, dz = x - pos[b, 0], y - pos[b, 1], z - pos[b, 2]
-    bx = rot[b, 0, 0] * dx + rot[b, 1, 0] * dy + rot[b, 2, 0] * dz
-    by = rot[b, 0, 1] * dx + rot[b, 1, 1] * dy + rot[b, 2, 1] * dz
-    bz = rot[b, 0, 2] * dx + rot[b, 1, 2] * dy + rot[b, 2, 2] * dz
+    bx, by, bz = body_point(rot, pos, b, x, y, z)
     v, gx, gy, gz = phi_grad_cubic_at(
         phi, off[s], dims[s, 0], dims[s, 1], dims[s, 2], origin[s, 0], origin[s, 1], origin[s, 2], h[s], bx, by, bz
     )
-    return (
-        v,
-        rot[b, 0, 0] * gx + rot[b, 0, 1] * gy + rot[b, 0, 2] * gz,
-        rot[b, 1, 0] * gx + rot[b, 1, 1] * gy + rot[b, 1, 2] * gz,
-        rot[b, 2, 0] * gx + rot[b, 2, 1] * gy + rot[b, 2, 2] * gz,
-    )
+    wx, wy, wz = world_vector(rot, b, gx, gy, gz)
+    return v, wx, wy, wz
 
 
 @nb.njit(cache=True)
