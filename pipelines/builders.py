@@ -258,14 +258,10 @@ def box_scene(
     safety: float,
     particles=None,
     walls=(),
-    overlap_tolerance: float | None = None,
-    refinement: int = 0,
+    options: EngineOptions | None = None,
 ) -> Scene:
-    """A scene of the layout's particles (or ``particles``) in its box, plus extra ``walls``;
-    ``refinement``: :attr:`lsdem.EngineOptions.contact_refinement`."""
-    opts = EngineOptions(contact_refinement=int(refinement))
-    if overlap_tolerance is not None:
-        opts = dataclasses.replace(opts, overlap_tolerance=overlap_tolerance)
+    """A scene of the layout's particles (or ``particles``) in its box, plus extra ``walls``,
+    with engine ``options`` (default :class:`lsdem.EngineOptions`)."""
     box = Wall("box", MATERIAL, lower=tuple(layout.lower), upper=tuple(layout.upper), name="box")
     return Scene(
         particles if particles is not None else layout.particles,
@@ -273,7 +269,7 @@ def box_scene(
         walls=(box, *walls),
         gravity=tuple(gravity),
         time_step=TimeStep(safety=safety),
-        options=opts,
+        options=EngineOptions() if options is None else options,
     )
 
 
@@ -331,6 +327,12 @@ class Setup:
     chosen: dict
     refinement: int = 0
 
+    def options(self, overlap_tolerance: float | None = None) -> EngineOptions:
+        """The engine options of every phase's scene: the ``[contact]`` refinement, and an
+        ``overlap_tolerance`` where a phase gives one."""
+        opts = EngineOptions(contact_refinement=self.refinement)
+        return opts if overlap_tolerance is None else dataclasses.replace(opts, overlap_tolerance=overlap_tolerance)
+
     @property
     def box(self) -> tuple[np.ndarray, np.ndarray]:
         """The layout's box (lower, upper) (m)."""
@@ -353,8 +355,7 @@ class Setup:
             self.safety,
             particles=particles,
             walls=walls,
-            overlap_tolerance=overlap_tolerance,
-            refinement=self.refinement,
+            options=self.options(overlap_tolerance),
         )
 
 

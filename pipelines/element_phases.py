@@ -222,9 +222,7 @@ def cell_scene(
     specimen (:data:`CONTINUED_OVERLAP`)."""
     mat = B.material(setup.spec, setup.material.kn, friction=friction, rolling_friction=rolling_friction)
     rate, stress = np.asarray(loading.get("rate", np.zeros((3, 3))), dtype=np.float64), loading.get("stress", {})
-    options = lsdem.EngineOptions(contact_refinement=setup.refinement)
-    if continued:
-        options = dataclasses.replace(options, overlap_tolerance=CONTINUED_OVERLAP)
+    options = setup.options(CONTINUED_OVERLAP if continued else None)
     common = {"gravity": (0.0, 0.0, 0.0), "time_step": lsdem.TimeStep(safety=setup.safety), "options": options}
     if not _walls(setup.spec):
         cell = Cell(frame, velocity_gradient=rate, stress=stress, servo=servo)

@@ -158,7 +158,9 @@ def compress(run: SceneRun) -> PhaseResult:
         velocity=(0.0, 0.0, -speed),
         name="top plate",
     )
-    scene = B.box_scene(layout, s.material, spec.gravity, s.safety, particles=B.at_rest(settled), walls=(plate,))
+    scene = B.box_scene(
+        layout, s.material, spec.gravity, s.safety, particles=B.at_rest(settled), walls=(plate,), options=s.options()
+    )
     sim = make_sim(scene, s.library.packed, spec)
     area = float((layout.upper[0] - layout.lower[0]) * (layout.upper[1] - layout.lower[1]))
     run.chosen["oedometer"] = {"plate_start": top, "bed_height": height, "plate_speed": speed, "area": area}

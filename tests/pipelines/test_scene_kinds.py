@@ -98,6 +98,36 @@ def test_check_builds_the_scene_the_simulation_settles(name, tmp_path, monkeypat
     assert all(s.options.contact_refinement == 4 for s in built) and checked.options.contact_refinement == 4
 
 
+def test_every_phase_of_the_oedometer_takes_the_contact_refinement(tmp_path, monkeypatch):
+    # the compression builds its own taller box: it takes the [contact] refinement too
+    from pipelines import scene_phases
+    from pipelines.simulate import simulate
+
+    built = []
+    make_sim = scene_phases.make_sim
+
+    def record(scene, packed, spec):
+        built.append(scene)
+        return make_sim(scene, packed, spec)
+
+    class Done(Exception):
+        pass
+
+    def stop_after_two(*args, **kwargs):
+        if len(built) == 2:
+            raise Done
+
+    monkeypatch.setattr(scene_phases, "make_sim", record)
+    monkeypatch.setattr(scene_phases, "run_phase", stop_after_two)
+    small = tmp_path / "scene.toml"
+    text = template_path("oedometer").read_text().replace('count = "auto"', "count = 12")
+    small.write_text(text.replace("refinement = 0", "refinement = 4"))
+    with pytest.raises(Done):
+        simulate(load_scene_file(small, library=LIBRARY), tmp_path / "run")
+    assert len(built) == 2 and any(w.name == "top plate" for w in built[1].walls)
+    assert [s.options.contact_refinement for s in built] == [4, 4]
+
+
 @pytest.mark.parametrize("name", ["triaxial", "simple_shear"])
 def test_check_builds_the_periodic_cell_the_consolidation_starts_with(name, tmp_path):
     from pipelines.simulate import scene_for_check
