@@ -153,17 +153,14 @@ def advise(
         refinement=int(refinements[-1]),
         candidate_refinements=refinements,
     )
+    rows, ref = result["rows"], (*reference, refinements[-1])  # the reference's own row is not a candidate
     result.update(
         {
             "library": str(library_path),
             "grains": [g.name for g in sample],
             "target": float(target),
-            "suggestion": suggest(
-                [r for r in result["rows"] if r.refinement == 0], target, reference=(*reference, refinements[-1])
-            ),
-            "refined_suggestion": suggest(
-                [r for r in result["rows"] if r.refinement > 0], target, reference=(*reference, refinements[-1])
-            ),
+            "suggestion": suggest([r for r in rows if r.refinement == 0], target, reference=ref),
+            "refined_suggestion": suggest([r for r in rows if r.refinement > 0], target, reference=ref),
             "library_resolution": own,
         }
     )
