@@ -88,10 +88,9 @@ REFINEMENTS = (0, 4)
 #: What ``lsdem advise`` says of a refined candidate that meets the target for less run time
 #: than the suggestion (sampled), from BENCHMARKS.md ("Contact geometry between the nodes").
 REFINED_CAUTION = (
-    "where a corner of an angular grain meets a face, the two sides of the contact measure different depths "
-    "and the refined contact, which searches one side, switches between them, so the elastic energy jumps: the "
-    "energy ledger of the sample deposit stays at 2.2 % (1.9 % sampled), but the consolidation of a 200-grain "
-    "triaxial cell reached 30 % (1.4 % sampled); use it where sim.energy() stays small"
+    "its overlaps differ from the sampled ones for the same poses, so a stiffness chosen for sampled overlaps "
+    "must be checked when switching it on, and at the same resolution it costs about 2.5 x the sampled "
+    "contact in a dense bed of angular grains"
 )
 
 

@@ -89,10 +89,11 @@ N_RECORD = 11
 #: compiled with the dispatcher of the laws registered when it is first asked for
 #: (:func:`contact_kernel`).
 normal_force = dispatcher()
-#: Scratch columns (float): x(3), unit normal n(3), depth, area, |grad phi|, and the slot of the
-#: node's cluster in the temporal memory (-1: none).
-_SX, _SN, _SD, _SA, _SG, _SK = 0, 3, 6, 7, 8, 9
-N_SCRATCH = 10
+#: Scratch columns (float): x(3), unit normal n(3), depth, area, |grad phi|, the slot of the
+#: node's cluster in the temporal memory (-1: none), whether the refined contact searches from
+#: the node (non-zero) or not (0), and the node's candidate band (m).
+_SX, _SN, _SD, _SA, _SG, _SK, _SM, _SB = 0, 3, 6, 7, 8, 9, 10, 11
+N_SCRATCH = 12
 
 #: A near miss proven apart by ``g`` (:func:`lsdem.engine.refine.deepest_point`) is not searched
 #: again from the same node while the pair has moved by less than this fraction of ``g``.
@@ -329,6 +330,7 @@ def _collect_grid(
             sf[m, _SA] = areas[kk]
             sf[m, _SG] = gn
             sf[m, _SK] = slot if temporal else -1.0
+            sf[m, _SB] = nb_k
             m += 1
         if temporal:
             bound[slot] = g + grown
@@ -380,7 +382,8 @@ def _collect_wall(
             k = cn_nodes[kk]
             px, py, pz = nodes[kk, 0], nodes[kk, 1], nodes[kk, 2]
             d = bx * px + by * py + bz * pz + s0
-            if d >= (nd_band[kk] if banded else 0.0):
+            nb_k = nd_band[kk] if banded else 0.0
+            if d >= nb_k:
                 continue
             si[m, 0] = k
             si[m, 1] = 2
@@ -392,6 +395,8 @@ def _collect_wall(
             sf[m, _SD] = -d
             sf[m, _SA] = areas[kk]
             sf[m, _SG] = 1.0
+            sf[m, _SK] = -1.0
+            sf[m, _SB] = nb_k
             m += 1
     return m
 
@@ -536,6 +541,16 @@ def _remember_proof(proof, sf, si, k, depth, reachable, grown):
         proof[slot, 1] = grown - PROOF_SHARE * reachable
     else:
         proof[slot, 1] = -np.inf
+
+
+@nb.njit(cache=True, inline="always")
+def _drop_start(sf, a, b, flag, value_a, value_b):
+    """Of two linked nodes ``a``, ``b``, clear ``flag`` of the start column of the one with the
+    smaller ``value``."""
+    k = b if value_a >= value_b else a
+    f = int(sf[k, _SM])
+    if f & int(flag):
+        sf[k, _SM] = f - flag
 
 
 @nb.njit(cache=True, inline="always")
@@ -831,7 +846,7 @@ def _pair_forces(
     out_gap (P,): lower bound of the pair's node gap (min over the nodes of either particle of
         the partner's phi; negative in contact), up to the interpolation error.
     out_status (P,) int64: 1 when a pair has more friction contacts than K.
-    scratch_i (C, S, 3) int64, scratch_f (C, S, 8), scratch_claim (C, K) int64, S >= 2 max nodes.
+    scratch_i (C, S, 3) int64, scratch_f (C, S, N_SCRATCH), scratch_claim (C, K) int64, S >= 2 max nodes.
     records (P, Kr, N_RECORD): one row per contact patch (columns ``R_*``), written only when
         Kr > 0; n_records (P,) int64: patches of each pair, which may exceed Kr (then the rows
         past Kr are missing: the overflow the caller checks).
@@ -1052,14 +1067,24 @@ def _pair_forces(
             dcode = int(params[mat_i, mat_j, P_DAMPING])
             lcode = int(params[mat_i, mat_j, P_LAW])
 
-            # connected patches by union-find on node distance
+            # connected patches by union-find on node distance; for the refined contact also the
+            # starts of its searches: the nodes deeper than every node of their own side linked to
+            # them (flag 1), and those whose depth plus band, how deep the surface they stand for
+            # may reach, is the largest so (flag 2). A corner's tip and the face under it both
+            # start one, and so does a candidate next to a shallower node, so the patch's depth
+            # does not jump as its deepest node passes from one side or one bump to another
+            searched = refine > 0 and not analytic and not per_node
             for a in range(m):
                 si[a, 2] = a
+                sf[a, _SM] = 3.0
             lk2 = (link * spacing) ** 2
             for a in range(m):
                 for b in range(a + 1, m):
                     d2 = (sf[a, 0] - sf[b, 0]) ** 2 + (sf[a, 1] - sf[b, 1]) ** 2 + (sf[a, 2] - sf[b, 2]) ** 2
                     if d2 < lk2:
+                        if searched and si[a, 1] == si[b, 1]:
+                            _drop_start(sf, a, b, 1.0, sf[a, _SD], sf[b, _SD])
+                            _drop_start(sf, a, b, 2.0, sf[a, _SD] + sf[a, _SB], sf[b, _SD] + sf[b, _SB])
                         ra = _find(si[:, 2], a)
                         rb = _find(si[:, 2], b)
                         if ra != rb:
@@ -1122,31 +1147,34 @@ def _pair_forces(
                     px, py, pz = pcx / fsum, pcy / fsum, pcz / fsum
                     stiff = scale * kn * asum
                 else:
-                    # the deepest point of each side, from its deepest node along its surface; the
-                    # first step is the Newton step of two touching spheres of the bounding radii
+                    # the deepest point of each side, searched along its surface from the patch's
+                    # starts; the first step is the Newton step of two touching spheres of the
+                    # bounding radii
                     r_step = 0.0
-                    refined = refine > 0 and not analytic
+                    refined = searched
+                    k0 = -1
                     if refined:
                         r_step = brad[s_i] if wall else brad[s_i] * brad[shape[j]] / (brad[s_i] + brad[shape[j]])
                     ax = ay = az = bx = by = bz = 0.0
                     gax = gay = gaz = gbx = gby = gbz = 0.0
                     reachable = np.inf
-                    if refined and kA >= 0 and kB >= 0:
-                        # one side is enough: the deepest point of either surface in the other
-                        # gives the same overlap, point and normal to first order in the depth
-                        if dA >= dB:
-                            kB, dB = -1, -np.inf
-                        else:
-                            kA, dA = -1, -np.inf
-                    if kA >= 0:
-                        ax, ay, az = sf[kA, _SX], sf[kA, _SX + 1], sf[kA, _SX + 2]
-                        if refined and _proven_apart(cl_proof, sf, si, kA, dA, proof_grown):
+                    if refined:
+                        k0 = kA if dA >= dB else kB
+                        if _proven_apart(cl_proof, sf, si, k0, max(dA, dB), proof_grown):
                             continue  # a near miss its last search proved apart: it still is
-                        if refined:
-                            wnx = wny = wnz = woff = 0.0
+                        wnx = wny = wnz = woff = 0.0
+                        if wall:
+                            wnx, wny, wnz, woff = w_normal[w, 0], w_normal[w, 1], w_normal[w, 2], w_offset[w]
+                        dA = dB = -np.inf
+                        reachable = -np.inf
+                        for a in range(root, m):
+                            if si[a, 2] != root or sf[a, _SM] <= 0.0:
+                                continue
+                            side_b = si[a, 1] == 1
+                            s_a, s_b, b_a, b_b = (shape[j], s_i, j, i) if side_b else (s_i, shape[j], i, j)
                             if wall:
-                                wnx, wny, wnz, woff = w_normal[w, 0], w_normal[w, 1], w_normal[w, 2], w_offset[w]
-                            ax, ay, az, dA, gax, gay, gaz, reachable = deepest_point(
+                                s_b = s_i
+                            qx, qy, qz, dq, gqx, gqy, gqz, rq = deepest_point(
                                 phi,
                                 off,
                                 dims,
@@ -1154,54 +1182,44 @@ def _pair_forces(
                                 h,
                                 rot,
                                 pos,
-                                s_i,
-                                i,
-                                s_i if wall else shape[j],
-                                j,
+                                s_a,
+                                b_a,
+                                s_b,
+                                b_b,
                                 wall,
                                 wnx,
                                 wny,
                                 wnz,
                                 woff,
-                                ax,
-                                ay,
-                                az,
+                                sf[a, _SX],
+                                sf[a, _SX + 1],
+                                sf[a, _SX + 2],
                                 r_step,
-                                ell[s_i],
+                                ell[s_a],
                                 refine,
+                                sf[a, _SD] <= 0.0,
                             )
-                    if kB >= 0:
-                        bx, by, bz = sf[kB, _SX], sf[kB, _SX + 1], sf[kB, _SX + 2]
-                        if refined and _proven_apart(cl_proof, sf, si, kB, dB, proof_grown):
-                            continue
-                        if refined:
-                            bx, by, bz, dB, gbx, gby, gbz, reachable = deepest_point(
-                                phi,
-                                off,
-                                dims,
-                                origin,
-                                h,
-                                rot,
-                                pos,
-                                shape[j],
-                                j,
-                                s_i,
-                                i,
-                                False,
-                                0.0,
-                                0.0,
-                                0.0,
-                                0.0,
-                                bx,
-                                by,
-                                bz,
-                                r_step,
-                                ell[shape[j]],
-                                refine,
-                            )
+                            reachable = max(reachable, rq)
+                            if side_b and dq > dB:
+                                bx, by, bz, dB, gbx, gby, gbz = qx, qy, qz, dq, gqx, gqy, gqz
+                            elif not side_b and dq > dA:
+                                ax, ay, az, dA, gax, gay, gaz = qx, qy, qz, dq, gqx, gqy, gqz
+                        # the deeper side alone sets the point and the normal: the patch's depth
+                        # is the larger of the two, and its gradient is that side's normal (a
+                        # mean of the two normals, which differ where a corner meets a face,
+                        # would not be a gradient, and would pump energy into a lasting contact)
+                        if dA >= dB:
+                            dB = -np.inf
+                        else:
+                            dA = -np.inf
+                    else:
+                        if kA >= 0:
+                            ax, ay, az = sf[kA, _SX], sf[kA, _SX + 1], sf[kA, _SX + 2]
+                        if kB >= 0:
+                            bx, by, bz = sf[kB, _SX], sf[kB, _SX + 1], sf[kB, _SX + 2]
                     depth = max(dA, dB)
                     if refined and proof_grown >= 0.0:
-                        _remember_proof(cl_proof, sf, si, kA if kA >= 0 else kB, depth, reachable, proof_grown)
+                        _remember_proof(cl_proof, sf, si, k0, depth, reachable, proof_grown)
                     if depth <= 0.0:
                         continue  # candidates only: the surfaces do not reach each other
                     nx = ny = nz = 0.0
@@ -1243,6 +1261,13 @@ def _pair_forces(
                     nx, ny, nz = nx / nn, ny / nn, nz / nn
                     px, py, pz = px / cnt, py / cnt, pz / cnt
                     fe, stiff, ue = normal_force(depth, kn, lcode)
+                    if refined and not wall:
+                        # the exact gradient of the law's energy u(depth): the partner's field
+                        # has |grad phi| below 1 next to its corners and medial axis
+                        if dA > dB:
+                            fe *= math.sqrt(gax * gax + gay * gay + gaz * gaz)
+                        else:
+                            fe *= math.sqrt(gbx * gbx + gby * gby + gbz * gbz)
                 n_patches += 1
                 max_depth = max(max_depth, depth)
                 # ---- normal damping at the patch centre

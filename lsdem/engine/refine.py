@@ -15,6 +15,19 @@ point along its normal):
    move the next step is the secant (Barzilai-Borwein) one, ``s . s / s . y`` from the last move
    ``s`` and the change ``y`` of ``t``, the local radius of curvature of the pair.
 
+A move that lands off the surface by more than :data:`LANDING` grid spacings (a long move next to
+a corner) gets a second Newton step, and is refused if it would need a third: a point left off
+the grain would carry another point's depth.
+
+The contact loop (:mod:`lsdem.engine.contact`) searches each patch from several starts on both
+sides: every node deeper than the nodes of its side linked to it, and every node whose depth plus
+candidate band is largest so. The deeper result of either side sets the patch's depth, point and
+normal, and the force is the law's ``f(depth)`` times the partner's gradient there, the exact
+gradient of the law's energy ``u(depth)``. One start per patch on one side let the depth jump
+where a corner meets a face (the two sides' depths differ there) and where the overlap lay
+beyond one search's reach: the energy ledger of a consolidating cell of sample grains reached
+30 %, where it is now below the sampled contact's (BENCHMARKS.md).
+
 The first step is ``r_i r_j / (r_i + r_j)`` from the two bounding radii (a wall counts as flat),
 the Newton step of two touching spheres. The point stays within ``reach`` (one node spacing) of
 its start: the deepest point lies within about a node spacing of the deepest node, and a deep,
@@ -44,6 +57,11 @@ from .frames import body_point, world_vector
 #: The candidate band of a node is this many times the sag of the surface it stands for: the sag
 #: covers a flat partner, twice the sag a partner as curved as the grain (two spheres).
 SAG_FACTOR = 2.0
+
+
+#: A move is followed by a second Newton step back onto the grain's surface where the first one
+#: corrects by more than this many grid spacings, and refused where the second would too.
+LANDING = 0.05
 
 
 @dataclass(frozen=True, eq=False)
@@ -174,6 +192,7 @@ def deepest_point(
     step,
     reach,
     iterations,
+    candidate=True,
 ):
     """The point of grain ``a``'s surface deepest in ``b`` (or below a wall plane), near (x, y, z).
 
@@ -194,9 +213,14 @@ def deepest_point(
     reach : float
         The point stays within ``reach`` (m) of the start.
     iterations : int
-        At most this many moves; fewer once a move is below ``1e-4 reach``, or when a start
-        outside the partner (a candidate of the band) cannot reach inside: a move at four times
-        the gain a quadratic model of the partner's phi along it predicts would not.
+        At most this many moves; fewer once a move is below ``1e-4 reach``, or, for a
+        ``candidate``, when its start cannot reach inside the partner: a move at four times the
+        gain a quadratic model of the partner's phi along it predicts would not.
+    candidate : bool
+        The start node lies outside the partner (a candidate of the band), so the search may stop
+        by the quadratic model. A node inside the partner is always searched in full: next to a
+        corner the partner's phi is far from quadratic, and its smooth surface may reach deep
+        inside where the projected start is just outside.
 
     Returns
     -------
@@ -228,6 +252,7 @@ def deepest_point(
         best = -vb
     x0, y0, z0 = x, y, z
     reach2 = reach * reach
+    landing = LANDING * h[s_a]
     # the previous accepted point and its tangential residual, for the secant step
     px_ = py_ = pz_ = qx = qy = qz = 0.0
     secant = False
@@ -255,7 +280,7 @@ def deepest_point(
                 step = (sx * sx + sy * sy + sz * sz) / sr
         px_, py_, pz_, qx, qy, qz = x, y, z, tx, ty, tz
         move = min(step, reach / tn)
-        if best + 2.0 * move * tn * tn < 0.0:
+        if candidate and best + 2.0 * move * tn * tn < 0.0:
             if secant:
                 reachable = best + 2.0 * move * tn * tn
             break  # the move gains at most tn^2 step / 2 on a quadratic model: it stays outside
@@ -267,6 +292,19 @@ def deepest_point(
         px -= va * cx / g2
         py -= va * cy / g2
         pz -= va * cz / g2
+        if abs(va) > landing * math.sqrt(g2):
+            # a long move next to a corner lands far off the surface, where one Newton step may
+            # miss it: step again, and refuse a point still off (its depth would be another
+            # point's, off the grain)
+            va, cx, cy, cz = _world_phi(phi, off, dims, origin, h, s_a, rot, pos, a, px, py, pz)
+            g2 = cx * cx + cy * cy + cz * cz
+            if g2 <= 0.0 or abs(va) > landing * math.sqrt(g2):
+                step *= 0.5
+                secant = False
+                continue
+            px -= va * cx / g2
+            py -= va * cy / g2
+            pz -= va * cz / g2
         if wall:
             depth = woff - (wnx * px + wny * py + wnz * pz)
             ex, ey, ez = wnx, wny, wnz

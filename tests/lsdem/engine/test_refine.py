@@ -230,3 +230,32 @@ def test_refined_forces_of_a_pressed_sphere_have_no_grid_floor(cells, law):
         )
         f = Simulation(pair, pk, parallel=False).force[0]
         np.testing.assert_allclose(f, -f_ref * u, atol=tol * f_ref)
+
+
+def test_every_refined_point_lies_on_its_grain_next_to_corners():
+    # a long move next to a corner lands far off the surface; one Newton step back may leave the
+    # point off the grain, its depth then another point's (lsdem.engine.refine.LANDING)
+    from lsdem.engine.contact import build_geometry
+    from lsdem.engine.refine import _world_phi
+
+    h = 0.1
+    box = pack([Shape.from_level_set(LevelSet.superellipsoid((1.0, 0.8, 0.6), (0.3, 0.3), h), 200, seed=0)])
+    spacing = float(build_geometry(box).node_spacing[0])
+    grid = (box.phi, box.grid_offset, box.grid_dims, box.grid_origin, box.grid_spacing)
+    rng = np.random.default_rng(3)
+    worst, searched = 0.0, 0
+    for _ in range(60):
+        rot = np.zeros((2, 3, 3))
+        rotation_matrices(random_quaternions(2, rng), rot)
+        d = rng.normal(size=3)
+        pos = np.array([[0.0, 0.0, 0.0], 1.2 * d / np.linalg.norm(d)])
+        world = box.nodes_of(0) @ rot[0].T
+        phi, _ = box.evaluate(0, (world - pos[1]) @ rot[1])
+        for k in np.flatnonzero(phi < 0.5 * spacing):
+            x, y, z, *_ = deepest_point(
+                *grid, rot, pos, 0, 0, 0, 1, False, 0.0, 0.0, 0.0, 0.0, *world[k], 0.3, spacing, 4, bool(phi[k] > 0)
+            )
+            worst = max(worst, abs(_world_phi(*grid, 0, rot, pos, 0, x, y, z)[0]) / h)
+            searched += 1
+    # without the second Newton step and its refusal: 0.019 h
+    assert searched > 500 and worst < 2e-3
