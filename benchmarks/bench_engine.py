@@ -19,8 +19,10 @@ collision times: the bed is then dense, about 5 contacts per grain) and is cache
 ``benchmarks/out/cache`` (state and neighbour list are rebuilt from it; the springs restart from
 zero, which does not change the cost per step). Steps are then timed on one thread and on all.
 
-Grains: ``sphere`` (level-set spheres) and ``ct`` (8 superellipsoids, semi-axes up to 2:1,
-exponents drawn in [0.6, 1.4], i.e. from boxy to pointy, the irregular shapes of a CT library).
+Grains: ``sphere`` (level-set spheres), ``ct`` (8 superellipsoids, semi-axes up to 2:1,
+exponents drawn in [0.6, 1.4], i.e. from boxy to pointy, the irregular shapes of a CT library)
+and ``sample`` (8 scanned grains of ``data_samples/sample_library.h5``, scaled and resampled to
+the same size, grid and node count).
 
 Sections (markdown tables on stdout):
 
@@ -49,7 +51,7 @@ import numba
 import numpy as np
 from _machine import machine
 
-from lsdem import LevelSet, Shape, pack
+from lsdem import LevelSet, ParticleLibrary, Shape, pack
 from lsdem.engine import contact as C
 from lsdem.engine.scene import EngineOptions, Material, Particles, Scene, TimeStep, place_random
 from lsdem.engine.simulation import Simulation
@@ -72,7 +74,24 @@ def shapes(kind: str, n_shapes: int = 8, seed: int = 7) -> list:
     """The shapes of :func:`library`."""
     if kind == "sphere":
         return [Shape.from_level_set(LevelSet.sphere(0.5, 0.05), 1000, seed=1)]
+    if kind == "sample":
+        return [Shape.from_level_set(ls, 1000, seed=k) for k, ls in enumerate(sample_draws(n_shapes, seed))]
     return [Shape.from_level_set(ls, 1000, seed=k) for k, (_, _, ls) in enumerate(ct_draws(n_shapes, seed))]
+
+
+def sample_draws(n_shapes: int = 8, seed: int = 7) -> list:
+    """Level sets of ``n_shapes`` grains of the sample library (scanned sand), drawn without
+    replacement, scaled to volume-equivalent diameter 1 and resampled at h = 1/20."""
+    from pipelines.resolution_study import resample_level_set
+
+    lib = ParticleLibrary.load(HERE.parent / "data_samples" / "sample_library.h5")
+    ids = np.sort(np.random.default_rng(seed).choice(len(lib), size=n_shapes, replace=False))
+    out = []
+    for k in ids:
+        ls = lib[int(k)].level_set
+        scale = 1.0 / np.cbrt(6.0 * lib[int(k)].volume / np.pi)  # a distance field scales with its frame
+        out.append(resample_level_set(LevelSet(ls.phi * scale, ls.origin * scale, ls.spacing * scale), 0.05))
+    return out
 
 
 def ct_draws(n_shapes: int = 8, seed: int = 7) -> list:

@@ -24,7 +24,8 @@ SURROGATE_ADVICE = (
     "contact surrogate (options.surrogate): not worth using. The pairs it may skip are separated ones; "
     "the exact loop dismisses those for 1.2-1.4 us each with 1000-3000 nodes per grain (coherence and "
     "node-cluster bounds, CT-like grains), less than the surrogate's 2.0 us, and pairs near contact are "
-    "checked exactly either way. It could pay only where such pairs cost several times more to check "
+    "checked exactly either way; on non-convex grains the narrow phase with it costs 1.2-1.3 x the exact "
+    "one. It could pay only where such pairs cost several times more to check "
     "(grains without node clusters, or far more nodes near each other)."
 )
 
