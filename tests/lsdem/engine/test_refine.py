@@ -259,3 +259,53 @@ def test_every_refined_point_lies_on_its_grain_next_to_corners():
             searched += 1
     # without the second Newton step and its refusal: 0.019 h
     assert searched > 500 and worst < 2e-3
+
+
+def _box_pair_records(box, mat, q, offset, refinement):
+    scene = Scene(
+        Particles.at([0, 0], [[0, 0, 0], offset], orientation=q, material="m"),
+        (mat,),
+        gravity=(0, 0, 0),
+        time_step=TimeStep(safety=0.02),
+        options=EngineOptions(contact_refinement=refinement, overlap_tolerance=1.0),
+    )
+    return Simulation(scene, box, parallel=False).contact_records()
+
+
+@pytest.mark.filterwarnings("ignore")
+def test_the_refined_force_is_the_gradient_of_its_energy_where_corners_meet_faces():
+    # the linear law's energy kn d^2 / 2 of the patch's depth d: the force on grain 0 must be
+    # -kn d grad_x0 d (finite differences of the depth), whichever corners and faces meet; the
+    # mean of the two sides' normals, or a depth from a point off the grain, is not a gradient
+    # (it pumped energy into lasting contacts of angular grains)
+    kn = 1e5
+    box = pack([Shape.from_level_set(LevelSet.superellipsoid((0.5, 0.4, 0.3), (0.3, 0.3), 0.05), 300, seed=0)])
+    mat = Material("m", density=1000.0, kn=kn, damping_ratio=0.0, friction=0.0)
+    rng = np.random.default_rng(0)
+    errors = []
+    for _ in range(100):
+        q = random_quaternions(2, rng)
+        d = rng.normal(size=3)
+        d /= np.linalg.norm(d)
+        lo, hi = 0.3, 1.5  # the distance along d at which the pair starts touching
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            r = _box_pair_records(box, mat, q, mid * d, 4)
+            lo, hi = (mid, hi) if len(r["depth"]) and r["depth"].max() > 0 else (lo, mid)
+        base = (lo - 0.004) * d
+        r = _box_pair_records(box, mat, q, base, 4)
+        if len(r["depth"]) != 1:
+            continue
+        grad = np.zeros(3)
+        for a in range(3):
+            step = np.zeros(3)
+            step[a] = 1e-5  # moving grain 1 by -step is moving grain 0 by +step
+            plus, minus = (_box_pair_records(box, mat, q, base - s * step, 4)["depth"] for s in (1, -1))
+            if len(plus) != 1 or len(minus) != 1:
+                break
+            grad[a] = (plus[0] - minus[0]) / 2e-5
+        else:
+            errors.append(np.linalg.norm(r["force"][0] / (kn * r["depth"][0]) + grad))
+    errors = np.array(errors)
+    # before the mending: median 0.011, largest 0.11
+    assert len(errors) > 80 and np.median(errors) < 0.004 and errors.max() < 0.08
