@@ -39,7 +39,8 @@ from .walls import wall_planes
 
 #: Steps between the wall-clock checks of :meth:`Simulation.run` (a check costs a clock read).
 WALL_CHECK_STEPS = 1000
-#: Candidate pairs from which the contact loop runs multi-threaded by default.
+#: Candidate pairs from which the contact loop runs its multi-threaded kernel by default (below,
+#: starting the threads costs more than the pairs).
 PARALLEL_MIN_PAIRS = 256
 #: The contact loop's cluster memory when coherence is off (none).
 _NO_CLUSTERS = (np.zeros(0), np.zeros(1, np.int64), np.zeros(0), np.zeros((0, 2)))
@@ -92,8 +93,9 @@ class Simulation:
         No progress bar.
     parallel : bool, optional
         Run the contact loop on all Numba threads (True), on the calling thread (False), or
-        (None) multi-threaded from :data:`PARALLEL_MIN_PAIRS` candidate pairs on. The result is
-        the same either way.
+        (None) multi-threaded from :data:`PARALLEL_MIN_PAIRS` candidate pairs on, whatever the
+        number of threads (the multi-threaded loop is also the faster one on a single thread). The
+        result is the same either way.
     surrogate : lsdem.learned.surrogate.Surrogate, optional
         A loaded contact surrogate to gate the narrow phase with (instead of the scene's
         ``options.surrogate`` file); see :mod:`lsdem.learned.gate`.
@@ -707,9 +709,9 @@ class Simulation:
     def _kernel(self, n_pairs: int):
         if self.kernel_override is not None:
             return self.kernel_override
-        parallel = (
-            self.parallel if self.parallel is not None else (n_pairs >= PARALLEL_MIN_PAIRS and nb.get_num_threads() > 1)
-        )
+        # the parallel loop is the faster one on one thread too (a settled bed of CT-like grains:
+        # 5.3 against 7.1 us per grain-step): Numba compiles its chunk loop tighter
+        parallel = self.parallel if self.parallel is not None else n_pairs >= PARALLEL_MIN_PAIRS
         return C.contact_kernel(parallel)
 
     def _loop_arguments(self, springs, outputs, records, n_records, spring_dt, clusters=None):
