@@ -1171,9 +1171,10 @@ def _pair_forces(
                             if si[a, 2] != root or sf[a, _SM] <= 0.0:
                                 continue
                             side_b = si[a, 1] == 1
-                            s_a, s_b, b_a, b_b = (shape[j], s_i, j, i) if side_b else (s_i, shape[j], i, j)
-                            if wall:
-                                s_b = s_i
+                            if side_b:
+                                s_a, b_a, s_b, b_b = shape[j], j, s_i, i
+                            else:  # a wall's partner shape is unused (and j no particle)
+                                s_a, b_a, s_b, b_b = s_i, i, s_i if wall else shape[j], j
                             qx, qy, qz, dq, gqx, gqy, gqz, rq = deepest_point(
                                 phi,
                                 off,

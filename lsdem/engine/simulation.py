@@ -710,7 +710,7 @@ class Simulation:
         if self.kernel_override is not None:
             return self.kernel_override
         # the parallel loop is the faster one on one thread too (a settled bed of CT-like grains:
-        # 5.3 against 7.1 us per grain-step): Numba compiles its chunk loop tighter
+        # 5.19 against 6.65 us per grain-step, BENCHMARKS.md): Numba compiles its chunk loop tighter
         parallel = self.parallel if self.parallel is not None else n_pairs >= PARALLEL_MIN_PAIRS
         return C.contact_kernel(parallel)
 
