@@ -2,9 +2,9 @@
 
 Usage::
 
-    python benchmarks/bench_refinement.py                        # every section
+    python benchmarks/bench_refinement.py                        # physics and cost
     python benchmarks/bench_refinement.py --sections physics     # the closed-form checks only
-    python benchmarks/bench_refinement.py --sections cost --repeats 3
+    python benchmarks/bench_refinement.py --sections bounce --law volumetric
 
 Sections (markdown tables on stdout):
 
@@ -21,7 +21,14 @@ Sections (markdown tables on stdout):
   ``pipelines/scenes/deposit.toml`` on ``data_samples/sample_library.h5``: 109 grains, 200 nodes,
   the scene's stiffness and step) from the drop until its settling cap, ``k = 0`` and ``k = 4``
   advanced in alternate chunks so that a change of the machine's load falls on both; the bed's
-  contacts per grain and the largest overlap at the end.
+  contacts per grain, the largest overlap and the energy ledger's error at the end.
+
+- ``bounce``: one grain of the sample library (its first shape) bouncing once off a plane, fast
+  and spinning, without friction or damping: the energy ledger's relative error after it, for
+  four orientations and ``k = 0, 4, 12`` (what a search that has not converged costs the ledger).
+
+``--law volumetric`` runs every section with the volumetric (per-node) law instead of the
+linear one.
 """
 
 from __future__ import annotations
@@ -70,11 +77,23 @@ def incline(pk, q, mat, z0, theta, k):
     return Simulation(scene, pk, parallel=False)
 
 
-def rolling(pk, q, k, theta=math.radians(10.0), duration=0.2):
-    """Acceleration of a sphere rolling down an incline over 5/7 g sin(theta)."""
-    kn = 1e4
-    mat = Material("m", density=RHO, kn=kn, damping_ratio=0.5, friction=0.5, kt_ratio=0.5, tangential_damping_ratio=0.5)
-    sim = incline(pk, q, mat, R - MASS * G * math.cos(theta) / kn, theta, k)
+def rolling(pk, q, k, theta=math.radians(10.0), duration=0.2, law="linear"):
+    """Acceleration of a sphere rolling down an incline over 5/7 g sin(theta) (resting 0.3 % of R
+    deep under the volumetric law, ``m g cos(theta) = kn pi R delta^2``)."""
+    weight = MASS * G * math.cos(theta)
+    kn = 1e4 if law == "linear" else weight / (math.pi * R * (0.003 * R) ** 2)
+    depth = weight / kn if law == "linear" else 0.003 * R
+    mat = Material(
+        "m",
+        density=RHO,
+        kn=kn,
+        normal_law=law,
+        damping_ratio=0.5,
+        friction=0.5,
+        kt_ratio=0.5,
+        tangential_damping_ratio=0.5,
+    )
+    sim = incline(pk, q, mat, R - depth, theta, k)
     sim.run(0.02)
     t, x = [], []
     for _ in range(60):
@@ -84,11 +103,11 @@ def rolling(pk, q, k, theta=math.radians(10.0), duration=0.2):
     return 2.0 * np.polyfit(t, x, 2)[0] / (5.0 / 7.0 * G * math.sin(theta))
 
 
-def head_on(pk, q, k, restitution=None, damping="eq1"):
+def head_on(pk, q, k, restitution=None, damping="eq1", law="linear"):
     """Normal rebound over approach speed and sideways relative speed over approach speed."""
     v, gap = 0.1, 0.01 * R
     extra = {} if restitution is None else {"restitution": restitution, "damping": damping}
-    mat = Material("m", density=RHO, kn=1e5, **extra)
+    mat = Material("m", density=RHO, kn=1e5 if law == "linear" else 1e11, normal_law=law, **extra)
     scene = Scene(
         Particles.at(
             [0, 0],
@@ -102,14 +121,15 @@ def head_on(pk, q, k, restitution=None, damping="eq1"):
         options=EngineOptions(contact_refinement=k),
     )
     sim = Simulation(scene, pk, parallel=False)
-    sim.run(gap / v + 3 * sim.t_c)
+    sim.run(gap / v + (3 if law == "linear" else 12) * sim.t_c)  # the volumetric contact lasts longer
     rel = sim.state.velocity[1] - sim.state.velocity[0]
     return rel[2] / v, math.hypot(rel[0], rel[1]) / v
 
 
-def ellipsoid_ledger(q, k):
+def ellipsoid_ledger(q, k, law="linear"):
     pk = pack([Shape.from_level_set(LevelSet.ellipsoid((0.012, 0.010, 0.008), 0.001), 300, seed=1)])
-    mat = Material("m", density=RHO, kn=1e4, damping_ratio=0.0, friction=0.8, kt_ratio=0.5)
+    kn = 1e4 if law == "linear" else 3e10
+    mat = Material("m", density=RHO, kn=kn, normal_law=law, damping_ratio=0.0, friction=0.8, kt_ratio=0.5)
     sim = incline(pk, q, mat, 0.0125, math.radians(15.0), k)
     sim.run(0.3)
     return sim.energy().relative_error
@@ -125,11 +145,14 @@ def section_physics(args):
     still = np.array([[1.0, 0, 0, 0], [1.0, 0, 0, 0]])
     qs = {s: random_quaternions(2, np.random.default_rng(s)) for s in ORIENTATIONS}
     rows = []
-    res = {k: [rolling(pk, qs[s][0], k) for s in ORIENTATIONS] for k in LEVELS}
-    ref = f"{rolling(exact, still[0], 0):.4f}"
+    law = args.law
+    # the analytic sphere's exact contact serves the per-patch laws only
+    per_patch = law != "volumetric"
+    res = {k: [rolling(pk, qs[s][0], k, law=law) for s in ORIENTATIONS] for k in LEVELS}
+    ref = f"{rolling(exact, still[0], 0):.4f}" if per_patch else "-"
     rows.append(("rolling: acceleration / (5/7 g sin theta)", *(_span(res[k]) for k in LEVELS), ref, "1 +- 0.01"))
-    el = {k: [head_on(pk, qs[s], k) for s in ORIENTATIONS] for k in LEVELS}
-    ref = head_on(exact, still, 0)
+    el = {k: [head_on(pk, qs[s], k, law=law) for s in ORIENTATIONS] for k in LEVELS}
+    ref = head_on(exact, still, 0) if per_patch else (math.nan, math.nan)
     rows.append(
         (
             "elastic head-on: rebound / approach",
@@ -142,9 +165,9 @@ def section_physics(args):
         ("elastic head-on: sideways / approach", *(_span([e[1] for e in el[k]]) for k in LEVELS), f"{ref[1]:.4f}", "0")
     )
     for eq in ("eq1", "eq3", "eq5"):
-        d = {k: [head_on(pk, qs[s], k, 0.5, eq)[0] for s in ORIENTATIONS] for k in LEVELS}
+        d = {k: [head_on(pk, qs[s], k, 0.5, eq, law=law)[0] for s in ORIENTATIONS] for k in LEVELS}
         err = {k: 100 * np.abs(np.array(d[k]) / 0.5 - 1) for k in LEVELS}
-        ref = 100 * abs(head_on(exact, still, 0, 0.5, eq)[0] / 0.5 - 1)
+        ref = 100 * abs(head_on(exact, still, 0, 0.5, eq)[0] / 0.5 - 1) if per_patch else math.nan
         rows.append(
             (
                 f"restitution 0.5, {eq}: error of the rebound (%)",
@@ -154,20 +177,61 @@ def section_physics(args):
             )
         )
     led = {
-        k: [100 * ellipsoid_ledger(random_quaternions(1, np.random.default_rng(s))[0], k) for s in (1, 2, 3)]
+        k: [100 * ellipsoid_ledger(random_quaternions(1, np.random.default_rng(s))[0], k, law) for s in (1, 2, 3)]
         for k in LEVELS
     }
     rows.append(
         ("ellipsoid rolling: ledger error (%), 3 orientations", *(_span(led[k], "{:.3f}") for k in LEVELS), "-", "-")
     )
-    print(f"\n## Physics ({machine()}, {datetime.date.today()})\n")
+    print(f"\n## Physics, {law} law ({machine()}, {datetime.date.today()})\n")
     print(
-        "| quantity (5 orientations) | k = 0 (deepest node) | k = 4 (refined) | analytic sphere, same step "
-        "| closed form |"
+        "| quantity (5 orientations) | "
+        + " | ".join(f"k = {k}" + (" (deepest node)" if k == 0 else "") for k in LEVELS)
+        + " | analytic sphere, same step | closed form |"
     )
-    print("| --- | --- | --- | --- | --- |")
+    print("|" + " --- |" * (len(LEVELS) + 3))
     for r in rows:
         print("| " + " | ".join(r) + " |")
+
+
+def bounce(k, law, seed, shape=0):
+    """Relative error of the energy ledger after one grain of the sample library bounces once off
+    a plane: 0.1 m/s down, 0.03 m/s along it, spinning at 20 rad/s, no friction, no damping."""
+    from lsdem import ParticleLibrary
+
+    pk = ParticleLibrary.load(ROOT / "data_samples" / "sample_library.h5").packed
+    r = float(pk.bounding_radius[shape])
+    v = 0.1
+    mat = Material("m", density=2650.0, kn=3e3 if law == "linear" else 2e13, normal_law=law, friction=0.0)
+    scene = Scene(
+        Particles.at(
+            shape,
+            [[0, 0, 1.02 * r]],
+            orientation=random_quaternions(1, np.random.default_rng(seed)),
+            velocity=[[0.3 * v, 0, -v]],
+            angular_velocity=[[0, 20.0, 0]],
+            material="m",
+        ),
+        (mat,),
+        walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
+        gravity=(0.0, 0.0, 0.0),
+        time_step=TimeStep(safety=0.02),
+        options=EngineOptions(contact_refinement=k),
+    )
+    sim = Simulation(scene, pk, parallel=False)
+    sim.run(2.5 * r / v)
+    assert sim.contact_count() == 0 and sim.state.velocity[0, 2] > 0.0  # it bounced and left
+    return sim.energy().relative_error
+
+
+def section_bounce(args):
+    levels = (0, 4, 12)
+    print(f"\n## One bounce of a spinning sample grain, {args.law} law ({machine()}, {datetime.date.today()})\n")
+    print("| contact_refinement | energy ledger's error after the bounce (%), orientations 0-3 |")
+    print("| --- | --- |")
+    for k in levels:
+        errors = [100 * bounce(k, args.law, seed) for seed in range(4)]
+        print(f"| {k} | " + ", ".join(f"{e:.3f}" for e in errors) + " |")
 
 
 def deposit_setup():
@@ -184,6 +248,11 @@ def deposit_setup():
 def section_cost(args):
     s, library = deposit_setup()
     base = s.scene()
+    if args.law == "volumetric":
+        # the deposit's linear stiffness is that of two D50 spheres at an overlap of 10 % of D50
+        mat = base.materials[0]
+        kn = mat.kn / (math.pi * 0.25 * s.scales.d50 * 0.1 * s.scales.d50)
+        base = dataclasses.replace(base, materials=(dataclasses.replace(mat, normal_law="volumetric", kn=kn),))
     numba.set_num_threads(1)
     sims = {}
     with warnings.catch_warnings():
@@ -206,24 +275,33 @@ def section_cost(args):
             spent[k] += time.process_time() - t0
             steps[k] += sim.step_count - n0
     print(
-        f"\n## Cost: sample deposit, {n} grains, {duration:.3g} s simulated ({machine(load=True)}, {datetime.date.today()})\n"
+        f"\n## Cost: sample deposit, {args.law} law, {n} grains, {duration:.3g} s simulated "
+        f"({machine(load=True)}, {datetime.date.today()})\n"
     )
     print(
         "| contact_refinement | us per grain-step (CPU, 1 thread) | ratio | steps | contacts per grain at the end "
-        "| largest overlap / D50 |"
+        "| largest overlap / D50 | energy ledger's error (%) |"
     )
-    print("| --- | --- | --- | --- | --- | --- |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
     us0 = 1e6 * spent[0] / (steps[0] * n)
     for k in LEVELS:
         us = 1e6 * spent[k] / (steps[k] * n)
         z = 2.0 * sims[k].contact_count() / n
         depth = sims[k].max_depth() / s.scales.d50
-        print(f"| {k} | {us:.2f} | {us / us0:.3f} | {steps[k]} | {z:.2f} | {depth:.4f} |")
+        ledger = 100 * sims[k].energy().relative_error
+        print(f"| {k} | {us:.2f} | {us / us0:.3f} | {steps[k]} | {z:.2f} | {depth:.4f} | {ledger:.2f} |")
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--sections", nargs="+", default=["physics", "cost"], choices=["physics", "cost"])
+    ap.add_argument("--sections", nargs="+", default=["physics", "cost"], choices=["physics", "bounce", "cost"])
+    ap.add_argument(
+        "--law",
+        default="linear",
+        choices=["linear", "volumetric"],
+        help="Normal law (volumetric: kn set so that the physics section's spheres rest 0.3 %% of R deep, and so that"
+        " the deposit's contact stiffness at 10 %% of D50 overlap is the linear one).",
+    )
     ap.add_argument(
         "--duration",
         type=float,
@@ -233,6 +311,8 @@ def main():
     args = ap.parse_args()
     if "physics" in args.sections:
         section_physics(args)
+    if "bounce" in args.sections:
+        section_bounce(args)
     if "cost" in args.sections:
         section_cost(args)
 

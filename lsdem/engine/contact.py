@@ -39,6 +39,10 @@ scene has none):
   of the potential ``sum s k a d^2 / 2`` of the interpolated field, and in the limit of fine
   nodes k times the overlap volume (for a sphere on a plane ``k pi R d^2 = k V (1 + d/3R + ...)``);
   the patch's direction is that of its summed node forces, its point their force-weighted centre;
+  refined (``refine > 0``), a patch whose overlap the nodes do not resolve takes instead the
+  law's integral over the quadratic model of its gap (:func:`lsdem.engine.refine.overlap_curvature`,
+  ``2 pi / sqrt(det K)`` times the law's energy at the refined depth), blended into the node sum
+  as the overlap grows (:func:`lsdem.engine.refine.node_share`), with friction per patch;
 - damping (eq. 1, 3 or 5) at the patch centre with ``c = 2 alpha sqrt(K m*)``, K the patch
   stiffness (the law's ``df/dd`` per patch; ``s k sum(a)`` per node);
 - friction per patch or per node (per-node laws), with its spring carried from the previous
@@ -67,7 +71,7 @@ from .frames import body_point, world_vector
 from .laws import damping_select, rolling_constant, tangential_select
 from .laws.normal import dispatcher, registry_key
 from .pair_table import P_ALPHA, P_ALPHA_T, P_DAMPING, P_ETA_T, P_KN, P_KT_RATIO, P_LAW, P_MU, P_MU_ROLL, P_PER_NODE
-from .refine import deepest_point
+from .refine import RING, deepest_point, node_share, overlap_curvature
 
 #: Columns of the per-pair energy buffer.
 E_UN, E_UT, E_PDAMP, E_PTAN, E_PROLL, E_PWALL, E_DEPTH, E_PATCHES = range(8)
@@ -816,7 +820,7 @@ def _pair_forces(
         (:attr:`ContactGeometry.cluster_xyz`, :attr:`ContactGeometry.cluster_area`);
         c_start .. ell : :class:`ContactGeometry` arrays.
     band (n_shapes,), cl_band (n_clusters,), nd_band (total_nodes,): candidate bands of the
-        per-patch laws, largest per shape, per cluster and per node in cluster order (nodes with
+        refined contact, largest per shape, per cluster and per node in cluster order (nodes with
         the partner's phi below their band are collected and refined;
         :class:`lsdem.engine.refine.CandidateBands`); zeros with ``refine = 0``.
     sphere_r (n_shapes,): radius of each shape that is an analytic sphere, 0 for level-set
@@ -852,7 +856,7 @@ def _pair_forces(
         past Kr are missing: the overflow the caller checks).
     dt, margin, link, w_reg : float
     refine : int
-        Iterations of :func:`lsdem.engine.refine.deepest_point` for the per-patch laws (0: the
+        Iterations of :func:`lsdem.engine.refine.deepest_point` for every law (0: the
         deepest node's depth and position, as sampled).
     """
     friction = friction and COMPILE_FRICTION
@@ -888,7 +892,7 @@ def _pair_forces(
             mat_i = mat[i]
             mat_j = w_mat[w] if wall else mat[j]
             per_node = params[mat_i, mat_j, P_PER_NODE] != 0.0
-            band_i = 0.0 if per_node else band[s_i]
+            band_i = band[s_i]  # zeros without refinement
             proof_grown = -1.0  # the pair's grown paths where it keeps proofs of near misses, else < 0
             m = 0
             analytic = sphere_r[s_i] > 0.0
@@ -937,7 +941,7 @@ def _pair_forces(
                 scale = 1.0
             else:
                 s_j = shape[j]
-                band_j = 0.0 if per_node else band[s_j]
+                band_j = band[s_j]
                 dx = pos[i, 0] - pos[j, 0]
                 dy = pos[i, 1] - pos[j, 1]
                 dz = pos[i, 2] - pos[j, 2]
@@ -1073,7 +1077,7 @@ def _pair_forces(
             # may reach, is the largest so (flag 2). A corner's tip and the face under it both
             # start one, and so does a candidate next to a shallower node, so the patch's depth
             # does not jump as its deepest node passes from one side or one bump to another
-            searched = refine > 0 and not analytic and not per_node
+            searched = refine > 0 and not analytic
             for a in range(m):
                 si[a, 2] = a
                 sf[a, _SM] = 3.0
@@ -1113,7 +1117,7 @@ def _pair_forces(
                 pcx = pcy = pcz = 0.0
                 fsum = 0.0
                 asum = 0.0
-                ue = 0.0
+                ue_nodes = 0.0
                 for a in range(root, m):
                     if si[a, 2] != root:
                         continue
@@ -1125,7 +1129,7 @@ def _pair_forces(
                     elif d > dA:
                         dA = d
                         kA = a
-                    if per_node:
+                    if per_node and d > 0.0:  # candidates of a refined patch add nothing
                         kk = scale * kn * sf[a, _SA]
                         fk, _, uk = normal_force(d, kk, lcode)
                         fk *= sf[a, _SG]  # exact -grad of s k a d^2 / 2 with d = -phi
@@ -1137,8 +1141,11 @@ def _pair_forces(
                         pcz += fk * sf[a, _SX + 2]
                         fsum += fk
                         asum += sf[a, _SA]
-                        ue += uk
-                if per_node:
+                        ue_nodes += uk
+                w_nodes = 1.0  # a refined per-node patch: the share of its nodes (the rest: the model's)
+                fit = 0.0  # and the model's force along its normal, applied at the patch point
+                gx_fit = gy_fit = gz_fit = 0.0
+                if per_node and not searched:
                     depth = max(dA, dB)
                     fe = math.sqrt(fex * fex + fey * fey + fez * fez)
                     if fe <= 0.0 or fsum <= 0.0:
@@ -1146,6 +1153,7 @@ def _pair_forces(
                     nx, ny, nz = fex / fe, fey / fe, fez / fe
                     px, py, pz = pcx / fsum, pcy / fsum, pcz / fsum
                     stiff = scale * kn * asum
+                    ue = ue_nodes
                 else:
                     # the deepest point of each side, searched along its surface from the patch's
                     # starts; the first step is the Newton step of two touching spheres of the
@@ -1155,6 +1163,9 @@ def _pair_forces(
                     k0 = -1
                     if refined:
                         r_step = brad[s_i] if wall else brad[s_i] * brad[shape[j]] / (brad[s_i] + brad[shape[j]])
+                    wnx = wny = wnz = woff = 0.0
+                    if wall:
+                        wnx, wny, wnz, woff = w_normal[w, 0], w_normal[w, 1], w_normal[w, 2], w_offset[w]
                     ax = ay = az = bx = by = bz = 0.0
                     gax = gay = gaz = gbx = gby = gbz = 0.0
                     reachable = np.inf
@@ -1162,9 +1173,6 @@ def _pair_forces(
                         k0 = kA if dA >= dB else kB
                         if _proven_apart(cl_proof, sf, si, k0, max(dA, dB), proof_grown):
                             continue  # a near miss its last search proved apart: it still is
-                        wnx = wny = wnz = woff = 0.0
-                        if wall:
-                            wnx, wny, wnz, woff = w_normal[w, 0], w_normal[w, 1], w_normal[w, 2], w_offset[w]
                         dA = dB = -np.inf
                         reachable = -np.inf
                         for a in range(root, m):
@@ -1261,14 +1269,69 @@ def _pair_forces(
                         continue
                     nx, ny, nz = nx / nn, ny / nn, nz / nn
                     px, py, pz = px / cnt, py / cnt, pz / cnt
-                    fe, stiff, ue = normal_force(depth, kn, lcode)
+                    gmag = 1.0
                     if refined and not wall:
                         # the exact gradient of the law's energy u(depth): the partner's field
                         # has |grad phi| below 1 next to its corners and medial axis
                         if dA > dB:
-                            fe *= math.sqrt(gax * gax + gay * gay + gaz * gaz)
+                            gmag = math.sqrt(gax * gax + gay * gay + gaz * gaz)
                         else:
-                            fe *= math.sqrt(gbx * gbx + gby * gby + gbz * gbz)
+                            gmag = math.sqrt(gbx * gbx + gby * gby + gbz * gbz)
+                    if not per_node:
+                        fe, stiff, ue = normal_force(depth, kn, lcode)
+                        fe *= gmag
+                    else:
+                        # a per-area law over the overlap's quadratic model, T = depth - y.K.y/2
+                        # in the contact plane: its area element is 2 pi / sqrt(det K) dT, so the
+                        # force is that times the law's energy u(depth), the same wherever the
+                        # grain's nodes lie; a large, conforming patch keeps its nodes
+                        rho = RING * spacing
+                        k_min, k_max = overlap_curvature(
+                            phi,
+                            off,
+                            dims,
+                            origin,
+                            h,
+                            rot,
+                            pos,
+                            s_i,
+                            i,
+                            s_i if wall else shape[j],
+                            j,
+                            wall,
+                            wnx,
+                            wny,
+                            wnz,
+                            woff,
+                            px,
+                            py,
+                            pz,
+                            nx,
+                            ny,
+                            nz,
+                            rho,
+                        )
+                        w_nodes = node_share(depth, k_min, spacing)
+                        fe = stiff = ue = 0.0
+                        if w_nodes < 1.0:
+                            c_fit = (1.0 - w_nodes) * 2.0 * math.pi / math.sqrt(k_min * k_max)
+                            f_d, _, u_d = normal_force(depth, kn, lcode)
+                            _, _, u_h = normal_force(0.5 * depth, kn, lcode)
+                            fit = c_fit * u_d * gmag
+                            stiff = c_fit * f_d
+                            ue = c_fit * depth * (4.0 * u_h + u_d) / 6.0  # Simpson: exact to cubic u
+                        gx_fit, gy_fit, gz_fit = nx, ny, nz
+                        tx, ty, tz = fit * nx, fit * ny, fit * nz
+                        if w_nodes > 0.0:
+                            tx += w_nodes * fex
+                            ty += w_nodes * fey
+                            tz += w_nodes * fez
+                            stiff += w_nodes * scale * kn * asum
+                            ue += w_nodes * ue_nodes
+                        fe = math.sqrt(tx * tx + ty * ty + tz * tz)
+                        if fe <= 0.0:
+                            continue
+                        nx, ny, nz = tx / fe, ty / fe, tz / fe
                 n_patches += 1
                 max_depth = max(max_depth, depth)
                 # ---- normal damping at the patch centre
@@ -1281,10 +1344,10 @@ def _pair_forces(
                 out_e[p, E_PDAMP] -= (fn - fe) * un
                 if per_node:
                     for a in range(root, m):
-                        if si[a, 2] != root:
+                        if si[a, 2] != root or sf[a, _SD] <= 0.0 or w_nodes <= 0.0:
                             continue
                         fk, _, _ = normal_force(sf[a, _SD], scale * kn * sf[a, _SA], lcode)
-                        fk *= sf[a, _SG]  # exact -grad of s k a d^2 / 2 with d = -phi
+                        fk *= w_nodes * sf[a, _SG]  # exact -grad of s k a d^2 / 2 with d = -phi
                         _apply(
                             p,
                             i,
@@ -1301,15 +1364,32 @@ def _pair_forces(
                             out_ti,
                             out_tj,
                         )
-                    fd = fn - fe
+                    fd = fn - fe  # damping, and the model's force of a refined patch
                     _apply(p, i, j, wall, pos, fd * nx, fd * ny, fd * nz, px, py, pz, out_f, out_ti, out_tj)
+                    if fit > 0.0:
+                        _apply(
+                            p,
+                            i,
+                            j,
+                            wall,
+                            pos,
+                            fit * gx_fit,
+                            fit * gy_fit,
+                            fit * gz_fit,
+                            px,
+                            py,
+                            pz,
+                            out_f,
+                            out_ti,
+                            out_tj,
+                        )
                 else:
                     _apply(p, i, j, wall, pos, fn * nx, fn * ny, fn * nz, px, py, pz, out_f, out_ti, out_tj)
                 if wall:
                     out_e[p, E_PWALL] += fn * (nx * w_vel[w, 0] + ny * w_vel[w, 1] + nz * w_vel[w, 2])
                 # ---- friction: per node (per-node laws) or per patch
                 if friction:
-                    if per_node:
+                    if per_node and not searched:
                         share = fn / fe
                         for a in range(root, m):
                             if si[a, 2] != root:

@@ -40,6 +40,21 @@ one of the node loop: on a trilinear field the refined point follows the cell-wi
 interpolated surface (a rolling sphere then still lost 1-3 % of its acceleration); the cubic
 field is the signed distance to third order, so the depth of two spheres is their exact overlap
 ``R_i + R_j - |x_i - x_j|`` to about 1e-3 of a cell, whatever the orientation of their nodes.
+
+A per-node law (volumetric) integrates over the overlap, not at its deepest point, and its
+quadrature over the few nodes inside a small overlap ripples as they pass just as the deepest
+node does. Refined, the patch's gap around the middle of the overlap is modelled as
+``T(y) = depth - y.K.y / 2`` in the contact plane, ``K`` fitted to six samples of
+``-(phi_i + phi_j)`` on a ring (:func:`overlap_curvature`); over that model the area where the gap
+is between ``T`` and ``T + dT`` is ``2 pi / sqrt(det K) dT``, so a per-area law ``f`` gives the
+force ``2 pi / sqrt(det K) u(depth)`` (``u`` the law's energy, ``f`` integrated) whatever the
+nodes, ``kn pi R* depth^2`` for the volumetric law between spheres (their overlap volume to
+first order). The model holds where the gap closes quadratically around the contact; a large
+or conforming patch (flat faces, ``K`` singular), which its nodes resolve, keeps the node sum
+(:func:`node_share`). The energy ``2 pi / sqrt(det K)`` times the integral of ``u`` depends on
+the configuration through ``K`` too, a term the force leaves out: an ellipsoid bouncing as it
+rolls closes its energy balance to 0.6 %, the sample deposit to 2.8 %, where the node sum, exactly
+a potential, stays within 0.06 % and 0.01 % (BENCHMARKS.md).
 """
 
 from __future__ import annotations
@@ -323,3 +338,102 @@ def deepest_point(
             step *= 0.5
             secant = False
     return x, y, z, best, gx, gy, gz, reachable
+
+
+#: The ring of :func:`overlap_curvature` samples the gap at this fraction of a node spacing: wide
+#: enough that the gap's change across it stays well above the cubic field's error, and fixed, so
+#: that the model's energy is a function of the depth alone along a normal approach (a ring at
+#: the overlap's rim fits spheres better, 0.3 % instead of 1.2 % on a pair at 2 % D, but it left
+#: the sample deposit's ledger at 4.9 % instead of 2.8 %).
+RING = 0.5
+
+#: A refined per-node patch takes its force from the overlap's quadratic model while the model's
+#: overlap ellipse has a semi-major axis below this many node spacings, from its nodes above
+#: :data:`NODES_ONLY` (a large, conforming patch, which the nodes resolve), blended in between.
+NODES_FROM, NODES_ONLY = 3.0, 6.0
+
+
+@nb.njit(cache=True)
+def overlap_curvature(
+    phi, off, dims, origin, h, rot, pos, s_i, i, s_j, j, wall, wnx, wny, wnz, woff, cx, cy, cz, nx, ny, nz, rho
+):
+    """Principal curvatures of the gap between two surfaces around a contact, from a ring.
+
+    The overlap thickness along the contact normal ``n`` at a point ``y`` of the plane through
+    ``c`` normal to ``n`` is ``T(y) = -(phi_i(y) + phi_j(y))`` (a wall's phi is ``wn . y - woff``),
+    smooth where the two fields are: the cubic kernel reads both. Six samples on a ring of radius
+    ``rho`` around ``c`` fit ``T(y) = T(c) - y^T K y / 2`` (a quadratic form in the plane, exact
+    for quadrics: two spheres give ``K = (1/R_i + 1/R_j) I``).
+
+    Parameters
+    ----------
+    phi .. pos : packed grid arrays, rotations (N, 3, 3) and centres (N, 3).
+    s_i, i, s_j, j : shapes and bodies (``s_j, j`` unused for a wall).
+    wall : bool; wnx .. woff : the wall's plane (unit normal into the domain, offset).
+    cx, cy, cz : float
+        Centre of the ring (m, world frame), the middle of the overlap.
+    nx, ny, nz : float
+        Unit contact normal.
+    rho : float
+        Radius of the ring (m).
+
+    Returns
+    -------
+    k_min, k_max : float
+        Eigenvalues of ``K`` (1/m); ``k_min <= 0`` where the gap does not close around the
+        contact (flat or conforming surfaces).
+    """
+    # an orthonormal basis of the plane: e1 normal to n and to the axis where n is smallest
+    if abs(nx) <= abs(ny) and abs(nx) <= abs(nz):
+        e1x, e1y, e1z = 0.0, -nz, ny
+    elif abs(ny) <= abs(nz):
+        e1x, e1y, e1z = nz, 0.0, -nx
+    else:
+        e1x, e1y, e1z = -ny, nx, 0.0
+    en = math.sqrt(e1x * e1x + e1y * e1y + e1z * e1z)
+    e1x, e1y, e1z = e1x / en, e1y / en, e1z / en
+    e2x, e2y, e2z = ny * e1z - nz * e1y, nz * e1x - nx * e1z, nx * e1y - ny * e1x
+    t0 = _thickness(phi, off, dims, origin, h, rot, pos, s_i, i, s_j, j, wall, wnx, wny, wnz, woff, cx, cy, cz)
+    mean = 0.0
+    c2 = 0.0
+    s2 = 0.0
+    for q in range(6):
+        th = q * (math.pi / 3.0)
+        co, si = math.cos(th), math.sin(th)
+        yx = cx + rho * (co * e1x + si * e2x)
+        yy = cy + rho * (co * e1y + si * e2y)
+        yz = cz + rho * (co * e1z + si * e2z)
+        t = _thickness(phi, off, dims, origin, h, rot, pos, s_i, i, s_j, j, wall, wnx, wny, wnz, woff, yx, yy, yz)
+        d = 2.0 * (t0 - t) / (rho * rho)  # = K11 cos^2 + 2 K12 cos sin + K22 sin^2
+        mean += d / 6.0
+        c2 += d * math.cos(2.0 * th) / 3.0
+        s2 += d * math.sin(2.0 * th) / 3.0
+    spread = math.sqrt(c2 * c2 + s2 * s2)
+    return mean - spread, mean + spread
+
+
+@nb.njit(cache=True, inline="always")
+def _thickness(phi, off, dims, origin, h, rot, pos, s_i, i, s_j, j, wall, wnx, wny, wnz, woff, x, y, z):
+    """``-(phi_i + phi_j)`` at world (x, y, z), the cubic kernel for grains."""
+    vi, _, _, _ = _world_phi(phi, off, dims, origin, h, s_i, rot, pos, i, x, y, z)
+    if wall:
+        return -(vi + wnx * x + wny * y + wnz * z - woff)
+    vj, _, _, _ = _world_phi(phi, off, dims, origin, h, s_j, rot, pos, j, x, y, z)
+    return -(vi + vj)
+
+
+@nb.njit(cache=True, inline="always")
+def node_share(depth, k_min, spacing):
+    """Weight of a patch's nodes in a refined per-node law (1 - weight: the quadratic model's),
+    from the semi-major axis ``sqrt(2 depth / k_min)`` of the model's overlap in node spacings
+    (smoothstep from :data:`NODES_FROM` to :data:`NODES_ONLY`; nodes alone where the gap does
+    not close around the contact, ``k_min <= 0``)."""
+    if k_min <= 0.0:
+        return 1.0
+    r = math.sqrt(2.0 * depth / k_min) / spacing
+    if r <= NODES_FROM:
+        return 0.0
+    if r >= NODES_ONLY:
+        return 1.0
+    x = (r - NODES_FROM) / (NODES_ONLY - NODES_FROM)
+    return x * x * (3.0 - 2.0 * x)

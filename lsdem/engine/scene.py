@@ -441,14 +441,18 @@ class EngineOptions:
         Largest fraction of audited skipped pairs found in contact before the surrogate is
         switched off for the run.
     contact_refinement : int
-        Projected-gradient steps that move a per-patch contact (linear and Hertz laws) from its
-        deepest node to the deepest point of the smooth surface (:mod:`lsdem.engine.refine`), so
-        its depth and point do not jump as grains roll over their nodes, and the grid sets no
-        floor on the force; nodes within their candidate band (twice the sag of the surface they
-        stand for) start a search. 0 (default): the deepest node's depth, as sampled (the node
-        sampling then acts as surface roughness). The refined depth, point and normal are read
+        Projected-gradient steps that move a contact from its deepest node to the deepest point
+        of the smooth surface (:mod:`lsdem.engine.refine`), so its depth and point do not jump as
+        grains roll over their nodes, and the grid sets no floor on the force; nodes within their
+        candidate band (twice the sag of the surface they stand for) start a search. A per-node
+        law (volumetric) then takes its force from a quadratic model of the overlap around that
+        point (a large, conforming patch keeps its nodes) and its friction per patch. 0
+        (default): the deepest node's depth, as sampled (the node sampling then acts as surface
+        roughness). The refined depth, point and normal are read
         from the cubic interpolant of the grid (:mod:`lsdem.shapes.cubic`). 4 is enough for
-        every case measured (docs/resolution.md); it costs about 2 x per step in a settled bed.
+        every case measured (docs/resolution.md); it costs about 2.5 x per step in a settled bed
+        (3.6 x with the volumetric law, whose energy balance then is no longer that of a
+        potential: 2.8 % instead of 0.01 % in the sample deposit).
     """
 
     skin: float | None = None

@@ -106,11 +106,25 @@ def test_a_search_from_a_candidate_of_two_spheres_apart_proves_them_apart_by_at_
     assert np.isfinite(proofs).mean() > 0.9 and np.median(proofs[np.isfinite(proofs)]) > 0.9 * gap
 
 
-def _incline(quaternion, refinement, theta=math.radians(10.0), duration=0.2):
-    kn = 1e4
+def _incline(quaternion, refinement, theta=math.radians(10.0), duration=0.2, law="linear"):
     g = (G * math.sin(theta), 0.0, -G * math.cos(theta))
-    mat = Material("m", density=RHO, kn=kn, damping_ratio=0.5, friction=0.5, kt_ratio=0.5, tangential_damping_ratio=0.5)
-    z0 = R - MASS * G * math.cos(theta) / kn
+    weight = MASS * G * math.cos(theta)
+    if law == "linear":
+        kn = 1e4
+        z0 = R - weight / kn
+    else:  # volumetric, F = kn pi R delta^2: resting 0.3 % of R deep
+        kn = weight / (math.pi * R * (0.003 * R) ** 2)
+        z0 = R - 0.003 * R
+    mat = Material(
+        "m",
+        density=RHO,
+        kn=kn,
+        normal_law=law,
+        damping_ratio=0.5,
+        friction=0.5,
+        kt_ratio=0.5,
+        tangential_damping_ratio=0.5,
+    )
     scene = Scene(
         Particles.at(0, [[0, 0, z0]], orientation=[quaternion], material="m"),
         (mat,),
@@ -143,12 +157,86 @@ def test_a_level_set_sphere_rolls_down_an_incline_nearly_at_five_sevenths_g_sin_
     assert w * R == pytest.approx(sim.state.velocity[0, 0], rel=0.01)  # without slip
 
 
+@pytest.mark.parametrize("seed", [1, 2])
+def test_under_the_volumetric_law_a_refined_sphere_rolls_at_five_sevenths_g_sin_theta_and_rests_as_deep_as_a_sphere(
+    seed,
+):
+    """Per node, the sampled law rolls 4-10 % slow at 300 nodes (the quadrature of the overlap
+    volume over its few nodes ripples as they pass); refined, the overlap's quadratic model turns
+    with the contact: within 1 % (measured 0.09 %), and the sphere rests at the depth of the
+    closed form ``m g cos(theta) = kn pi R delta^2`` (0.3 % of R)."""
+    q = random_quaternions(1, np.random.default_rng(seed))[0]
+    sampled, _ = _incline(q, refinement=0, law="volumetric")
+    refined, sim = _incline(q, refinement=4, law="volumetric")
+    assert abs(sampled - 1.0) > 0.03
+    assert abs(refined - 1.0) < 0.01
+    assert R - sim.state.position[0, 2] == pytest.approx(0.003 * R, rel=0.02)
+
+
+@pytest.mark.parametrize("cells", [10, 20])
+def test_refined_volumetric_forces_of_a_pressed_sphere_are_kn_times_its_overlap_volume(cells):
+    """A level-set sphere pressed 2 % of D into a plane and into a copy of itself, random
+    orientations, 300 nodes: sampled, the node quadrature of the volume errs by up to 10-30 %;
+    refined, the force is ``kn`` times the cap's and the lens's volume within the targets of the
+    grid floor, 3 % (measured at ``D/20``: -0.6 to -0.2 % and -1.1 to -1.0 %; at ``D/10``: -2.1 to
+    +1.4 % and -1.6 to +0.8 %; the quadratic model of the gap and its fit on the cubic field)."""
+    diameter, kn = 2 * R, 1.0
+    pk = pack([Shape.from_level_set(LevelSet.sphere(R, diameter / cells), 300, seed=1)])
+    delta = 0.02 * diameter
+    rng = np.random.default_rng(cells)
+    mat = Material("m", density=RHO, kn=kn, normal_law="volumetric")
+    cap = kn * math.pi * delta**2 * (R - delta / 3)
+    lens = kn * 2 * math.pi * (delta / 2) ** 2 * (R - delta / 6)
+    for q in random_quaternions(3, rng):
+        plane = Scene(
+            Particles.at(0, [[0, 0, R - delta]], orientation=[q], material="m"),
+            (mat,),
+            walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
+            options=EngineOptions(overlap_tolerance=1.0, contact_refinement=4),
+        )
+        f = Simulation(plane, pk, parallel=False).force[0]
+        assert f[2] == pytest.approx(cap, rel=0.03)
+        assert np.hypot(f[0], f[1]) < 0.01 * cap
+        u = rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        pair = Scene(
+            Particles.at(0, [[0, 0, 0], (2 * R - delta) * u], orientation=random_quaternions(2, rng), material="m"),
+            (mat,),
+            options=EngineOptions(overlap_tolerance=1.0, contact_refinement=4),
+        )
+        f = Simulation(pair, pk, parallel=False).force[0]
+        np.testing.assert_allclose(f, -lens * u, atol=0.02 * lens)
+
+
+def test_a_flat_face_pressed_into_a_plane_keeps_its_node_sum_under_the_refined_volumetric_law():
+    """The gap under a flat face does not close quadratically (the ring's fit gives a curvature
+    near zero, an overlap ellipse of tens of node spacings): the patch keeps its nodes, whose sum
+    resolves it, and the refined force is the sampled one."""
+    half = 0.01
+    pk = pack([Shape.from_level_set(LevelSet.superellipsoid((half, 0.8 * half, 0.6 * half), (0.2, 0.2), 0.001), 1000)])
+    bottom = -pk.nodes_of(0)[:, 2].min()  # a face down (the principal axes are the box's)
+    assert bottom == pytest.approx(0.6 * half, rel=1e-3)
+    mat = Material("m", density=RHO, kn=1.0, normal_law="volumetric")
+    forces = []
+    for k in (0, 4):
+        scene = Scene(
+            Particles.at(0, [[0, 0, bottom - 0.002 * half]], material="m"),
+            (mat,),
+            walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
+            options=EngineOptions(overlap_tolerance=1.0, contact_refinement=k),
+        )
+        forces.append(Simulation(scene, pk, parallel=False).force[0])
+    assert forces[0][2] > 0.0
+    np.testing.assert_allclose(forces[1], forces[0], rtol=1e-12, atol=1e-12 * forces[0][2])
+
+
+@pytest.mark.parametrize("law", ["linear", "volumetric"])
 @pytest.mark.parametrize("seed", [4, 5, 6])
-def test_an_elastic_head_on_collision_of_level_set_spheres_rebounds_near_its_approach_speed(seed):
+def test_an_elastic_head_on_collision_of_level_set_spheres_rebounds_near_its_approach_speed(seed, law):
     pk = sphere()
     v = 0.1
     q = random_quaternions(2, np.random.default_rng(seed))
-    mat = Material("m", density=RHO, kn=1e5)
+    mat = Material("m", density=RHO, kn=1e5 if law == "linear" else 1e11, normal_law=law)
     gap = 0.01 * R
     scene = Scene(
         Particles.at(
@@ -163,7 +251,8 @@ def test_an_elastic_head_on_collision_of_level_set_spheres_rebounds_near_its_app
         options=EngineOptions(contact_refinement=4),
     )
     sim = Simulation(scene, pk, parallel=False)
-    sim.run(gap / v + 3 * sim.t_c)
+    sim.run(gap / v + (3 if law == "linear" else 12) * sim.t_c)  # the volumetric contact is longer
+    assert sim.contact_count() == 0
     rel = sim.state.velocity[1] - sim.state.velocity[0]
     assert rel[2] / v == pytest.approx(1.0, abs=0.005)
     assert np.hypot(rel[0], rel[1]) < 0.02 * v
