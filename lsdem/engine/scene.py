@@ -448,11 +448,12 @@ class EngineOptions:
         law (volumetric) then takes its force from a quadratic model of the overlap around that
         point (a large, conforming patch keeps its nodes) and its friction per patch. 0
         (default): the deepest node's depth, as sampled (the node sampling then acts as surface
-        roughness). The refined depth, point and normal are read
-        from the cubic interpolant of the grid (:mod:`lsdem.shapes.cubic`). 4 is enough for
-        every case measured (docs/resolution.md); it costs about 2.5 x per step in a settled bed
-        (3.6 x with the volumetric law, whose energy balance then is no longer that of a
-        potential: 2.8 % instead of 0.01 % in the sample deposit).
+        roughness). The refined depth, point and normal are read from the cubic interpolant of
+        the grid (:mod:`lsdem.shapes.cubic`). 4 meets every closed-form check
+        (docs/resolution.md); the search of a fast, spinning impact of an angular grain converges
+        only with about 12, which its energy ledger shows (BENCHMARKS.md). It costs about 2.5 x
+        per step in a settled bed (3.6 x with the volumetric law, whose energy balance then is no
+        longer that of a potential: 2.8 % instead of 0.01 % in the sample deposit).
     """
 
     skin: float | None = None
