@@ -1312,7 +1312,7 @@ def _pair_forces(
                             rho,
                         )
                         w_nodes = node_share(depth, k_min, spacing)
-                        fe = stiff = ue = 0.0
+                        stiff = ue = 0.0
                         if w_nodes < 1.0:
                             c_fit = (1.0 - w_nodes) * 2.0 * math.pi / math.sqrt(k_min * k_max)
                             f_d, _, u_d = normal_force(depth, kn, lcode)
@@ -1343,8 +1343,8 @@ def _pair_forces(
                 out_e[p, E_UN] += ue
                 out_e[p, E_PDAMP] -= (fn - fe) * un
                 if per_node:
-                    for a in range(root, m):
-                        if si[a, 2] != root or sf[a, _SD] <= 0.0 or w_nodes <= 0.0:
+                    for a in range(root, m if w_nodes > 0.0 else root):
+                        if si[a, 2] != root or sf[a, _SD] <= 0.0:
                             continue
                         fk, _, _ = normal_force(sf[a, _SD], scale * kn * sf[a, _SA], lcode)
                         fk *= w_nodes * sf[a, _SG]  # exact -grad of s k a d^2 / 2 with d = -phi
@@ -1364,25 +1364,10 @@ def _pair_forces(
                             out_ti,
                             out_tj,
                         )
-                    fd = fn - fe  # damping, and the model's force of a refined patch
-                    _apply(p, i, j, wall, pos, fd * nx, fd * ny, fd * nz, px, py, pz, out_f, out_ti, out_tj)
-                    if fit > 0.0:
-                        _apply(
-                            p,
-                            i,
-                            j,
-                            wall,
-                            pos,
-                            fit * gx_fit,
-                            fit * gy_fit,
-                            fit * gz_fit,
-                            px,
-                            py,
-                            pz,
-                            out_f,
-                            out_ti,
-                            out_tj,
-                        )
+                    # damping, and the model's force of a refined patch, at the patch point
+                    fd = fn - fe
+                    fx, fy, fz = fd * nx + fit * gx_fit, fd * ny + fit * gy_fit, fd * nz + fit * gz_fit
+                    _apply(p, i, j, wall, pos, fx, fy, fz, px, py, pz, out_f, out_ti, out_tj)
                 else:
                     _apply(p, i, j, wall, pos, fn * nx, fn * ny, fn * nz, px, py, pz, out_f, out_ti, out_tj)
                 if wall:
