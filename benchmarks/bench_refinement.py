@@ -5,6 +5,7 @@ Usage::
     python benchmarks/bench_refinement.py                        # physics and cost
     python benchmarks/bench_refinement.py --sections physics     # the closed-form checks only
     python benchmarks/bench_refinement.py --sections bounce --law volumetric
+    python benchmarks/bench_refinement.py --sections elastic --duration 0.05
 
 Sections (markdown tables on stdout):
 
@@ -26,6 +27,12 @@ Sections (markdown tables on stdout):
 - ``bounce``: one grain of the sample library (its first shape) bouncing once off a plane, fast
   and spinning, without friction or damping: the energy ledger's relative error after it, for
   four orientations and ``k = 0, 4, 12`` (what a search that has not converged costs the ledger).
+
+- ``elastic``: the sample deposit's drop without damping or friction (``--duration``, default
+  0.05 s, the collapse of the bed), ``k = 0, 4, 12``: the energy ledger's relative error as it
+  goes. With nothing dissipated, the ledger measures the contact geometry alone in many-body
+  collisions of angular grains: a depth that is not a function of the configuration (jumps, or
+  a search whose result depends on its history) does work.
 
 ``--law volumetric`` runs every section with the volumetric (per-node) law instead of the
 linear one.
@@ -245,14 +252,47 @@ def deposit_setup():
     return B.setup(spec, library, B.deposit_layout), library
 
 
+def deposit_scene(s, law, **material):
+    """The deposit scene of ``deposit_setup`` with its material changed by ``material``; for the
+    volumetric law, the stiffness of two D50 spheres at an overlap of 10 % of D50 is the linear one."""
+    base = s.scene()
+    mat = dataclasses.replace(base.materials[0], **material)
+    if law == "volumetric":
+        mat = dataclasses.replace(mat, normal_law="volumetric", kn=mat.kn / (math.pi * 0.25 * s.scales.d50**2 * 0.1))
+    return dataclasses.replace(base, materials=(mat,))
+
+
+def section_elastic(args):
+    s, library = deposit_setup()
+    base = deposit_scene(s, args.law, restitution=None, damping_ratio=0.0, friction=0.0, tangential_damping_ratio=0.0)
+    numba.set_num_threads(1)
+    levels = (0, 4, 12)
+    duration = 0.05 if args.duration is None else args.duration
+    marks = 5
+    ledger = {k: [] for k in levels}
+    for k in levels:
+        scene = dataclasses.replace(base, options=dataclasses.replace(base.options, contact_refinement=k))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            sim = Simulation(scene, library.packed, parallel=False)
+        for _ in range(marks):
+            sim.run(duration / marks)
+            ledger[k].append(100 * sim.energy().relative_error)
+    n = len(sim.state.position)
+    print(
+        f"\n## Elastic collapse: sample deposit, {args.law} law, {n} grains, no damping or friction, "
+        f"{duration:.3g} s ({machine()}, {datetime.date.today()})\n"
+    )
+    times = ", ".join(f"{duration * (m + 1) / marks:.3g}" for m in range(marks))
+    print(f"| contact_refinement | energy ledger's error (%) at t = {times} s |")
+    print("| --- | --- |")
+    for k in levels:
+        print(f"| {k} | " + ", ".join(f"{e:.2f}" for e in ledger[k]) + " |")
+
+
 def section_cost(args):
     s, library = deposit_setup()
-    base = s.scene()
-    if args.law == "volumetric":
-        # the deposit's linear stiffness is that of two D50 spheres at an overlap of 10 % of D50
-        mat = base.materials[0]
-        kn = mat.kn / (math.pi * 0.25 * s.scales.d50 * 0.1 * s.scales.d50)
-        base = dataclasses.replace(base, materials=(dataclasses.replace(mat, normal_law="volumetric", kn=kn),))
+    base = deposit_scene(s, args.law)
     numba.set_num_threads(1)
     sims = {}
     with warnings.catch_warnings():
@@ -294,7 +334,9 @@ def section_cost(args):
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--sections", nargs="+", default=["physics", "cost"], choices=["physics", "bounce", "cost"])
+    ap.add_argument(
+        "--sections", nargs="+", default=["physics", "cost"], choices=["physics", "bounce", "cost", "elastic"]
+    )
     ap.add_argument(
         "--law",
         default="linear",
@@ -306,7 +348,8 @@ def main():
         "--duration",
         type=float,
         default=None,
-        help="Simulated time of the cost section (s; default the scene's settling cap).",
+        help="Simulated time of the cost section (s; default the scene's settling cap) and of the elastic one"
+        " (default 0.05 s).",
     )
     args = ap.parse_args()
     if "physics" in args.sections:
@@ -315,6 +358,8 @@ def main():
         section_bounce(args)
     if "cost" in args.sections:
         section_cost(args)
+    if "elastic" in args.sections:
+        section_elastic(args)
 
 
 if __name__ == "__main__":

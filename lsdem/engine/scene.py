@@ -451,7 +451,9 @@ class EngineOptions:
         roughness). The refined depth, point and normal are read from the cubic interpolant of
         the grid (:mod:`lsdem.shapes.cubic`). 4 meets every closed-form check
         (docs/resolution.md); the search of a fast, spinning impact of an angular grain converges
-        only with about 12, which its energy ledger shows (BENCHMARKS.md). It costs about 2.5 x
+        only with about 12, which its energy ledger shows, and so do many-body collisions (the
+        sample deposit's collapse without damping: 3.8 % at 4, 0.7 % at 12, 24 % sampled;
+        BENCHMARKS.md). It costs about 2.5 x
         per step in a settled bed (3.6 x with the volumetric law, whose energy balance then is no
         longer that of a potential: 2.8 % instead of 0.01 % in the sample deposit).
     """

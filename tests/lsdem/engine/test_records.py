@@ -8,7 +8,7 @@ from _scenarios import R
 from _shapes import two_ellipsoids
 
 from lsdem.engine.records import patch_records
-from lsdem.engine.scene import Material, Scene, TimeStep, place_random
+from lsdem.engine.scene import EngineOptions, Material, Scene, TimeStep, place_random
 from lsdem.engine.simulation import Simulation
 from lsdem.engine.state import random_quaternions, rotation_matrices
 from lsdem.engine.walls import Wall
@@ -48,15 +48,22 @@ def test_patch_records_match_the_numpy_patch_geometry():
     np.testing.assert_allclose(-gap[touching], deepest[touching], rtol=1e-12)
 
 
-@pytest.mark.parametrize("law,kn", [("linear", 1e4), ("volumetric", 1e10)])
-def test_simulation_records_add_up_to_the_pair_forces(law, kn):
+@pytest.mark.parametrize("law,kn,refinement", [("linear", 1e4, 0), ("volumetric", 1e10, 0), ("linear", 1e4, 4)])
+def test_simulation_records_add_up_to_the_pair_forces(law, kn, refinement):
     """Mid-run, with friction, damping and walls: the patch forces of each pair sum to the
-    pair's force of the last step, and the run is not changed by asking for them."""
+    pair's force of the last step, and the run is not changed by asking for them (refined too)."""
     pk = two_ellipsoids()
     parts = place_random(pk.bounding_radius, 16, [0, 0, 0], [0.1, 0.1, 0.25], material="m", seed=2)
     mat = Material("m", density=2500.0, kn=kn, normal_law=law, restitution=0.5, friction=0.5)
     box = Wall("box", "m", lower=(0, 0, 0), upper=(0.1, 0.1, 0.4))
-    scene = Scene(parts, (mat,), walls=(box,), gravity=(0, 0, -9.81), time_step=TimeStep(safety=0.05))
+    scene = Scene(
+        parts,
+        (mat,),
+        walls=(box,),
+        gravity=(0, 0, -9.81),
+        time_step=TimeStep(safety=0.05),
+        options=EngineOptions(contact_refinement=refinement),
+    )
     sim = Simulation(scene, pk)
     twin = Simulation(scene, pk)
     steps = int(0.25 / sim.dt)

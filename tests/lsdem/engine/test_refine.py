@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from lsdem import LevelSet, Shape, pack
+from lsdem.engine.contact import E_DEPTH
 from lsdem.engine.refine import deepest_point
 from lsdem.engine.scene import EngineOptions, Material, Particles, Scene, TimeStep
 from lsdem.engine.simulation import Simulation
@@ -155,6 +156,23 @@ def test_a_level_set_sphere_rolls_down_an_incline_nearly_at_five_sevenths_g_sin_
     assert abs(refined - 1.0) < 0.01
     w = sim.angular_velocity()[0, 1]
     assert w * R == pytest.approx(sim.state.velocity[0, 0], rel=0.01)  # without slip
+
+
+def test_the_refined_depth_of_a_rolling_sphere_is_its_exact_overlap_with_the_plane():
+    """After 2000 steps of rolling, four search steps give the depth of forty, the sphere's exact
+    overlap with the plane (measured within 1e-4 h; the point, where the depth is flat, and with
+    it the damping and the torque, to about 1e-5 of the force)."""
+    q = random_quaternions(1, np.random.default_rng(4))[0]
+    _, sim = _incline(q, refinement=4, duration=0.05)
+    pa = sim.pairs
+    sim.contact_loop()
+    f4, depth4 = pa.out_f.copy(), pa.out_e[:, E_DEPTH].copy()
+    sim.refine = 40
+    sim.contact_loop()
+    h = R / 10
+    np.testing.assert_allclose(depth4, pa.out_e[:, E_DEPTH], rtol=0.0, atol=1e-8 * h)
+    assert depth4.max() == pytest.approx(R - sim.state.position[0, 2], abs=1e-3 * h)
+    np.testing.assert_allclose(f4, pa.out_f, rtol=0.0, atol=1e-4 * np.abs(f4).max())
 
 
 @pytest.mark.parametrize("seed", [1, 2])
