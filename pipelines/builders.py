@@ -311,7 +311,8 @@ class Setup:
     chosen : dict
         The choices made, for ``simulation.json`` (the phases add theirs).
     refinement : int
-        ``[contact] refinement``: :attr:`lsdem.EngineOptions.contact_refinement` of every phase.
+        ``[contact] refinement``: :attr:`lsdem.EngineOptions.contact_refinement` of every phase
+        (but the replay's relaxation, which keeps the volumetric node sum's potential).
     """
 
     spec: object

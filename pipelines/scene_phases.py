@@ -13,7 +13,7 @@ Rules: the relaxation and the compression are described in ``pipelines/scenes/re
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import lsdem
@@ -79,6 +79,9 @@ def relax(run: SceneRun) -> PhaseResult:
         damping_ratio=float(rep["relax_damping_ratio"]),
     )
     scene = s.scene(material=relax_mat, gravity=(0.0, 0.0, 0.0), overlap_tolerance=float(rep["overlap_tolerance"]))
+    # the relaxation's balance is that of the volumetric node sum, a potential; the refined law's
+    # is not (lsdem.engine.preflight, "refined_per_node"), so the relaxation is never refined
+    scene = replace(scene, options=replace(scene.options, contact_refinement=0))
     sim = make_sim(scene, s.library.packed, spec)
     relax_time = 200.0 * sim.t_c if rep["relax_max_time"] == "auto" else float(rep["relax_max_time"])
     run.chosen["relax_max_time"] = relax_time

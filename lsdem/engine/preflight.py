@@ -16,7 +16,12 @@ the numbers that triggered it and the change that removes it:
 - ``mass_ratio``: heaviest over lightest particle above :data:`MASS_RATIO_LIMIT`: the lightest
   sets the time step, so the heavy grains take ``sqrt(ratio)`` times more steps than they need;
 - ``stiffness_ratio``: the stiffest over the softest material pair of one normal law above
-  :data:`STIFFNESS_RATIO_LIMIT`: the stiffest sets the time step for all.
+  :data:`STIFFNESS_RATIO_LIMIT`: the stiffest sets the time step for all;
+- ``refined_per_node``: ``options.contact_refinement`` with a per-node law (volumetric) in use:
+  its refined force comes from a quadratic model of the overlap whose energy the force does not
+  conserve (the model's curvature term is left out), so fast collisions gain or lose energy:
+  the sample deposit's collapse without damping closes its energy balance to 42 % refined,
+  0.05 % sampled (BENCHMARKS.md).
 
 The fastest expected speed is the larger of the pair and wall approach speeds of
 :func:`lsdem.engine.timestep.impact_velocity`: initial speeds (translation plus rotation times the
@@ -55,7 +60,8 @@ class Finding:
     Attributes
     ----------
     code : str
-        ``dt``, ``tunnelling_nodes``, ``tunnelling_thickness``, ``mass_ratio`` or ``stiffness_ratio``.
+        ``dt``, ``tunnelling_nodes``, ``tunnelling_thickness``, ``mass_ratio``, ``stiffness_ratio`` or
+        ``refined_per_node``.
     severity : {"warning", "error"}
     field : str
         The scene field at fault (e.g. ``time_step.safety``).
@@ -247,6 +253,27 @@ def preflight(scene: Scene, packed: PackedLibrary, *, simulation=None) -> list[F
                     {"ratio": ratio_k, "stiff": stiff},
                 )
             )
+
+    # ---- a refined per-node law: no longer a potential
+    per_node = table.column("per_node")
+    in_use = [(a, b) for a in mats for b in mats if a <= b and per_node[a, b] != 0.0]
+    if scene.options.contact_refinement > 0 and in_use:
+        a, b = in_use[0]
+        law = table.laws[a][b]
+        findings.append(
+            Finding(
+                "refined_per_node",
+                "warning",
+                "options.contact_refinement",
+                f"contact_refinement = {scene.options.contact_refinement} with the per-node law {law!r} of material "
+                f"pair ({names[a]}, {names[b]}): its refined force is not the gradient of its energy, so fast "
+                "collisions gain or lose energy (the sample deposit's collapse without damping: 42 % of its energy "
+                "refined, 0.05 % sampled)",
+                f"contact_refinement = 0 for the {law!r} law where the energy balance matters, or a per-patch "
+                "law (linear, hertz)",
+                {"law": law, "pair": (int(a), int(b))},
+            )
+        )
     return findings
 
 

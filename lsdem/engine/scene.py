@@ -455,7 +455,9 @@ class EngineOptions:
         sample deposit's collapse without damping: 3.8 % at 4, 0.7 % at 12, 24 % sampled;
         BENCHMARKS.md). It costs about 2.5 x
         per step in a settled bed (3.6 x with the volumetric law, whose energy balance then is no
-        longer that of a potential: 2.8 % instead of 0.01 % in the sample deposit).
+        longer that of a potential: 2.8 % instead of 0.01 % in the sample deposit, 42 % instead
+        of 0.05 % in its collapse without damping; the pre-flight check warns of it,
+        :mod:`lsdem.engine.preflight`).
     """
 
     skin: float | None = None

@@ -61,7 +61,8 @@ def test_scene_files_accept_every_material_field_and_nothing_else(tmp_path):
 @pytest.mark.parametrize("name", ["deposit", "replay"])
 def test_check_builds_the_scene_the_simulation_settles(name, tmp_path, monkeypatch):
     """``lsdem check`` and the settling phase of ``lsdem simulate`` build one scene: same grains,
-    poses, material, walls and time step."""
+    poses, material, walls and time step; ``[contact] refinement`` reaches every phase but the
+    replay's relaxation, whose volumetric node sum is the potential its balance measures."""
     from pipelines import scene_phases
     from pipelines.simulate import scene_for_check, simulate
 
@@ -95,7 +96,10 @@ def test_check_builds_the_scene_the_simulation_settles(name, tmp_path, monkeypat
     assert checked.materials == settling.materials
     assert checked.walls == settling.walls
     assert checked.gravity == settling.gravity and checked.time_step == settling.time_step
-    assert all(s.options.contact_refinement == 4 for s in built) and checked.options.contact_refinement == 4
+    relaxation = built[:1] if name == "replay" else []
+    assert all(s.options.contact_refinement == 0 for s in relaxation)
+    assert all(s.options.contact_refinement == 4 for s in built[len(relaxation) :])
+    assert checked.options.contact_refinement == 4
 
 
 def test_every_phase_of_the_oedometer_takes_the_contact_refinement(tmp_path, monkeypatch):

@@ -132,3 +132,23 @@ def test_simulation_emits_findings_as_warnings_with_the_fix():
     with pytest.warns(RuntimeWarning, match=r"particles\[0\]: mass ratio 500 .* fix: leave out"):
         sim = Simulation(_scene(particles=parts, materials=mats), PACKED)
     assert _codes(sim.findings) == ["mass_ratio"]
+
+
+def test_a_refined_per_node_law_is_flagged_and_only_it():
+    """The refined volumetric law is no potential; the refined linear law and the sampled
+    volumetric one are, and give no finding."""
+    import dataclasses
+
+    from lsdem.engine.scene import EngineOptions
+
+    def scene(law, refinement):
+        mats = (Material("m", density=RHO, kn=1e4 if law == "linear" else 1e9, normal_law=law),)
+        return dataclasses.replace(_scene(materials=mats), options=EngineOptions(contact_refinement=refinement))
+
+    assert _codes(preflight(scene("linear", 4), PACKED)) == []
+    assert _codes(preflight(scene("volumetric", 0), PACKED)) == []
+    found = preflight(scene("volumetric", 4), PACKED)
+    assert _codes(found) == ["refined_per_node"]
+    f = found[0]
+    assert f.field == "options.contact_refinement" and f.values["law"] == "volumetric" and "(m, m)" in f.message
+    assert "contact_refinement = 0" in f.fix

@@ -15,6 +15,9 @@ from lsdem.engine.state import random_quaternions, rotation_matrices
 from lsdem.engine.walls import Wall
 from lsdem.shapes.cubic import phi_grad_cubic_at
 
+# the refined volumetric law is measured here on purpose: its pre-flight warning is expected
+pytestmark = pytest.mark.filterwarnings("ignore:options.contact_refinement:RuntimeWarning")
+
 R = 0.01
 RHO = 2500.0
 MASS = RHO * 4 / 3 * math.pi * R**3
