@@ -36,6 +36,7 @@ import numpy as np
 
 import lsdem
 from lsdem.atomic import atomic_path
+from lsdem.engine.laws import normal_law
 from lsdem.engine.output import export_surfaces
 from lsdem.engine.paraview import export_trajectory
 
@@ -121,7 +122,8 @@ def start(spec, library, out, reporter) -> SceneRun:
     if kind.layout is not None:
         run.setup = B.setup(spec, library, kind.layout, kind.stiffness)
         run.box, run.chosen = run.setup.box, run.setup.chosen
-        reporter.choice("contact stiffness kn", f"{run.setup.material.kn:.3g} N/m", run.setup.kn_why)
+        units = normal_law(run.setup.material.normal_law).stiffness_units  # N/m^3 for the volumetric law
+        reporter.choice("contact stiffness kn", f"{run.setup.material.kn:.3g} {units}", run.setup.kn_why)
     return run
 
 
