@@ -1591,15 +1591,21 @@ def _source_key() -> str:
         import hashlib
         import inspect
 
-        from ..shapes import cubic, trilinear
-        from . import pair_table, refine
-        from .laws import damping, rolling, tangential
-
         h = hashlib.sha256()
-        for module in (pair_table, refine, cubic, trilinear, damping, rolling, tangential):
+        for module in inlined_modules():
             h.update(inspect.getsource(module).encode())
         _INLINED.append(h.hexdigest()[:12])
     return f"{registry_key()}{_INLINED[0]}"
+
+
+def inlined_modules() -> tuple:
+    """The modules whose kernels the contact loop compiles into itself (the normal laws aside,
+    which :func:`lsdem.engine.laws.normal.registry_key` covers)."""
+    from ..shapes import cubic, trilinear
+    from . import frames, pair_table, refine
+    from .laws import damping, rolling, tangential
+
+    return (frames, pair_table, refine, cubic, trilinear, damping, rolling, tangential)
 
 
 def contact_kernel(parallel: bool):

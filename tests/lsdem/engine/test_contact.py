@@ -176,3 +176,25 @@ def test_u_grain_straddling_a_sphere_has_two_patches(law, kn):
     np.testing.assert_allclose(sim.torque, ref_t, atol=1e-9 * scale * 0.01, rtol=1e-9)
     # the two faces push the sphere in opposite directions; the deeper (right) one wins
     assert sim.force[1, 0] < -0.1 * scale
+
+
+def test_the_loops_cache_key_covers_every_module_whose_kernels_it_compiles_in():
+    """Numba's disk cache of a function checks only its own file: every lsdem module whose jitted
+    functions the contact loop calls (directly or through the refinement) must be in the key."""
+    from lsdem.engine import contact, refine
+    from lsdem.engine.laws import normal
+
+    hashed = {m.__name__ for m in contact.inlined_modules()} | {contact.__name__}
+    callers = [contact, refine]
+    seen = set()
+    while callers:
+        module = callers.pop()
+        for obj in vars(module).values():
+            py_func = getattr(obj, "py_func", None)  # a numba dispatcher
+            owner = getattr(py_func, "__module__", "") or ""
+            if owner.startswith("lsdem.") and owner not in seen:
+                seen.add(owner)
+                if not owner.startswith(normal.__name__):  # the laws' registry key covers those
+                    assert owner in hashed, owner
+                    callers.append(__import__(owner, fromlist=["_"]))
+    assert {"lsdem.engine.frames", "lsdem.shapes.cubic", "lsdem.engine.refine"} <= seen
