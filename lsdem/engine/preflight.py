@@ -256,8 +256,9 @@ def preflight(scene: Scene, packed: PackedLibrary, *, simulation=None) -> list[F
 
     # ---- a refined per-node law: no longer a potential
     per_node = table.column("per_node")
-    in_use = [(a, b) for a in mats for b in mats if a <= b and per_node[a, b] != 0.0]
-    if scene.options.contact_refinement > 0 and in_use:
+    refined = scene.options.contact_refinement > 0
+    in_use = [(a, b) for a in mats for b in mats if a <= b and per_node[a, b] != 0.0] if refined else []
+    if in_use:
         a, b = in_use[0]
         law = table.laws[a][b]
         findings.append(

@@ -110,6 +110,18 @@ def test_a_search_from_a_candidate_of_two_spheres_apart_proves_them_apart_by_at_
     assert np.isfinite(proofs).mean() > 0.9 and np.median(proofs[np.isfinite(proofs)]) > 0.9 * gap
 
 
+def _force_on_a_plane(pk, mat, height, quaternion=(1.0, 0.0, 0.0, 0.0), refinement=4):
+    """Force (N, shape (3,)) on shape 0 of ``pk`` at rest with its centre ``height`` above the
+    plane z = 0, turned by ``quaternion``."""
+    scene = Scene(
+        Particles.at(0, [[0, 0, height]], orientation=[quaternion], material="m"),
+        (mat,),
+        walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
+        options=EngineOptions(overlap_tolerance=1.0, contact_refinement=refinement),
+    )
+    return Simulation(scene, pk, parallel=False).force[0]
+
+
 def _incline(quaternion, refinement, theta=math.radians(10.0), duration=0.2, law="linear"):
     g = (G * math.sin(theta), 0.0, -G * math.cos(theta))
     weight = MASS * G * math.cos(theta)
@@ -209,13 +221,7 @@ def test_refined_volumetric_forces_of_a_pressed_sphere_are_kn_times_its_overlap_
     cap = kn * math.pi * delta**2 * (R - delta / 3)
     lens = kn * 2 * math.pi * (delta / 2) ** 2 * (R - delta / 6)
     for q in random_quaternions(3, rng):
-        plane = Scene(
-            Particles.at(0, [[0, 0, R - delta]], orientation=[q], material="m"),
-            (mat,),
-            walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
-            options=EngineOptions(overlap_tolerance=1.0, contact_refinement=4),
-        )
-        f = Simulation(plane, pk, parallel=False).force[0]
+        f = _force_on_a_plane(pk, mat, R - delta, q)
         assert f[2] == pytest.approx(cap, rel=0.03)
         assert np.hypot(f[0], f[1]) < 0.01 * cap
         u = rng.normal(size=3)
@@ -240,13 +246,7 @@ def test_a_flat_face_pressed_into_a_plane_keeps_its_node_sum_under_the_refined_v
     mat = Material("m", density=RHO, kn=1.0, normal_law="volumetric")
     forces = []
     for k in (0, 4):
-        scene = Scene(
-            Particles.at(0, [[0, 0, bottom - 0.002 * half]], material="m"),
-            (mat,),
-            walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
-            options=EngineOptions(overlap_tolerance=1.0, contact_refinement=k),
-        )
-        forces.append(Simulation(scene, pk, parallel=False).force[0])
+        forces.append(_force_on_a_plane(pk, mat, bottom - 0.002 * half, refinement=k))
     assert forces[0][2] > 0.0
     np.testing.assert_allclose(forces[1], forces[0], rtol=1e-12, atol=1e-12 * forces[0][2])
 
@@ -321,13 +321,7 @@ def test_refined_forces_of_a_pressed_sphere_have_no_grid_floor(cells, law):
     # the Hertz force's relative error is 1.5 times the depth's
     tol = (0.01 if cells == 10 else 0.002) * (1.0 if law == "linear" else 1.5)
     for q in random_quaternions(4, rng):
-        plane = Scene(
-            Particles.at(0, [[0, 0, R - delta]], orientation=[q], material="m"),
-            (mat,),
-            walls=(Wall("plane", "m", point=(0, 0, 0), normal=(0, 0, 1)),),
-            options=EngineOptions(overlap_tolerance=1.0, contact_refinement=4),
-        )
-        f = Simulation(plane, pk, parallel=False).force[0]
+        f = _force_on_a_plane(pk, mat, R - delta, q)
         assert f[2] == pytest.approx(f_ref, rel=tol)
         assert np.hypot(f[0], f[1]) < tol * f_ref
         u = rng.normal(size=3)
