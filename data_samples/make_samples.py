@@ -1,6 +1,6 @@
 """Regenerate every file of data_samples/ from a seed.
 
-    python data_samples/make_samples.py [--seed 0]
+    python data_samples/make_samples.py [--seed 0] [--scenes]
 
 Writes:
 
@@ -10,7 +10,8 @@ Writes:
 - ``sample_library.h5``: the particle library extracted from the scan with the ground-truth
   labels, on a grid of 1.5 voxels (coarser than ``lsdem pipeline`` would choose, to keep the
   file small) with the node count it would choose;
-- ``deposit.toml``, ``replay.toml``, ``oedometer.toml``: the built-in scenes on that library;
+- ``deposit.toml``, ``replay.toml``, ``oedometer.toml``: the built-in scenes on that library
+  (``--scenes``: only these, from the templates of ``pipelines/scenes/``);
 - ``tiny_scan.tif`` / ``tiny_truth.h5``: a 64^3 phantom of a few tens of grains, for quick tests.
 """
 
@@ -47,23 +48,34 @@ def make(name: str, spec: dict, seed: int, folder: Path = HERE):
     return ph
 
 
+#: The built-in scenes written beside the sample library.
+SCENES = ("deposit", "replay", "oedometer")
+
+
+def sample_scene(kind: str) -> str:
+    """The text of the built-in scene ``kind`` on the sample library."""
+    text = template_path(kind).read_text()
+    text = text.replace(
+        'library = "library.h5"          # relative to this file; `lsdem pipeline` uses its own library',
+        'library = "sample_library.h5"',
+    )
+    return text.replace('library = "library.h5"', 'library = "sample_library.h5"')
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--scenes", action="store_true", help="rewrite only the scene files from the templates")
     args = parser.parse_args(argv)
+    for kind in SCENES:
+        (HERE / f"{kind}.toml").write_text(sample_scene(kind))
+    if args.scenes:
+        return
     ph = make("sample", SAMPLE, args.seed)
     make("tiny", TINY, args.seed + 1)
     res = choose_resolution(ph.labels, VOXEL_SIZE)
     lib = extract_library(ph.volume, ph.labels, grid_spacing=1.5 * VOXEL_SIZE, n_nodes=res.n_nodes, seed=args.seed)
     lib.save(HERE / "sample_library.h5")
-    for kind in ("deposit", "replay", "oedometer"):
-        text = template_path(kind).read_text()
-        text = text.replace(
-            'library = "library.h5"          # relative to this file; `lsdem pipeline` uses its own library',
-            'library = "sample_library.h5"',
-        )
-        text = text.replace('library = "library.h5"', 'library = "sample_library.h5"')
-        (HERE / f"{kind}.toml").write_text(text)
     print(f"sample: {int(ph.labels.max())} grains, library of {len(lib)} shapes; tiny: written")
     for p in sorted(HERE.iterdir()):
         if p.is_file():

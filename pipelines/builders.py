@@ -11,10 +11,14 @@ library, m50: mass of a grain of volume-equivalent diameter D50, g: the gravity'
   fails, the fill is lowered in steps of 0.05 down to 15 % and the note says so). The denser the
   placement, the lower the drop: the fall time grows as ``sqrt(H)`` and the stiffness needed
   for the impacts as ``H``, so the number of steps to settle grows as ``H``;
-- **kn** the larger of ``m50 g n_layers / (0.001 D50)`` (the weight of the bed's ``n_layers``
-  layers compresses a contact by 0.1 % of D50: the settled, quasi-static state the deposit is
-  run for) and ``m50 v^2 / (0.1 D50)^2`` (a grain falling at ``v = sqrt(2 g H)`` from the top of
-  the placement region overlaps by at most 10 % of D50 at its first, transient impact). A
+- **kn** the larger of two, in the units of the material's normal law (two D50 spheres under
+  that law, :func:`law_stiffness`): the weight ``m50 g n_layers`` of the bed's ``n_layers``
+  layers compresses a contact by 0.1 % of D50 (the settled, quasi-static state the deposit is
+  run for), and a grain falling at ``v = sqrt(2 g H)`` from the top of the placement region
+  overlaps by at most 10 % of D50 at its first, transient impact (its energy ``m50 v^2 / 2``
+  stored). For the linear law these are ``m50 g n_layers / (0.001 D50)`` and
+  ``m50 v^2 / (0.1 D50)^2`` (N/m); for Hertz ``F / delta^1.5`` and ``2.5 E / delta^2.5``; for
+  the volumetric law ``F / (pi D50 delta^2 / 4)`` and ``3 E / (pi D50 delta^3 / 4)``. A
   stiffer contact only shortens the time step (``dt ~ sqrt(m / kn)``) without changing the
   settled packing, whose overlaps the static rule bounds;
 - **max_time** four free-fall times from the top of the placement region plus 0.02 s; frames
@@ -90,10 +94,30 @@ def scales(library, density: float, gravity, shape_ids=None) -> Scales:
     )
 
 
-def auto_stiffness(sc: Scales, layers: float, impact_speed: float) -> tuple[float, str]:
-    """kn (N/m) from the module rules, with the reason."""
-    static = sc.m50 * max(sc.g, 1e-12) * max(layers, 1.0) / (STATIC_OVERLAP * sc.d50)
-    impact = sc.m50 * impact_speed**2 / (IMPACT_OVERLAP * sc.d50) ** 2
+def law_stiffness(
+    law: str, d50: float, overlap: float, force: float | None = None, energy: float | None = None
+) -> float:
+    """kn (in the units of the normal law ``law``) at which two spheres of diameter ``d50`` (m)
+    overlapping by ``overlap`` (m) carry ``force`` (N), or store ``energy`` (J)
+    (:func:`lsdem.engine.laws.normal.sphere_pair_contact`; the laws' forces scale with kn)."""
+    from lsdem.engine.laws.normal import normal_law, sphere_pair_contact
+
+    entry = normal_law(law, "material.normal_law")
+    unit = sphere_pair_contact(entry, overlap, 1.0, 0.5 * d50)
+    double = sphere_pair_contact(entry, overlap, 2.0, 0.5 * d50)
+    which = 0 if energy is None else 1
+    if not (unit[which] > 0.0 and math.isclose(double[which], 2.0 * unit[which], rel_tol=1e-9)):
+        raise PipelineError(
+            f"material.kn = 'auto' needs a normal law whose force is proportional to kn; "
+            f"give material.kn for the {law!r} law"
+        )
+    return (force if energy is None else energy) / unit[which]
+
+
+def auto_stiffness(sc: Scales, layers: float, impact_speed: float, law: str = "linear") -> tuple[float, str]:
+    """kn (in the units of the normal law ``law``) from the module rules, with the reason."""
+    static = law_stiffness(law, sc.d50, STATIC_OVERLAP * sc.d50, force=sc.m50 * max(sc.g, 1e-12) * max(layers, 1.0))
+    impact = law_stiffness(law, sc.d50, IMPACT_OVERLAP * sc.d50, energy=0.5 * sc.m50 * impact_speed**2)
     if static >= impact:
         return static, (
             f"weight of {max(layers, 1.0):.1f} layers compresses a contact by {100 * STATIC_OVERLAP:g} % of D50"
@@ -105,19 +129,21 @@ def auto_stiffness(sc: Scales, layers: float, impact_speed: float) -> tuple[floa
 RELAX_REFERENCE_OVERLAP = 0.02
 
 
-def relax_stiffness(kn_linear: float, sc: Scales) -> tuple[float, str]:
-    """Volumetric stiffness (N/m^3) of the replay relaxation from a linear one (N/m).
-
-    Two spheres of diameter D50 overlapping by ``delta`` under the volumetric law ``F = k V``
-    have the contact stiffness ``dF/d(delta) = k pi R* delta`` with ``R* = D50 / 4``; ``k`` is
-    chosen so that it equals ``kn_linear`` at ``delta = RELAX_REFERENCE_OVERLAP D50``.
+def relax_stiffness(kn: float, sc: Scales, law: str = "linear") -> tuple[float, str]:
+    """Volumetric stiffness (N/m^3) of the replay relaxation from the material's stiffness ``kn``
+    under its normal law ``law``: two D50 spheres overlapping by ``delta =
+    RELAX_REFERENCE_OVERLAP D50`` carry the same force under both (for the linear law,
+    ``kn delta = k pi R* delta^2`` with ``R* = D50 / 4``).
     """
+    from lsdem.engine.laws.normal import normal_law, sphere_pair_contact
+
     delta = RELAX_REFERENCE_OVERLAP * sc.d50
-    k = kn_linear / (math.pi * 0.25 * sc.d50 * delta)
+    force, _ = sphere_pair_contact(normal_law(law, "material.normal_law"), delta, kn, 0.5 * sc.d50)
+    k = law_stiffness("volumetric", sc.d50, delta, force=force)
     return k, (
         f"volumetric law (a potential: the energy balance is meaningful from overlapping starts); "
-        f"contact stiffness of two D50 spheres {kn_linear:.3g} N/m at an overlap of "
-        f"{100 * RELAX_REFERENCE_OVERLAP:g} % of D50"
+        f"two D50 spheres carry at an overlap of {100 * RELAX_REFERENCE_OVERLAP:g} % of D50 the force of "
+        f"the {law} law with kn = {kn:.3g}"
     )
 
 
@@ -380,7 +406,9 @@ def setup(spec, library, layout, stiffness=None) -> Setup:
     if stiffness is not None:
         kn, kn_why = stiffness(spec, sc)
     elif spec.material.get("kn", "auto") == "auto":
-        kn, kn_why = auto_stiffness(sc, lay.layers, math.sqrt(2.0 * sc.g * lay.drop_height))
+        kn, kn_why = auto_stiffness(
+            sc, lay.layers, math.sqrt(2.0 * sc.g * lay.drop_height), spec.material.get("normal_law", "linear")
+        )
     else:
         kn, kn_why = float(spec.material["kn"]), "given"
     chosen = {

@@ -18,8 +18,9 @@ p the pressure):
   diameters instead, :func:`specimen_library`), placed without overlap (of any image) in a cubic
   cell at the solid fraction ``initial_fraction``, or lower where the grains' bounding spheres
   would fill more than :data:`pipelines.builders.PLACEMENT_FILL` of the cell (elongated grains);
-- **kn**: the stiffness number ``kappa = kn / (p D50)`` (linear law; for Hertz the same overlap
-  ``D50 / kappa`` under the force ``p D50^2``): contacts overlap by about ``1 / kappa`` of a
+- **kn**: from the stiffness number ``kappa``: two D50 spheres under the material's normal law
+  carry the force ``p D50^2`` at an overlap of ``D50 / kappa`` (:func:`pipelines.builders.law_stiffness`;
+  ``kappa = kn / (p D50)`` for the linear law), so contacts overlap by about ``1 / kappa`` of a
   diameter at the test pressure;
 - **rate**: from the inertial number, ``rate = I sqrt(p / rho) / D50`` (axial strain rate, or
   shear rate); the consolidation runs at ``consolidation_inertial_number`` (its end state only
@@ -180,13 +181,11 @@ def stiffness(spec, sc: B.Scales) -> tuple[float, str]:
     kappa = float(spec.sections["specimen"]["stiffness_number"])
     p = float(spec.sections["consolidation"]["pressure"])
     law = spec.material.get("normal_law", "linear")
-    if law == "linear":
-        kn = kappa * p * sc.d50
-    elif law == "hertz":
-        kn = p * sc.d50**2 / (sc.d50 / kappa) ** 1.5
-    else:
-        raise PipelineError(f"{spec.source}: material.kn must be given for the {law!r} law in an element test")
-    return kn, f"stiffness number kn / (p D50) = {kappa:g}: contacts overlap by about {1 / kappa:.2g} D50 at p"
+    try:  # two D50 spheres carry p D50^2 at an overlap of D50 / kappa (linear: kn = kappa p D50)
+        kn = B.law_stiffness(law, sc.d50, sc.d50 / kappa, force=p * sc.d50**2)
+    except (PipelineError, lsdem.SceneError) as exc:
+        raise PipelineError(f"{spec.source}: {exc}") from None
+    return kn, f"stiffness number {kappa:g}: two D50 spheres overlap by {1 / kappa:.2g} D50 at p"
 
 
 def _density(spec) -> float:

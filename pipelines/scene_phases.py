@@ -68,7 +68,9 @@ def relax(run: SceneRun) -> PhaseResult:
     """Resolve the overlaps of the scanned poses without gravity or friction (volumetric law)."""
     s, spec, reporter = run.setup, run.spec, run.reporter
     rep = spec.sections["replay"]
-    relax_kn, relax_why = B.relax_stiffness(s.material.kn * float(rep["relax_kn_factor"]), s.scales)
+    relax_kn, relax_why = B.relax_stiffness(
+        s.material.kn * float(rep["relax_kn_factor"]), s.scales, s.material.normal_law
+    )
     run.chosen["relax_kn"] = {"value": relax_kn, "law": "volumetric", "why": relax_why}
     relax_mat = B.material(
         spec,

@@ -144,6 +144,26 @@ def normal_law(name: str, where: str = "normal_law") -> NormalLaw:
     return law
 
 
+def sphere_pair_contact(law: NormalLaw, delta: float, kn: float, radius: float) -> tuple[float, float]:
+    """Elastic force (N) and stored energy (J) of two spheres of radius ``radius`` (m) that
+    overlap by ``delta`` (m) under ``law`` with stiffness ``kn`` (the law's units).
+
+    A per-patch law acts on the depth itself: ``force(delta, kn)``. A per-node law acts on every
+    element of the overlap; over the gap ``T(y) = delta - |y|^2 / radius`` between the spheres
+    the area where the gap lies between ``T`` and ``T + dT`` is ``pi radius dT``, so the force is
+    ``pi radius u(delta)`` and the energy ``pi radius`` times the integral of ``u`` (``u`` the
+    law's energy per unit area: ``kn pi radius delta^2 / 2`` for the volumetric law, kn times
+    the lens's volume to first order), as in the refined contact's model.
+    """
+    force, _, energy = law.force(float(delta), float(kn))
+    if not law.per_node:
+        return float(force), float(energy)
+    from scipy.integrate import quad
+
+    work, _ = quad(lambda t: law.force(t, float(kn))[2], 0.0, float(delta))
+    return float(math.pi * radius * energy), float(math.pi * radius * work)
+
+
 def law_code(name: str) -> int:
     """Code of a registered law in the material-pair table and in :func:`dispatcher`."""
     normal_law(name)
