@@ -626,8 +626,8 @@ def simulate(
 ):
     """Run a scene on a particle library; writes trajectories, surfaces and series to the run folder.
 
-    Built-in scene templates (copy one and edit it) are in pipelines/scenes/: deposit.toml,
-    replay.toml, oedometer.toml.
+    Built-in scenes: lsdem scene init KIND writes the template of deposit, replay, oedometer,
+    triaxial or simple_shear to edit.
 
     Examples:
 
