@@ -6,6 +6,7 @@ Usage::
     python benchmarks/bench_refinement.py --sections physics     # the closed-form checks only
     python benchmarks/bench_refinement.py --sections bounce --law volumetric
     python benchmarks/bench_refinement.py --sections elastic --duration 0.05
+    python benchmarks/bench_refinement.py --sections elastic --steps 0 4 8 12 --seeds 4
 
 Sections (markdown tables on stdout):
 
@@ -29,8 +30,8 @@ Sections (markdown tables on stdout):
   four orientations and ``k = 0, 4, 12`` (what a search that has not converged costs the ledger).
 
 - ``elastic``: the sample deposit's drop without damping or friction (``--duration``, default
-  0.05 s, the collapse of the bed), ``k = 0, 4, 12``: the energy ledger's relative error as it
-  goes. With nothing dissipated, the ledger measures the contact geometry alone in many-body
+  0.05 s, the collapse of the bed), ``k = 0, 4, 12`` (``--steps``): the energy ledger's relative
+  error as it goes; with ``--seeds N``, at the end for the placement seeds 0 .. N-1 too. With nothing dissipated, the ledger measures the contact geometry alone in many-body
   collisions of angular grains: a depth that is not a function of the configuration (jumps, or
   a search whose result depends on its history) does work.
 
@@ -241,13 +242,19 @@ def section_bounce(args):
         print(f"| {k} | " + ", ".join(f"{e:.3f}" for e in errors) + " |")
 
 
-def deposit_setup():
+def deposit_setup(seed=None):
+    """The sample deposit's setup (its placement drawn with ``[deposit] seed``, default the
+    template's) and the sample library."""
     from lsdem import ParticleLibrary
     from pipelines import builders as B
-    from pipelines.scene_spec import load_scene_file
+    from pipelines.scene_spec import read_scene_table, spec_from_dict
 
     library_path = ROOT / "data_samples" / "sample_library.h5"
-    spec = load_scene_file(ROOT / "pipelines" / "scenes" / "deposit.toml", library=library_path)
+    path = ROOT / "pipelines" / "scenes" / "deposit.toml"
+    table = read_scene_table(path)
+    if seed is not None:
+        table["deposit"]["seed"] = int(seed)
+    spec = spec_from_dict(table, path, library_path)
     library = ParticleLibrary.load(library_path)
     return B.setup(spec, library, B.deposit_layout), library
 
@@ -263,31 +270,41 @@ def deposit_scene(s, law, **material):
 
 
 def section_elastic(args):
-    s, library = deposit_setup()
-    base = deposit_scene(s, args.law, restitution=None, damping_ratio=0.0, friction=0.0, tangential_damping_ratio=0.0)
-    numba.set_num_threads(1)
-    levels = (0, 4, 12)
+    levels = tuple(args.steps)
     duration = 0.05 if args.duration is None else args.duration
     marks = 5
-    ledger = {k: [] for k in levels}
-    for k in levels:
-        scene = dataclasses.replace(base, options=dataclasses.replace(base.options, contact_refinement=k))
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            sim = Simulation(scene, library.packed, parallel=False)
-        for _ in range(marks):
-            sim.run(duration / marks)
-            ledger[k].append(100 * sim.energy().relative_error)
+    ledger = {(seed, k): [] for seed in range(args.seeds) for k in levels}
+    numba.set_num_threads(1)
+    for seed in range(args.seeds):
+        s, library = deposit_setup(seed)
+        base = deposit_scene(
+            s, args.law, restitution=None, damping_ratio=0.0, friction=0.0, tangential_damping_ratio=0.0
+        )
+        for k in levels:
+            scene = dataclasses.replace(base, options=dataclasses.replace(base.options, contact_refinement=k))
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                sim = Simulation(scene, library.packed, parallel=False)
+            for _ in range(marks):
+                sim.run(duration / marks)
+                ledger[seed, k].append(100 * sim.energy().relative_error)
     n = len(sim.state.position)
     print(
         f"\n## Elastic collapse: sample deposit, {args.law} law, {n} grains, no damping or friction, "
         f"{duration:.3g} s ({machine()}, {datetime.date.today()})\n"
     )
     times = ", ".join(f"{duration * (m + 1) / marks:.3g}" for m in range(marks))
-    print(f"| contact_refinement | energy ledger's error (%) at t = {times} s |")
+    print(f"| contact_refinement | energy ledger's error (%) at t = {times} s (placement seed 0) |")
     print("| --- | --- |")
     for k in levels:
-        print(f"| {k} | " + ", ".join(f"{e:.2f}" for e in ledger[k]) + " |")
+        print(f"| {k} | " + ", ".join(f"{e:.2f}" for e in ledger[0, k]) + " |")
+    if args.seeds > 1:
+        print(
+            f"\n| contact_refinement | energy ledger's error (%) at {duration:.3g} s, placement seeds 0-{args.seeds - 1} |"
+        )
+        print("| --- | --- |")
+        for k in levels:
+            print(f"| {k} | " + ", ".join(f"{ledger[seed, k][-1]:.2f}" for seed in range(args.seeds)) + " |")
 
 
 def section_cost(args):
@@ -350,6 +367,20 @@ def main():
         default=None,
         help="Simulated time of the cost section (s; default the scene's settling cap) and of the elastic one"
         " (default 0.05 s).",
+    )
+    ap.add_argument(
+        "--steps",
+        type=int,
+        nargs="+",
+        default=[0, 4, 12],
+        help="contact_refinement values of the elastic section (default 0 4 12).",
+    )
+    ap.add_argument(
+        "--seeds",
+        type=int,
+        default=1,
+        help="Placement seeds of the elastic section, 0 .. N-1 (default 1: the template's seed 0); the"
+        " collapse is chaotic, so one run is one sample.",
     )
     args = ap.parse_args()
     if "physics" in args.sections:
