@@ -82,7 +82,7 @@ class ExpectedError:
         text = (
             f"resolution D/h = {self.cells:.3g}, {self.n_nodes:.0f} nodes per grain, "
             f"dt = t_c/{self.steps_per_tc:.3g}{', refined contact' if self.refinement else ''}; "
-            f"expected error ({self.kind} grains): volume "
+            f"expected error ({self.kind} grains, measured with the linear law): volume "
             f"{100 * e['volume']:.2g} %, distance {100 * e['distance']:.2g} % of D, normal force "
             f"{100 * e['force_pair']:.2g} % (pair) / {100 * e['force_plane']:.2g} % (plane), torque "
             f"{100 * e['torque_pair']:.2g} %, restitution {100 * e['restitution']:.2g} %"
