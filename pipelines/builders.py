@@ -38,6 +38,7 @@ import numpy as np
 
 import lsdem
 from lsdem import Material, Particles, Scene, TimeStep, Wall, place_random
+from lsdem.engine.laws.normal import normal_law, sphere_pair_contact
 from lsdem.engine.scene import EngineOptions
 from lsdem.values import integer
 
@@ -100,8 +101,6 @@ def law_stiffness(
     """kn (in the units of the normal law ``law``) at which two spheres of diameter ``d50`` (m)
     overlapping by ``overlap`` (m) carry ``force`` (N), or store ``energy`` (J)
     (:func:`lsdem.engine.laws.normal.sphere_pair_contact`; the laws' forces scale with kn)."""
-    from lsdem.engine.laws.normal import normal_law, sphere_pair_contact
-
     entry = normal_law(law, "material.normal_law")
     unit = sphere_pair_contact(entry, overlap, 1.0, 0.5 * d50)
     double = sphere_pair_contact(entry, overlap, 2.0, 0.5 * d50)
@@ -135,8 +134,6 @@ def relax_stiffness(kn: float, sc: Scales, law: str = "linear") -> tuple[float, 
     RELAX_REFERENCE_OVERLAP D50`` carry the same force under both (for the linear law,
     ``kn delta = k pi R* delta^2`` with ``R* = D50 / 4``).
     """
-    from lsdem.engine.laws.normal import normal_law, sphere_pair_contact
-
     delta = RELAX_REFERENCE_OVERLAP * sc.d50
     force, _ = sphere_pair_contact(normal_law(law, "material.normal_law"), delta, kn, 0.5 * sc.d50)
     k = law_stiffness("volumetric", sc.d50, delta, force=force)
