@@ -89,6 +89,15 @@ def impact_velocity(scene: Scene, state: State, radius: np.ndarray, walls) -> tu
     return 2.0 * (v + w) + fall, v + w + vw + fall, height
 
 
+def stress_target(scene: Scene) -> float:
+    """Largest stress target (Pa, compression positive) of the periodic cell's servo and of the
+    box walls of ``scene``; 0 without any."""
+    targets = list(scene.cell.stress.values()) if scene.cell is not None else []
+    for wall in scene.walls:
+        targets.extend((wall.stress or {}).values())
+    return max((float(t) for t in targets), default=0.0)
+
+
 def collision_time_scale(scene: Scene, packed: PackedLibrary, state: State, table: PairTable) -> tuple[float, str]:
     """Shortest collision time (eq. 6) over material pairs and walls, with the lightest particles.
 
@@ -105,9 +114,12 @@ def collision_time_scale(scene: Scene, packed: PackedLibrary, state: State, tabl
 
     The reference overlap ``delta_ref`` is the larger of the peak overlap of a collision at the
     reference approach speed (:func:`impact_velocity`: ``U(delta) = m* v^2 / 2`` with the
-    law's elastic energy ``U``) and the static overlap under the weight of a column of grains
-    ``m* |g| H / (2 r)`` (``F(delta) = W``), capped at ``time_step.reference_overlap`` times the
-    smallest bounding radius. Since ``K`` grows with the overlap, the collision time at the peak
+    law's elastic energy ``U``) and the static overlap under the larger of the weight of a column
+    of grains ``m* |g| H / (2 r)`` and the force ``sigma (2 r)^2`` a contact carries under the
+    largest stress target ``sigma`` of the periodic cell's servo or of a box of walls
+    (:func:`stress_target`; a stress-controlled specimen without gravity has no other load)
+    (``F(delta) = W``), capped at ``time_step.reference_overlap`` times the smallest bounding
+    radius. Since ``K`` grows with the overlap, the collision time at the peak
     overlap is the shortest of the collision (``0.78`` times the true Hertz duration, ``0.65``
     times the volumetric sphere's) and a step ``t_c / 50`` resolves it; slow impacts get the
     long collision times they have.
@@ -131,6 +143,7 @@ def collision_time_scale(scene: Scene, packed: PackedLibrary, state: State, tabl
     names = [m.name for m in scene.materials]
     v_pair, v_wall, height = impact_velocity(scene, state, np.asarray(radius, dtype=np.float64), walls)
     gn = float(np.linalg.norm(np.asarray(scene.gravity, dtype=np.float64)))
+    sigma = stress_target(scene)
     per_node = any(table.law(a, b).per_node for a in lightest for b in list(lightest) + sorted(wall_mats))
     profiles = {}
     if per_node:
@@ -159,7 +172,7 @@ def collision_time_scale(scene: Scene, packed: PackedLibrary, state: State, tabl
             StiffnessInput(
                 kn=kn,
                 energy=0.5 * mstar * v * v,
-                load=mstar * gn * max(1.0, height / (2.0 * r)),
+                load=max(mstar * gn * max(1.0, height / (2.0 * r)), sigma * (2.0 * r) ** 2),
                 cap=scene.time_step.reference_overlap * r,
                 radius=r,
                 overlap=grid,

@@ -44,6 +44,26 @@ def test_hertz_estimate_is_the_stiffness_at_the_impact_peak():
     assert 0.7 < sim.t_c / t_true < 0.85  # the peak stiffness: 0.78 of the true duration
 
 
+def test_a_stress_controlled_hertz_cell_without_gravity_takes_the_stiffness_under_its_stress():
+    """Grains at rest in a periodic cell whose servo targets sigma, no gravity: no impact and no
+    weight, but each contact carries about sigma (2 r)^2; the estimate is the Hertz stiffness
+    there (before, the overlap of no load gave a near-zero stiffness and an unbounded step)."""
+    import numpy as np
+
+    from lsdem.engine.cell import Cell, Servo
+
+    sigma = 1e5
+    cell = Cell(np.diag([0.1] * 3), stress={"xx": sigma, "yy": sigma, "zz": sigma}, servo=Servo())
+    mat = Material("m", density=RHO, kn=KH, normal_law="hertz")
+    scene = Scene(Particles.at(0, [[0.02, 0.05, 0.05], [0.07, 0.05, 0.05]], material="m"), (mat,), cell=cell)
+    shapes = packed()
+    sim = Simulation(scene, shapes)
+    r = float(shapes.bounding_radius[0])
+    delta = (sigma * (2 * r) ** 2 / KH) ** (2 / 3)
+    assert delta < TimeStep().reference_overlap * r  # not capped
+    assert sim.t_c == pytest.approx(math.pi * math.sqrt(0.5 * MASS / (1.5 * KH * math.sqrt(delta))), rel=1e-9)
+
+
 def test_hertz_warning_for_fast_impacts_only():
     t_slow, _ = _hertz_duration(0.1)
     dt = t_slow / 20
