@@ -313,8 +313,12 @@ def element_measures(sim, h0, test: str, rate: float, d50: float, density: float
         )
     else:
         row["fabric_anisotropy"] = row["sliding_fraction"] = float("nan")
-    pressure = inv["p"] if inv["p"] > 0 else float("nan")
-    row["inertial_number"] = float(inertial_number(rate, d50, pressure, density)) if rate else 0.0
+    if not rate:
+        row["inertial_number"] = 0.0
+    elif inv["p"] >= 0.0:  # p = 0, no contact at this frame: inf, an unconfined flow
+        row["inertial_number"] = float(inertial_number(rate, d50, inv["p"], density))
+    else:  # a net tension (not a granular state)
+        row["inertial_number"] = float("nan")
     servo = _servo(sim)
     status = servo.status() if servo is not None else {}
     row["servo_error"] = max((v["error"] for v in status.values()), default=0.0)

@@ -268,3 +268,27 @@ def test_a_triaxial_test_in_a_box_of_walls(tmp_path_factory, library):
 def test_simple_shear_in_a_box_of_walls_is_refused(tmp_path_factory, library):
     with pytest.raises(PipelineError, match="simple_shear needs the periodic cell"):
         _run(tmp_path_factory, library, "simple_shear", {"shear_strain": 0.1, "frames": 5}, boundary="walls")
+
+
+def test_a_frame_without_contacts_has_an_infinite_inertial_number_not_an_error():
+    """A frame where the specimen has lost every contact (p = 0, at rest in a periodic cell) is
+    an unconfined flow: its inertial number is inf (before, the measures raised and the run
+    stopped)."""
+    from lsdem.engine.cell import Cell
+    from pipelines import element_phases as E
+
+    library = lsdem.pack([lsdem.Shape.from_level_set(lsdem.LevelSet.sphere(1e-3, 2e-4), 100, seed=1)])
+    scene = lsdem.Scene(
+        lsdem.Particles.at(0, [[2e-3, 5e-3, 5e-3], [7e-3, 5e-3, 5e-3]], material="m"),
+        (lsdem.Material("m", density=2650.0, kn=1e4),),
+        cell=Cell(np.diag([1e-2] * 3)),
+    )
+    sim = lsdem.Simulation(scene, library, parallel=False)
+    h0 = sim.cell.h.copy()
+    row = E.element_measures(sim, h0, "triaxial", rate=10.0, d50=2e-3, density=2650.0, friction=0.5)
+    assert row["p"] == 0.0 and row["coordination"] == 0.0
+    assert row["inertial_number"] == np.inf
+    assert (
+        E.element_measures(sim, h0, "triaxial", rate=0.0, d50=2e-3, density=2650.0, friction=0.5)["inertial_number"]
+        == 0.0
+    )
