@@ -13,7 +13,7 @@ ledger's balance error beside the cell's work, the damping's dissipation, the st
 the mean stress and the contacts. At the end it splits the change of the balance error between
 the steps where the number of contacts (patches) changed and the others. A law derived from a
 potential (``--law volumetric``) closes the balance; what a per-patch law (linear, Hertz) leaves
-is work done by its contact geometry.
+is work done by the law in the dense packing.
 """
 
 from __future__ import annotations
